@@ -1,0 +1,37 @@
+"""Column names of ``flight.parquet`` (INTERFACES.md 3.1), built from one table so none is kept twice."""
+
+from __future__ import annotations
+
+from core.params import GAIN_NAMES
+
+STATE_COLUMNS: tuple[str, ...] = (
+    "x",
+    "y",
+    "z",
+    "gamma_x",
+    "gamma_y",
+    "dx",
+    "dy",
+    "dz",
+    "dgamma_x",
+    "dgamma_y",
+)
+TARGET_COLUMNS: tuple[str, ...] = ("x_d", "y_d", "z_d")
+FORCE_COLUMNS: tuple[str, ...] = ("f_x", "f_y", "f_z")
+ESTIMATE_COLUMNS: tuple[str, ...] = ("mp_hat", "cx_hat", "cy_hat", "cz_hat")
+GAIN_COLUMNS: tuple[str, ...] = tuple(f"gain_{n}" for n in GAIN_NAMES)
+TRUE_COLUMNS: tuple[str, ...] = (*(f"true_{c}" for c in STATE_COLUMNS), "true_m_p")
+
+#: Numeric columns of every log, in order; ``mode`` (a string) follows them.
+NUMERIC_COLUMNS: tuple[str, ...] = (
+    "t",
+    *STATE_COLUMNS,
+    *TARGET_COLUMNS,
+    *FORCE_COLUMNS,
+    *ESTIMATE_COLUMNS,
+    *GAIN_COLUMNS,
+)
+REQUIRED_COLUMNS: tuple[str, ...] = (*NUMERIC_COLUMNS, "mode")
+MODES: tuple[str, ...] = ("idle", "track", "degraded", "hold", "land", "kill")
+METADATA_KEY = "swingfree"
+LOG_VERSION = 1

@@ -1,0 +1,202 @@
+"""The paper's four experimental cases as data (PAPER-NOTES section 4), and ``--set`` overrides on them."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from core.model import Vec5
+from core.params import GAIN_NAMES, PLANT_NAMES, Gains, ParameterError, PlantParams, with_values
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class Disturbance:
+    """A step in the payload swing rates at ``t`` s: ``+dgamma_x, +dgamma_y`` in rad/s."""
+
+    t: float
+    dgamma_x: float
+    dgamma_y: float
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """One flight: start state, target, plant, gains, duration and optional disturbance.
+
+    Positions in m (world frame, z up), angles in rad, times in s. ``t0`` is where the metrics start.
+    """
+
+    name: str
+    q0: Vec5
+    target: Vec3
+    dq0: Vec5 = (0.0, 0.0, 0.0, 0.0, 0.0)
+    duration: float = 30.0
+    plant: PlantParams = PlantParams()
+    gains: Gains = Gains()
+    disturbance: Disturbance | None = None
+    t0: float = 0.0
+    barrier: str = "error"
+    barrier_in_z: bool = True
+    control_rate: float = 1000.0
+    physics_rate: float = 1000.0
+    notes: str = field(default="", compare=False)
+
+    def initial_error(self) -> Vec3:
+        """``e(0) = position(0) - target`` in m."""
+        return (self.q0[0] - self.target[0], self.q0[1] - self.target[1], self.q0[2] - self.target[2])
+
+
+START: Vec3 = (-0.5, 1.5, -1.6)
+TARGET: Vec3 = (0.5, -1.0, -1.7)
+
+CASES: dict[int, Scenario] = {
+    1: Scenario(name="case1", q0=(*START, 0.0, 0.0), target=TARGET, notes="comparison with LQR (Table 1)"),
+    2: Scenario(
+        name="case2",
+        q0=(*START, 0.0, 0.0),
+        target=TARGET,
+        plant=PlantParams(m_p=0.1789),
+        notes="heavier payload, 0.1789 kg (Table 2)",
+    ),
+    3: Scenario(
+        name="case3",
+        q0=(*START, math.radians(22.1), math.radians(13.5)),
+        target=TARGET,
+        notes="initial swing 22.1, 13.5 deg (Table 3)",
+    ),
+    4: Scenario(
+        name="case4",
+        q0=(*START, 0.0, 0.0),
+        target=TARGET,
+        duration=40.0,
+        disturbance=Disturbance(t=19.5, dgamma_x=1.723, dgamma_y=1.730),
+        t0=19.5,
+        notes="payload-rate jump at 19.5 s (Table 4)",
+    ),
+}
+
+SCENARIO_KEYS = (
+    "duration",
+    "t0",
+    "control_rate",
+    "physics_rate",
+    "barrier",
+    "barrier_in_z",
+    "x0",
+    "y0",
+    "z0",
+    "gamma_x0",
+    "gamma_y0",
+    "x_d",
+    "y_d",
+    "z_d",
+)
+
+
+def case(number: int) -> Scenario:
+    """Case ``number`` (1-4); ``ParameterError`` for any other."""
+    if number not in CASES:
+        raise ParameterError(f"unknown case {number} (known: 1, 2, 3, 4)")
+    return CASES[number]
+
+
+def parse_assignment(text: str) -> tuple[str, str]:
+    """Split ``KEY=VALUE`` from the command line."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ParameterError(f"--set expects KEY=VALUE, got {text!r}")
+    return key.strip(), value.strip()
+
+
+def _number(key: str, value: object) -> float:
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            raise ParameterError(f"{key} must be a number, got {value!r}") from None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(f"{key} must be a number, got {value!r}")
+    return float(value)
+
+
+def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
+    """``sc`` with dotted overrides (``gains.k_px``, ``plant.m_p``, ``scenario.duration``, ...) applied.
+
+    Angles in ``scenario.gamma_x0`` / ``gamma_y0`` are in degrees (as typed by people); everything else SI.
+    Values may be strings (from ``--set``) or numbers (from a config file).
+    """
+    gains: dict[str, object] = {}
+    plant: dict[str, object] = {}
+    top: dict[str, object] = {}
+    for key, raw in overrides.items():
+        section, _, name = key.partition(".")
+        if not name:
+            section, name = (
+                ("gains", key) if key in GAIN_NAMES else ("plant", key) if key in PLANT_NAMES else ("", key)
+            )
+        if section == "gains":
+            if name not in GAIN_NAMES:
+                raise ParameterError(f"unknown gain {name!r} in --set {key}")
+            gains[name] = _number(key, raw)
+        elif section == "plant":
+            if name not in PLANT_NAMES:
+                raise ParameterError(f"unknown plant parameter {name!r} in --set {key}")
+            plant[name] = _number(key, raw)
+        elif section == "scenario" and name in SCENARIO_KEYS:
+            top[name] = raw
+        else:
+            raise ParameterError(
+                f"unknown key {key!r} for --set (use gains.NAME, plant.NAME or scenario.NAME)"
+            )
+    sc = dataclasses.replace(sc, gains=with_values(sc.gains, gains), plant=with_values(sc.plant, plant))
+    q0, target = list(sc.q0), list(sc.target)
+    changes: dict[str, object] = {}
+    for name, raw in top.items():
+        if name == "barrier":
+            if raw not in ("error", "literal"):
+                raise ParameterError(f"scenario.barrier must be 'error' or 'literal', got {raw!r}")
+            changes["barrier"] = raw
+        elif name == "barrier_in_z":
+            text = str(raw).lower()
+            if text not in ("true", "false", "1", "0"):
+                raise ParameterError(f"scenario.barrier_in_z must be true or false, got {raw!r}")
+            changes["barrier_in_z"] = text in ("true", "1")
+        else:
+            v = _number(f"scenario.{name}", raw)
+            if not math.isfinite(v):
+                raise ParameterError(f"scenario.{name} must be finite, got {raw!r}")
+            if name in ("x0", "y0", "z0"):
+                q0["xyz".index(name[0])] = v
+            elif name in ("gamma_x0", "gamma_y0"):
+                q0[3 if name == "gamma_x0" else 4] = math.radians(v)
+            elif name in ("x_d", "y_d", "z_d"):
+                target["xyz".index(name[0])] = v
+            elif name in ("duration", "control_rate", "physics_rate"):
+                if v <= 0:
+                    raise ParameterError(f"scenario.{name} must be positive, got {v:g}")
+                changes[name] = v
+            else:
+                changes[name] = v
+    return dataclasses.replace(sc, q0=tuple(q0), target=tuple(target), **changes)  # type: ignore[arg-type]
+
+
+def validate(sc: Scenario) -> None:
+    """Checks that make a flight meaningless if they fail: eq (17) ``eps > |e(0)|`` and a sane start."""
+    e0 = sc.initial_error()
+    eps = (sc.gains.eps_x, sc.gains.eps_y, sc.gains.eps_z)
+    if sc.barrier == "error":
+        for axis, e, bound in zip("xyz", e0, eps, strict=True):
+            if bound <= abs(e):
+                raise ParameterError(
+                    f"eps_{axis}={bound:g} m must exceed |e_{axis}(0)|={abs(e):g} m (eq 17: start inside the barrier)"
+                )
+    if max(abs(sc.q0[3]), abs(sc.q0[4])) >= math.radians(89.0):
+        raise ParameterError("initial swing angles must stay below 89 deg (the model is singular at 90 deg)")
+    if sc.disturbance is not None and not 0.0 <= sc.disturbance.t <= sc.duration:
+        raise ParameterError(
+            f"disturbance at {sc.disturbance.t:g} s lies outside the flight (0-{sc.duration:g} s)"
+        )
+    if sc.physics_rate < sc.control_rate:
+        raise ParameterError("scenario.physics_rate must be at least scenario.control_rate")
