@@ -29,6 +29,8 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/sim_speed.py
+	$(PY) benchmarks/recorder_append.py
+	$(PY) benchmarks/report_speed.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

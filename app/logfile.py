@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from app.errors import LogError
-from core.log_schema import METADATA_KEY, REQUIRED_COLUMNS
+from core.log_schema import METADATA_KEY, NUMERIC_COLUMNS, REQUIRED_COLUMNS, TRUE_COLUMNS
+from core.metrics import SETTLE_MARGIN
 
 
 @dataclass(frozen=True)
@@ -28,35 +30,92 @@ def resolve_log_path(path: str | Path) -> Path:
     """A log path, or a flight folder holding ``flight.parquet``."""
     p = Path(path)
     if p.is_dir():
+        if not (p / "flight.parquet").exists() and (p / "journal.arrows").exists():
+            raise LogError(
+                f"{p}: the flight is still being recorded or was interrupted (try 'swingfree recover {p}')"
+            )
         p = p / "flight.parquet"
     if not p.exists():
         raise LogError(f"{p}: no such file")
     return p
 
 
-def read_log(path: str | Path) -> FlightLog:
-    """Read and check a log; ``LogError`` if it is truncated, corrupt, foreign or missing columns."""
-    p = resolve_log_path(path)
-    try:
-        table = pq.read_table(p)
-    except (pa.ArrowException, OSError, ValueError) as exc:
-        raise LogError(
-            f"{p}: not a readable Parquet file ({type(exc).__name__}: {str(exc).splitlines()[0]})"
-        ) from None
-    raw_meta = (table.schema.metadata or {}).get(METADATA_KEY.encode())
-    if raw_meta is None:
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _parse_metadata(p: Path, schema: pa.Schema) -> dict[str, Any]:
+    raw = (schema.metadata or {}).get(METADATA_KEY.encode())
+    if raw is None:
         raise LogError(f"{p}: not a swingfree flight log (no '{METADATA_KEY}' metadata)")
     try:
-        meta = json.loads(raw_meta)
-    except json.JSONDecodeError:
+        meta = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError):
         raise LogError(f"{p}: the '{METADATA_KEY}' metadata is not valid JSON") from None
     if not isinstance(meta, dict):
         raise LogError(f"{p}: the '{METADATA_KEY}' metadata is not a JSON object")
-    missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
+    return meta
+
+
+def _read_schema(p: Path) -> pa.Schema:
+    try:
+        return pq.read_schema(p)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise LogError(
+            f"{p}: not a readable Parquet file ({type(exc).__name__}: {_first_line(exc)})"
+        ) from None
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    """Only the ``swingfree`` metadata object of a log (reads the Parquet footer, not the data)."""
+    p = resolve_log_path(path)
+    return _parse_metadata(p, _read_schema(p))
+
+
+def read_log(path: str | Path, columns: Sequence[str] | None = None) -> FlightLog:
+    """Read and check a log; ``LogError`` if it is truncated, corrupt, foreign or missing columns.
+
+    ``columns`` reads only those columns (every required column is still checked in the file's schema).
+    """
+    p = resolve_log_path(path)
+    schema = _read_schema(p)
+    meta = _parse_metadata(p, schema)
+    missing = [c for c in REQUIRED_COLUMNS if c not in schema.names]
     if missing:
         shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
         raise LogError(f"{p}: missing columns {shown}")
-    frame = table.to_pandas()
+    for name in (*NUMERIC_COLUMNS, *TRUE_COLUMNS):
+        if name in schema.names:
+            kind = schema.field(name).type
+            if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
+                raise LogError(f"{p}: column {name} holds {kind}, not numbers")
+    wanted = None if columns is None else [c for c in dict.fromkeys(columns) if c in schema.names]
+    try:
+        table = pq.read_table(p, columns=wanted)
+        frame = table.to_pandas()
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise LogError(
+            f"{p}: not a readable Parquet file ({type(exc).__name__}: {_first_line(exc)})"
+        ) from None
     if len(frame) == 0:
         raise LogError(f"{p}: the flight is empty (no control ticks recorded)")
     return FlightLog(path=p, frame=frame, metadata=meta)
+
+
+def require_settling_window(log: FlightLog, t0: float | None = None) -> float:
+    """The metrics start ``t0`` (s) of ``log``, checked: ``LogError`` if too little flight follows it to settle.
+
+    An axis needs ``SETTLE_MARGIN`` (1 s) of record after it enters its band (INTERFACES.md 3.2), so a record
+    shorter than that after ``t0`` can settle on no axis.
+    """
+    start = float(log.metadata.get("t0", 0.0) or 0.0) if t0 is None else float(t0)
+    t = log.frame["t"].to_numpy(dtype=float)
+    after = t[t >= start]
+    span = float(after[-1] - after[0]) if after.size else 0.0
+    if after.size == 0 or span < SETTLE_MARGIN:
+        raise LogError(
+            f"{log.path}: flight too short to settle: {span:.3g} s recorded from t0={start:g} s "
+            f"(the record ends at {t[-1]:.3g} s; at least {SETTLE_MARGIN:g} s needed)"
+        )
+    return start

@@ -1,0 +1,27 @@
+"""``swingfree export LOG --format csv|mcap``: a flight log as CSV, or as MCAP with JSON channels (Foxglove)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.logfile import read_log
+
+NAME = "export"
+HELP = "export a flight log as CSV or as MCAP with JSON channels (opens in Foxglove)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", help="flight.parquet, or a flight folder")
+    p.add_argument("--format", choices=("csv", "mcap"), default="csv", help="csv (default) or mcap")
+    p.add_argument("--out", metavar="FILE", default=None, help="output file (default: next to the log)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.export import export
+
+    log = read_log(args.log)
+    out = Path(args.out) if args.out else log.path.with_suffix(f".{args.format}")
+    export(log, args.format, out)
+    print(f"{args.format}: {out} ({len(log.frame)} ticks)")
+    return 0

@@ -1,0 +1,278 @@
+"""Export a flight log to CSV or to MCAP with JSON channels (Foxglove opens it).
+
+MCAP layout (``message_encoding`` ``json``, schemas ``jsonschema``); log times are ``started_at + t`` in ns:
+
+``/swingfree/tick``
+    one message per control tick: ``t`` (s), the state ``x y z`` (m), ``gamma_x gamma_y`` (rad), their rates,
+    the target, the force (N, world frame), the estimates (null for the LQR), ``mode`` and, for simulated
+    flights, the ``true_*`` columns. Gains are not repeated here.
+``/swingfree/gains``
+    the gains in force: one message at the start and one at each change (``{"t": s, "gains": {...}}``).
+``/swingfree/events``
+    the event table: ``{"t": s, "kind": str, "details": {...}}``.
+``/swingfree/flight``
+    one message at the start with the log's ``swingfree`` metadata object (also an MCAP metadata record).
+``/tf``
+    ``foxglove.FrameTransform`` from ``world`` to ``quad`` and to ``payload`` (positions in m, z up), at most
+    ``TF_RATE`` Hz, so Foxglove's 3D panel shows the vehicle and its payload.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+from mcap.writer import CompressionType, Writer
+
+from app.logfile import FlightLog
+from core.log_schema import GAIN_COLUMNS
+from core.model import payload_position
+from core.params import GAIN_NAMES, PLANT_NAMES, PlantParams
+
+TF_RATE = 100.0
+FORMATS = ("csv", "mcap")
+
+_NUMBER_OR_NULL = {"type": ["number", "null"]}
+
+
+def export_csv(log: FlightLog, out: Path) -> Path:
+    """Every column of the log, one row per tick, with a header line; metadata stays in the Parquet file."""
+    table = pa.Table.from_pandas(log.frame, preserve_index=False)
+    tmp = out.with_name(out.name + ".tmp")
+    pacsv.write_csv(table.replace_schema_metadata(None), tmp)
+    tmp.replace(out)
+    return out
+
+
+def _start_ns(meta: dict[str, Any]) -> int:
+    """``started_at`` as ns since the Unix epoch (0 when the log has none)."""
+    text = meta.get("started_at")
+    if isinstance(text, str):
+        try:
+            stamp = dt.datetime.fromisoformat(text)
+        except ValueError:
+            return 0
+        if stamp.tzinfo is None:
+            stamp = stamp.replace(tzinfo=dt.UTC)
+        return round(stamp.timestamp() * 1e9)
+    return 0
+
+
+def _column_lists(log: FlightLog, names: list[str]) -> list[list[Any]]:
+    """Python lists of the columns, NaN and infinities as None (strict JSON)."""
+    out: list[list[Any]] = []
+    for name in names:
+        col = log.frame[name]
+        if col.dtype.kind == "f":
+            values = col.to_numpy(dtype=np.float64)
+            if np.isfinite(values).all():
+                out.append(values.tolist())
+            else:
+                obj = values.astype(object)
+                obj[~np.isfinite(values)] = None
+                out.append(obj.tolist())
+        else:
+            out.append([None if v is None else str(v) for v in col.tolist()])
+    return out
+
+
+def _tick_schema(names: list[str]) -> dict[str, Any]:
+    props: dict[str, Any] = {n: dict(_NUMBER_OR_NULL) for n in names}
+    props["mode"] = {"type": "string"}
+    return {"title": "swingfree.Tick", "type": "object", "properties": props}
+
+
+FRAME_TRANSFORM_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.FrameTransform",
+    "description": "A transform between two reference frames in 3D space",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "properties": {
+                "sec": {"type": "integer", "minimum": 0},
+                "nsec": {"type": "integer", "minimum": 0},
+            },
+        },
+        "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"},
+        "translation": {
+            "type": "object",
+            "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}},
+        },
+        "rotation": {
+            "type": "object",
+            "properties": {
+                "x": {"type": "number"},
+                "y": {"type": "number"},
+                "z": {"type": "number"},
+                "w": {"type": "number"},
+            },
+        },
+    },
+}
+
+
+def _json(obj: Any) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=str).encode()
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_clean(x) for x in v]
+    return v
+
+
+def _plant_params(meta: dict[str, Any]) -> PlantParams:
+    plant = meta.get("plant") or {}
+    known = {k: float(v) for k, v in plant.items() if k in PLANT_NAMES and isinstance(v, int | float)}
+    return dataclasses.replace(PlantParams(), **known)
+
+
+def export_mcap(log: FlightLog, out: Path) -> Path:
+    """Write ``log`` as MCAP with the JSON channels of the module docstring."""
+    frame = log.frame
+    meta = _clean(dict(log.metadata))
+    base_ns = _start_ns(meta)
+    tick_names = [c for c in frame.columns if c not in GAIN_COLUMNS and c != "mode"]
+    columns = _column_lists(log, tick_names)
+    t = frame["t"].to_numpy(dtype=np.float64)
+    modes = frame["mode"].astype(str).tolist()
+    stamps = (base_ns + np.round(t * 1e9)).astype(np.int64).tolist()
+    tmp = out.with_name(out.name + ".tmp")
+    with tmp.open("wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile="", library="swingfree")
+        sid_tick = w.register_schema("swingfree.Tick", "jsonschema", _json(_tick_schema(tick_names)))
+        sid_gains = w.register_schema(
+            "swingfree.Gains",
+            "jsonschema",
+            _json(
+                {
+                    "title": "swingfree.Gains",
+                    "type": "object",
+                    "properties": {
+                        "t": {"type": "number"},
+                        "gains": {
+                            "type": "object",
+                            "properties": {g: {"type": "number"} for g in GAIN_NAMES},
+                        },
+                    },
+                }
+            ),
+        )
+        sid_event = w.register_schema(
+            "swingfree.Event",
+            "jsonschema",
+            _json(
+                {
+                    "title": "swingfree.Event",
+                    "type": "object",
+                    "properties": {
+                        "t": {"type": "number"},
+                        "kind": {"type": "string"},
+                        "details": {"type": "object"},
+                    },
+                }
+            ),
+        )
+        sid_flight = w.register_schema(
+            "swingfree.Flight", "jsonschema", _json({"title": "swingfree.Flight", "type": "object"})
+        )
+        sid_tf = w.register_schema("foxglove.FrameTransform", "jsonschema", _json(FRAME_TRANSFORM_SCHEMA))
+        ch_tick = w.register_channel("/swingfree/tick", "json", sid_tick)
+        ch_gains = w.register_channel("/swingfree/gains", "json", sid_gains)
+        ch_event = w.register_channel("/swingfree/events", "json", sid_event)
+        ch_flight = w.register_channel("/swingfree/flight", "json", sid_flight)
+        ch_tf = w.register_channel("/tf", "json", sid_tf)
+        w.add_metadata("swingfree", {k: json.dumps(v, default=str) for k, v in meta.items()})
+        w.add_message(ch_flight, log_time=stamps[0], data=_json(meta), publish_time=stamps[0], sequence=0)
+
+        # Gains: at the start and whenever a value changes.
+        gain_cols = [c for c in GAIN_COLUMNS if c in frame]
+        gains = frame[gain_cols].to_numpy(dtype=np.float64) if gain_cols else np.zeros((len(frame), 0))
+        changes = [0] if len(frame) else []
+        if gain_cols and len(frame) > 1:
+            diff = np.any(gains[1:] != gains[:-1], axis=1)
+            changes += (np.flatnonzero(diff) + 1).tolist()
+        for seq, i in enumerate(changes):
+            msg = {
+                "t": float(t[i]),
+                "gains": {c.removeprefix("gain_"): float(gains[i, k]) for k, c in enumerate(gain_cols)},
+            }
+            w.add_message(ch_gains, log_time=stamps[i], data=_json(msg), publish_time=stamps[i], sequence=seq)
+
+        events = sorted(
+            (
+                e
+                for e in meta.get("events") or []
+                if isinstance(e, dict) and isinstance(e.get("t"), int | float)
+            ),
+            key=lambda e: float(e["t"]),
+        )
+        events_ns = [base_ns + round(float(e["t"]) * 1e9) for e in events]
+
+        params = _plant_params(meta)
+        tf_every = max(1, round(1.0 / (TF_RATE * float(np.median(np.diff(t)))))) if t.size > 1 else 1
+        q = frame[["x", "y", "z", "gamma_x", "gamma_y"]].to_numpy(dtype=np.float64)
+
+        k_event = 0
+        tf_seq = 0
+        for i in range(len(frame)):
+            ns = stamps[i]
+            while k_event < len(events) and events_ns[k_event] <= ns:
+                e = events[k_event]
+                w.add_message(
+                    ch_event,
+                    log_time=events_ns[k_event],
+                    data=_json(e),
+                    publish_time=events_ns[k_event],
+                    sequence=k_event,
+                )
+                k_event += 1
+            msg = {name: col[i] for name, col in zip(tick_names, columns, strict=True)}
+            msg["mode"] = modes[i]
+            w.add_message(ch_tick, log_time=ns, data=_json(msg), publish_time=ns, sequence=i)
+            if i % tf_every == 0:
+                stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+                qi = q[i]
+                if not np.isfinite(qi).all():
+                    continue
+                for child, pos in (("quad", qi[:3]), ("payload", payload_position(qi, params))):
+                    tf = {
+                        "timestamp": stamp,
+                        "parent_frame_id": "world",
+                        "child_frame_id": child,
+                        "translation": {"x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2])},
+                        "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                    }
+                    w.add_message(ch_tf, log_time=ns, data=_json(tf), publish_time=ns, sequence=tf_seq)
+                    tf_seq += 1
+        for j in range(k_event, len(events)):
+            e = events[j]
+            w.add_message(
+                ch_event, log_time=events_ns[j], data=_json(e), publish_time=events_ns[j], sequence=j
+            )
+        w.finish()
+    tmp.replace(out)
+    return out
+
+
+def export(log: FlightLog, fmt: str, out: Path) -> Path:
+    """Export ``log`` as ``fmt`` (``csv`` or ``mcap``) into ``out``."""
+    if fmt == "csv":
+        return export_csv(log, out)
+    if fmt == "mcap":
+        return export_mcap(log, out)
+    raise ValueError(f"unknown export format {fmt!r} (known: {', '.join(FORMATS)})")
