@@ -16,6 +16,7 @@ from core.loop import LoopInput, initial_loop_state, loop_step
 from core.metrics import THRESHOLDS
 from core.params import ParameterError, as_dict
 from core.plant import PayloadPlant, Plant
+from core.plant_attitude import AttitudeLagPlant
 from core.scenarios import Scenario, validate
 
 CONTROLLERS = ("adaptive", "lqr")
@@ -36,7 +37,9 @@ def make_controller(name: str, sc: Scenario) -> Controller[Any]:
 
 
 def make_plant(sc: Scenario) -> Plant[Any]:
-    """The simulated plant of ``sc``."""
+    """The simulated plant of ``sc`` (``sc.plant_model``: ``point`` or ``attitude``)."""
+    if sc.plant_model == "attitude":
+        return AttitudeLagPlant.for_params(sc.plant, tau=sc.attitude_tau, physics_dt=1.0 / sc.physics_rate)
     return PayloadPlant(params=sc.plant, physics_dt=1.0 / sc.physics_rate)
 
 
@@ -66,6 +69,8 @@ def flight_metadata(
         "barrier_in_z": sc.barrier_in_z,
         "control_rate": sc.control_rate,
         "physics_rate": sc.physics_rate,
+        "plant_model": sc.plant_model,
+        "attitude_tau": sc.attitude_tau if sc.plant_model == "attitude" else None,
         "duration": sc.duration,
         "disturbance": None
         if sc.disturbance is None

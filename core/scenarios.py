@@ -41,12 +41,18 @@ class Scenario:
     barrier_in_z: bool = True
     control_rate: float = 1000.0
     physics_rate: float = 1000.0
+    plant_model: str = "point"
+    attitude_tau: float = 0.05
     notes: str = field(default="", compare=False)
 
     def initial_error(self) -> Vec3:
         """``e(0) = position(0) - target`` in m."""
         return (self.q0[0] - self.target[0], self.q0[1] - self.target[1], self.q0[2] - self.target[2])
 
+
+#: ``point``: the paper's model with the force applied at once; ``attitude``: the force realised as
+#: ``T b3`` through a first-order attitude lag ``attitude_tau`` s (``core.plant_attitude``).
+PLANT_MODELS: tuple[str, ...] = ("point", "attitude")
 
 START: Vec3 = (-0.5, 1.5, -1.6)
 TARGET: Vec3 = (0.5, -1.0, -1.7)
@@ -82,6 +88,8 @@ SCENARIO_KEYS = (
     "t0",
     "control_rate",
     "physics_rate",
+    "plant_model",
+    "attitude_tau",
     "barrier",
     "barrier_in_z",
     "x0",
@@ -163,6 +171,12 @@ def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
             if text not in ("true", "false", "1", "0"):
                 raise ParameterError(f"scenario.barrier_in_z must be true or false, got {raw!r}")
             changes["barrier_in_z"] = text in ("true", "1")
+        elif name == "plant_model":
+            if raw not in PLANT_MODELS:
+                raise ParameterError(
+                    f"scenario.plant_model must be one of {', '.join(PLANT_MODELS)}, got {raw!r}"
+                )
+            changes["plant_model"] = raw
         else:
             v = _number(f"scenario.{name}", raw)
             if not math.isfinite(v):
@@ -173,6 +187,8 @@ def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
                 q0[3 if name == "gamma_x0" else 4] = math.radians(v)
             elif name in ("x_d", "y_d", "z_d"):
                 target["xyz".index(name[0])] = v
+            elif name == "attitude_tau" and not 0.0 <= v <= 5.0:
+                raise ParameterError(f"scenario.attitude_tau must lie in [0, 5] s, got {v:g}")
             elif name in ("duration", "control_rate", "physics_rate"):
                 if v <= 0:
                     raise ParameterError(f"scenario.{name} must be positive, got {v:g}")

@@ -1,23 +1,29 @@
-"""``swingfree fly``: one headless flight, written to a flight folder with its metrics."""
+"""``swingfree fly``: one headless flight, journaled while flying, then ``flight.parquet``, metrics and report."""
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
+import math
+import sys
+import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from app.config import load_config, overrides_from
-from app.flight import CONTROLLERS, FlightResult, fly_sim
-from app.recorder import write_log
+from app.flight import CONTROLLERS, FlightResult, flight_metadata, fly_sim
+from app.library import finish_flight, flight_folder, flights_root, recover_folder
+from app.recorder import FlightRecorder
 from app.tables import metrics_table
-from core.metrics import compute_metrics
-from core.params import ParameterError
-from core.scenarios import Scenario, apply_overrides, case
+from core.controllers.base import ControlOutput, Measurement
+from core.params import Gains, ParameterError
+from core.scenarios import Scenario, apply_overrides, case, validate
 
 NAME = "fly"
 HELP = "fly one headless flight and print its metrics table"
+
+__all__ = ["flight_folder", "flights_root", "run", "write_flight"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="flight folder (default: a new folder in the flight library)")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--mocap", choices=("sim", "zenoh"), default="sim", help="sim (default) or zenoh")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pace the simulated flight to the wall clock (t = 0 at the log's started_at)",
+    )
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -38,32 +50,56 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return apply_overrides(case(args.case), overrides)
 
 
-def flights_root(args: argparse.Namespace, config: dict[str, Any]) -> Path:
-    return Path(args.flights or config.get("flights") or "flights")
+class RealTimeRecorder(FlightRecorder):
+    """A recorder that holds each tick back until the wall clock reaches its flight time ``t`` (s).
+
+    It paces a simulated flight (which otherwise runs as fast as the machine allows) to real time, so it can
+    be watched, or interrupted like a real one; ``t = 0`` is the moment the recorder was made.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._t_zero = time.monotonic()
+
+    def append(
+        self,
+        t: float,
+        meas: Measurement,
+        target: Sequence[float],
+        out: ControlOutput,
+        mode: str,
+        gains: Gains,
+        truth: Measurement | None = None,
+        true_m_p: float = math.nan,
+    ) -> None:
+        ahead = t - (time.monotonic() - self._t_zero)
+        if ahead > 0.002:
+            time.sleep(ahead)
+        super().append(t, meas, target, out, mode, gains, truth, true_m_p)
 
 
-def flight_folder(root: Path, scenario: str, controller: str, now: dt.datetime | None = None) -> Path:
-    """``<root>/<UTC time>_<scenario>_<controller>/``, made unique if that name is taken."""
-    stamp = (now or dt.datetime.now(dt.UTC)).strftime("%Y%m%dT%H%M%SZ")
-    base = root / f"{stamp}_{scenario}_{controller}"
-    folder, n = base, 1
-    while folder.exists():
-        n += 1
-        folder = base.with_name(f"{base.name}-{n}")
-    return folder
+def start_recorder(folder: Path, metadata: dict[str, Any], realtime: bool = False) -> FlightRecorder:
+    """A journaling recorder for a simulated flight (true state recorded) in ``folder``."""
+    cls = RealTimeRecorder if realtime else FlightRecorder
+    return cls(with_truth=True, journal=folder, metadata=metadata)
 
 
-def write_flight(folder: Path, result: FlightResult, controller: str) -> dict[str, Any]:
-    """Write ``flight.parquet`` and ``metrics.json`` into ``folder``; returns the metrics object."""
-    df = result.recorder.frame()
-    write_log(folder / "flight.parquet", df, result.metadata, result.recorder.events)
-    metrics = compute_metrics(df, t0=float(result.metadata["t0"]))
-    metrics["controller"] = controller
-    metrics["scenario"] = result.metadata["scenario"]
-    if "true_m_p" in df:
-        metrics["true_m_p"] = float(df["true_m_p"].iloc[-1])
-    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    return metrics
+def write_flight(folder: Path, result: FlightResult, controller: str, report: bool = True) -> dict[str, Any]:
+    """Write ``flight.parquet``, ``metrics.json`` and ``report.html`` into ``folder``; returns the metrics.
+
+    ``MetricsError`` (after the log is written) when no sample follows ``t0``; see ``finish_flight``.
+
+    The metadata is ``result.metadata``, except that the start time is the recorder's (when the first tick
+    was journaled), so ``t`` and ``started_at`` agree.
+    """
+    metadata = dict(result.metadata)
+    started = result.recorder.metadata.get("started_at")
+    if started:
+        metadata["started_at"] = started
+    metadata["controller"] = controller
+    folder.mkdir(parents=True, exist_ok=True)
+    result.recorder.save(folder / "flight.parquet", metadata)
+    return finish_flight(folder, metadata, report=report)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,16 +107,31 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
     if args.duration is not None and not args.duration > 0:
         raise ParameterError(f"--duration must be positive, got {args.duration:g}")
+    if args.mavlink:  # a live flight through an autopilot (or the test emulator)
+        from app.mavlink_flight import run_fly_mavlink
+
+        return run_fly_mavlink(args)
     sc = scenario_from_args(args)
+    validate(sc)
     if args.mocap == "zenoh":
-        raise ParameterError("--mocap zenoh is not available in this build yet")
-    result = fly_sim(sc, args.controller)
-    folder = (
-        Path(args.out)
-        if args.out
-        else flight_folder(flights_root(args, load_config(args.config)), sc.name, args.controller)
-    )
-    metrics = write_flight(folder, result, args.controller)
+        from app.live import run_fly  # live mode: mocap in, cmd out over zenoh
+
+        return run_fly(args, sc)
+    folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
+    started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
+    rec = start_recorder(folder, flight_metadata(sc, args.controller, "sim", started_at), args.realtime)
+    try:
+        result = fly_sim(sc, args.controller, rec)
+    except KeyboardInterrupt:
+        rec.abort()
+        print(f"swingfree fly: {recover_folder(folder)}", file=sys.stderr)  # keep what was flown
+        raise
+    except BaseException:
+        rec.abort()  # everything flown so far stays in the journal for 'swingfree recover'
+        raise
+    metrics = write_flight(folder, result, args.controller, report=not args.no_report)
     print(metrics_table(metrics, f"{sc.name} / {args.controller}: {sc.duration:g} s simulated"))
     print(f"log: {folder / 'flight.parquet'}")
+    if (folder / "report.html").exists():
+        print(f"report: {folder / 'report.html'}")
     return 0

@@ -1,0 +1,173 @@
+"""The failsafe state machine of live mode: inputs and time in, mode out (pure, no clock of its own).
+
+Modes (``core.log_schema.MODES``), from least to most severe:
+
+* ``idle``: no mocap has been seen yet; zero thrust.
+* ``track``: the controller flies.
+* ``degraded``: the payload is not tracked; position control goes on with the swing terms off.
+* ``hold``: mocap older than ``stale_hold_s``, an estimate that is not finite, the swing beyond
+  ``swing_limit_rad`` or the quadrotor outside the geofence box: level attitude, hover thrust.
+* ``land``: mocap older than ``stale_land_s``, or a swing/geofence violation that lasted ``violation_land_s``:
+  level attitude, thrust below hover.
+* ``kill``: operator kill: zero thrust. Latched until the operator confirms.
+
+Escalation is immediate. Leaving ``hold`` or ``land`` happens once the conditions have been clear for
+``resume_after_s`` (``resume="auto"``) or when the operator confirms while they are clear
+(``resume="confirm"``). ``track`` and ``degraded`` follow the payload both ways at once.
+Times in s (the caller's loop clock), positions in m (world frame, z up), angles in rad.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+Vec3 = tuple[float, float, float]
+
+SEVERITY: dict[str, int] = {"idle": 0, "track": 1, "degraded": 1, "hold": 2, "land": 3, "kill": 4}
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    """Failsafe thresholds (s, rad, m) and the resume policy."""
+
+    stale_hold_s: float = 0.1
+    stale_land_s: float = 1.0
+    payload_stale_s: float = 0.1
+    swing_limit_rad: float = math.radians(60.0)
+    swing_clear_rad: float = math.radians(55.0)
+    geofence_min: Vec3 = (-5.0, -5.0, -5.0)
+    geofence_max: Vec3 = (5.0, 5.0, 5.0)
+    violation_land_s: float = 1.0
+    resume: Literal["auto", "confirm"] = "auto"
+    resume_after_s: float = 0.2
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyInputs:
+    """What the failsafes look at in one tick.
+
+    ``t``: loop time (s); ``mocap_age`` / ``payload_age``: time since the last accepted sample with the
+    quadrotor / payload tracked (s, ``inf`` if never); ``position`` (m) and ``swing`` (rad) the current
+    estimate; ``estimate_ok``: the estimate is finite; ``kill`` / ``confirm``: operator actions this tick.
+    """
+
+    t: float
+    mocap_age: float
+    payload_age: float
+    position: Vec3 = (0.0, 0.0, 0.0)
+    swing: tuple[float, float] = (0.0, 0.0)
+    estimate_ok: bool = True
+    kill: bool = False
+    confirm: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyState:
+    """The mode, when (loop time, s) and why it was entered, and the timers of the resume logic."""
+
+    mode: str = "idle"
+    since: float = 0.0
+    reason: str = "waiting for mocap"
+    violation_since: float | None = None
+    violating: bool = False
+    clear_since: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    """A mode change at loop time ``t`` (s) with a human-readable reason."""
+
+    t: float
+    from_mode: str
+    to_mode: str
+    reason: str
+
+
+def _outside(p: Vec3, lo: Vec3, hi: Vec3) -> bool:
+    return any(not (lo[i] <= p[i] <= hi[i]) for i in range(3))
+
+
+def demanded_mode(
+    state: SafetyState, inp: SafetyInputs, cfg: SafetyConfig
+) -> tuple[str, str, float | None, bool]:
+    """The mode the inputs call for, ignoring the resume rules: ``(mode, reason, violation_since, violating)``."""
+    age = inp.mocap_age
+    if age == math.inf and state.mode == "idle":
+        return "idle", "waiting for mocap", None, False
+    if not age <= cfg.stale_land_s:  # also NaN
+        return (
+            "land",
+            f"mocap stale for more than {cfg.stale_land_s:g} s",
+            state.violation_since,
+            state.violating,
+        )
+    if age > cfg.stale_hold_s:
+        return (
+            "hold",
+            f"mocap stale for more than {cfg.stale_hold_s * 1000:g} ms",
+            state.violation_since,
+            state.violating,
+        )
+    if not inp.estimate_ok:
+        return "hold", "estimate not finite", state.violation_since, state.violating
+    limit = cfg.swing_clear_rad if state.violating else cfg.swing_limit_rad
+    swing = max(abs(inp.swing[0]), abs(inp.swing[1]))
+    why = ""
+    if not swing <= limit:
+        why = f"swing {math.degrees(swing):.1f} deg beyond {math.degrees(cfg.swing_limit_rad):g} deg"
+    elif _outside(inp.position, cfg.geofence_min, cfg.geofence_max):
+        why = "outside the geofence"
+    if why:
+        since = state.violation_since if state.violation_since is not None else inp.t
+        if inp.t - since >= cfg.violation_land_s:
+            return "land", f"{why} for {cfg.violation_land_s:g} s", since, True
+        return "hold", why, since, True
+    if inp.payload_age > cfg.payload_stale_s:
+        return "degraded", "payload not tracked", None, False
+    return "track", "mocap and payload tracked", None, False
+
+
+def safety_step(
+    state: SafetyState, inp: SafetyInputs, cfg: SafetyConfig = SafetyConfig()
+) -> tuple[SafetyState, Transition | None]:
+    """The mode for this tick and the transition that led to it (None when the mode is unchanged)."""
+    mode = state.mode
+    if inp.kill:
+        new = SafetyState("kill", inp.t, "operator kill")
+        return new, None if mode == "kill" else Transition(inp.t, mode, "kill", "operator kill")
+    want, reason, vsince, violating = demanded_mode(state, inp, cfg)
+    clear = SEVERITY[want] <= 1
+    clear_since = (state.clear_since if state.clear_since is not None else inp.t) if clear else None
+    keep = SafetyState(state.mode, state.since, state.reason, vsince, violating, clear_since)
+    if mode == "kill":
+        if inp.confirm and clear:
+            return _enter(keep, inp.t, want, "operator confirmed after kill")
+        return keep, None
+    if want == mode:
+        return keep, None
+    if mode == "idle":
+        # Waiting for the first sample: start tracking at once, but never leave idle for hold or land
+        # while mocap has never been seen.
+        return _enter(keep, inp.t, want, reason) if want != "idle" else (keep, None)
+    if SEVERITY[want] > SEVERITY[mode]:
+        return _enter(keep, inp.t, want, reason)
+    if mode in ("track", "degraded"):
+        return _enter(keep, inp.t, want, reason)
+    # In hold or land with something less severe demanded.
+    if not clear:
+        return keep, None  # land stays land while hold is demanded (the descent goes on)
+    if cfg.resume == "auto":
+        if clear_since is not None and inp.t - clear_since >= cfg.resume_after_s:
+            return _enter(keep, inp.t, want, f"{reason} again (automatic resume)")
+        return keep, None
+    if inp.confirm:
+        return _enter(keep, inp.t, want, f"{reason} again (operator confirmed)")
+    return keep, None
+
+
+def _enter(state: SafetyState, t: float, mode: str, reason: str) -> tuple[SafetyState, Transition]:
+    new = dataclasses.replace(state, mode=mode, since=t, reason=reason)
+    return new, Transition(t, state.mode, mode, reason)

@@ -1,0 +1,203 @@
+"""Zenoh sessions and the two ends of the live link (INTERFACES.md section 4); the only module importing zenoh.
+
+Handlers never act: each received payload is handed, with its arrival time on the receiver's monotonic
+clock (s), to a sink callable that drops it into the control loop's mailbox. Publishers are declared once
+and used only by the loop's thread. Sessions are peers with multicast scouting off; they meet through the
+explicit ``connect`` / ``listen`` endpoints (e.g. ``tcp/127.0.0.1:7447``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any, Self
+
+import zenoh
+
+from core.params import ParameterError
+
+Sink = Callable[[float, bytes], None]
+
+_FORBIDDEN_IN_NAME = set("/*$?#@ \t\r\n")
+
+
+def check_vehicle_name(name: str) -> str:
+    """``name`` if it can be one chunk of a key expression; ``ParameterError`` otherwise."""
+    if not name or _FORBIDDEN_IN_NAME & set(name):
+        raise ParameterError(
+            f"vehicle name {name!r} must be non-empty without '/', '*', '$', '?', '#', '@' or spaces"
+        )
+    return name
+
+
+@dataclass(frozen=True, slots=True)
+class Keys:
+    """The key expressions of one vehicle: ``swingfree/<vehicle>/...``."""
+
+    vehicle: str
+
+    @property
+    def prefix(self) -> str:
+        return f"swingfree/{self.vehicle}"
+
+    @property
+    def mocap(self) -> str:
+        return f"{self.prefix}/mocap"
+
+    @property
+    def cmd(self) -> str:
+        return f"{self.prefix}/cmd"
+
+    @property
+    def state(self) -> str:
+        return f"{self.prefix}/state"
+
+    @property
+    def gains(self) -> str:
+        return f"{self.prefix}/gains"
+
+    @property
+    def gains_set(self) -> str:
+        return f"{self.prefix}/gains/set"
+
+    @property
+    def operator(self) -> str:
+        return f"{self.prefix}/operator"
+
+
+def session_config(connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Config:
+    """A peer configuration with multicast scouting off and the given endpoints."""
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    # mocap and cmd are express REAL_TIME messages, one batch each: with the default two batches per queue
+    # and 1 ms before dropping, a scheduling hiccup of a few ms on a busy machine drops commands. Sixteen
+    # batches and 10 ms ride it out (a publisher waits at most that long when the link is truly stuck).
+    cfg.insert_json5("transport/link/tx/queue/size/real_time", "16")
+    cfg.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "10000")
+    return cfg
+
+
+def open_session(connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Session:
+    """Open a peer session; ``ConnectionError`` (one line) when zenoh refuses the endpoints."""
+    for endpoint in (*connect, *listen):
+        if "/" not in endpoint:
+            raise ParameterError(f"zenoh endpoint {endpoint!r} must look like tcp/127.0.0.1:7447")
+    try:
+        return zenoh.open(session_config(connect, listen))
+    except zenoh.ZError as exc:
+        raise ConnectionError(f"cannot open a zenoh session: {str(exc).splitlines()[0]}") from None
+
+
+def _bytes_sink(sink: Sink, clock: Callable[[], float]) -> Callable[[zenoh.Sample], None]:
+    def handler(sample: zenoh.Sample) -> None:
+        sink(clock(), sample.payload.to_bytes())
+
+    return handler
+
+
+class _Link:
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+        self._entities: list[Any] = []
+
+    def _subscribe(self, key: str, sink: Sink, clock: Callable[[], float]) -> None:
+        handler = zenoh.handlers.Callback(_bytes_sink(sink, clock), indirect=False)
+        self._entities.append(self.session.declare_subscriber(key, handler))
+
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        pub = self.session.declare_publisher(
+            key, encoding=zenoh.Encoding.APPLICATION_JSON, express=True, priority=zenoh.Priority.REAL_TIME
+        )
+        self._entities.append(pub)
+        return pub
+
+    def close(self) -> None:
+        """Undeclare everything this link declared (the session stays open)."""
+        while self._entities:
+            entity = self._entities.pop()
+            with contextlib.suppress(zenoh.ZError):
+                entity.undeclare()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+class GroundLink(_Link):
+    """The ground station's end: mocap, gains/set and operator in; cmd and state out; the gains queryable.
+
+    ``gains_reply`` is called from a zenoh thread and must only read an immutable snapshot (the loop
+    publishes one after every gain change).
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        vehicle: str,
+        *,
+        on_mocap: Sink,
+        on_gains_set: Sink,
+        on_operator: Sink,
+        gains_reply: Callable[[], bytes],
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        super().__init__(session)
+        self.keys = Keys(check_vehicle_name(vehicle))
+        self._gains_reply = gains_reply
+        self._cmd = self._publisher(self.keys.cmd)
+        self._state = self._publisher(self.keys.state)
+        self._subscribe(self.keys.mocap, on_mocap, clock)
+        self._subscribe(self.keys.gains_set, on_gains_set, clock)
+        self._subscribe(self.keys.operator, on_operator, clock)
+        queryable = session.declare_queryable(
+            self.keys.gains, zenoh.handlers.Callback(self._answer_gains, indirect=False)
+        )
+        self._entities.append(queryable)
+
+    def _answer_gains(self, query: zenoh.Query) -> None:
+        query.reply(self.keys.gains, self._gains_reply(), encoding=zenoh.Encoding.APPLICATION_JSON)
+
+    def publish_cmd(self, payload: bytes) -> None:
+        self._cmd.put(payload)
+
+    def publish_state(self, payload: bytes) -> None:
+        self._state.put(payload)
+
+
+class VehicleLink(_Link):
+    """The vehicle's end (a mocap bridge or ``mocap-sim``): mocap out, cmd in."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        vehicle: str,
+        *,
+        on_cmd: Sink,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        super().__init__(session)
+        self.keys = Keys(check_vehicle_name(vehicle))
+        self._mocap = self._publisher(self.keys.mocap)
+        self._subscribe(self.keys.cmd, on_cmd, clock)
+
+    def publish_mocap(self, payload: bytes) -> None:
+        self._mocap.put(payload)
+
+
+def get_gains(session: zenoh.Session, vehicle: str, timeout: float = 2.0) -> bytes | None:
+    """Ask the ``gains`` queryable of ``vehicle``; the first answer's payload, or None."""
+    for reply in session.get(Keys(vehicle).gains, timeout=timeout):
+        if reply.ok is not None:
+            return reply.ok.payload.to_bytes()
+    return None
