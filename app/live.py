@@ -88,7 +88,7 @@ class LiveSettings:
     wait_for_mocap_s: float = 10.0
     realtime_priority: int = 0
     hover_thrust: float = 0.5
-    max_tilt_rad: float = math.radians(45.0)
+    max_tilt_rad: float = math.radians(35.0)
     land_fraction: float = 0.9
     yaw: float = 0.0
     safety: SafetyConfig = field(default_factory=SafetyConfig)

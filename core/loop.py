@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from core.attitude import DEFAULT_TILT_MAX
 from core.command import CommandLimits, Quat, force_to_attitude_thrust, limit_force
 from core.controllers.base import Controller, ControlOutput, Measurement, Vec3
 from core.params import Gains
@@ -52,7 +53,7 @@ class LoopConfig:
         g: float,
         safety: SafetyConfig | None = None,
         hover_thrust: float = 0.5,
-        max_tilt_rad: float = math.radians(45.0),
+        max_tilt_rad: float = DEFAULT_TILT_MAX,
         **kw: Any,
     ) -> LoopConfig:
         """A config whose thrust normalisation holds ``m_q + m_p`` kg at ``hover_thrust``."""

@@ -602,6 +602,13 @@ def section_mass(runs: Runs) -> str:
     return "\n".join(lines)
 
 
+def section_attitude(runs: Runs) -> str:
+    """What the paper's Remark 3 (attitude faster than translation) costs: the attitude-lag plant."""
+    from attitude_section import attitude_section
+
+    return attitude_section()
+
+
 def section_footer(runs: Runs) -> str:
     n = len(runs.cache)
     wall = sum(o.wall_seconds for o in runs.cache.values())
@@ -625,6 +632,7 @@ SECTIONS: tuple[Callable[[Runs], str], ...] = (
     section_case3,
     section_case4,
     section_mass,
+    section_attitude,
     section_footer,
 )
 

@@ -141,7 +141,8 @@ def test_attitude_conventions_concrete() -> None:
 
 
 @settings(max_examples=300)
-@given(st.floats(-4.0, 4.0), st.floats(-4.0, 4.0), st.floats(8.0, 15.0), st.floats(-math.pi, math.pi))
+# |f_h| <= 3.5 sqrt(2) = 4.95 N over f_z >= 8 N tilts at most 31.7 deg, inside the 35 deg limit.
+@given(st.floats(-3.5, 3.5), st.floats(-3.5, 3.5), st.floats(8.0, 15.0), st.floats(-math.pi, math.pi))
 def test_unsaturated_force_is_realised_exactly(fx, fy, fz, yaw) -> None:
     sp = attitude_from_force((fx, fy, fz), yaw, AttitudeLimits())
     assert sp.valid and not sp.saturated
