@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/swingfree fly --case 1 --controller adaptive
+	$(VENV)/bin/swingfree serve
 
 test: $(STAMP)
 	$(PY) -m pytest

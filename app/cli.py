@@ -9,11 +9,19 @@ import sys
 from typing import NoReturn
 
 from app.errors import USER_ERRORS
+from app.library import recover_on_start
 
 #: Subcommand modules; each defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``.
 COMMANDS: tuple[str, ...] = (
     "app.commands.fly",
     "app.commands.metrics",
+    "app.commands.check_gains",
+    "app.commands.serve",
+    "app.commands.report",
+    "app.commands.export",
+    "app.commands.flights",
+    "app.commands.recover",
+    "app.commands.mocap_sim",
 )
 
 
@@ -55,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        recover_on_start(args)  # interrupted flights in the library become readable logs (one directory listing)
         return int(args.run(args))
     except USER_ERRORS as exc:
         print(f"swingfree {args.command}: error: {exc}", file=sys.stderr)

@@ -1,0 +1,20 @@
+"""``swingfree serve``: the ground station, the control loop and the browser dashboard."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "serve"
+HELP = "start the ground station: control loop + browser dashboard (default: simulated plant)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8080, help="HTTP/websocket port (default 8080)")
+    p.add_argument("--mocap", choices=("sim", "zenoh"), default="sim", help="sim (default) or zenoh")
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.serve import serve
+
+    return serve(args)

@@ -1,0 +1,160 @@
+"""The operator dashboard: a viser page with the 3D scene, the Flight / Gains / Plant panels and live plots.
+
+``Dashboard(server, operator, ...)`` builds the page; ``start()`` runs its publisher thread, which at
+``FRAME_RATE`` Hz takes the loop's latest snapshot and new plot samples and updates the scene and the plots
+inside one ``server.atomic()`` block (panels and status at ``PANEL_RATE`` Hz). The publisher only reads what
+the loop published; the widgets' callbacks only post to the ``Operator``. All state lives on the server, so
+every browser sees the same page and a reload restores it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+
+import viser
+
+from core.scenarios import Scenario, case
+from web.conditions_view import ConditionsView
+from web.flight_panel import FlightPanel, StatusBar
+from web.plots import LivePlots
+from web.ports import Operator
+from web.review import ReviewPanel
+from web.scene import SceneView
+from web.style import BRAND, PAGE_CSS
+from web.tuning import GainsPanel, PlantPanel
+
+#: Scene and plot updates per second.
+FRAME_RATE = 30.0
+#: Panel, status and slider updates per second.
+PANEL_RATE = 10.0
+MAIN_WIDTH = 430
+PLOTS_WIDTH = 470
+
+
+class Dashboard:
+    """The page and its publisher thread. ``controllers`` and ``speeds`` are the names the loop accepts;
+    ``initial`` is the flight the loop has prepared (shown in the Flight panel)."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        operator: Operator,
+        controllers: Sequence[str],
+        speeds: Sequence[str],
+        initial: Scenario | None = None,
+        frame_rate: float = FRAME_RATE,
+    ) -> None:
+        self.server = server
+        self.operator = operator
+        self.frame_rate = frame_rate
+        self.frames = 0
+        self.plot_updates = 0
+        self.publish_seconds: list[float] = []
+        gui = server.gui
+        gui.configure_theme(
+            dark_mode=True, control_width="large", show_share_button=False, brand_color=BRAND, show_logo=False
+        )
+        gui.set_panel_label("swingfree  ground station")
+        gui.main_panel.dock_left()
+        gui.main_panel.set_width(MAIN_WIDTH)
+        gui.add_html(PAGE_CSS)
+        self.scene = SceneView(server)
+        self.status = StatusBar(server)
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Flight", viser.Icon.DRONE):
+            self.flight = FlightPanel(
+                server,
+                operator,
+                controllers,
+                speeds,
+                initial=initial if initial is not None else case(1),
+                on_camera=self.scene.set_preset,
+                on_force_arrow=self._set_force_arrow,
+                on_refused=self._refused,
+            )
+            with gui.add_folder("After the flight", expand_by_default=True):
+                self.review = ReviewPanel(server)
+        self.plots_panel = gui.add_panel()
+        with self.plots_panel.add_tab("Live plots (last 20 s)", viser.Icon.CHART_LINE):
+            self.plots = LivePlots(server)
+        with self.plots_panel.add_tab("Gain conditions", viser.Icon.MATH_FUNCTION):
+            self.conditions = ConditionsView(server)
+        with tabs.add_tab("Gains", viser.Icon.ADJUSTMENTS):
+            self.gains = GainsPanel(server, operator, self._refused, self.conditions)
+        with tabs.add_tab("Plant", viser.Icon.SCALE):
+            self.plant = PlantPanel(server, operator, self._refused)
+        self.plots_panel.dock_right()
+        self.plots_panel.set_width(PLOTS_WIDTH)
+        server.on_client_connect(self._on_connect)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        self.scene.apply_camera([client])
+
+    def _set_force_arrow(self, show: bool) -> None:
+        self.scene.show_force = show
+
+    def _refused(self, message: str, client: viser.ClientHandle | None) -> None:
+        self.status.show(message)
+        if client is not None:
+            client.add_notification("Value refused", message, color="red", auto_close_seconds=6.0)
+
+    # ------------------------------------------------------------------------------------------------
+    def start(self) -> Dashboard:
+        """Run the publisher thread (once)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="dashboard-publisher", daemon=True)
+            self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self.gains.close()
+
+    def publish(self, panels: bool = True) -> None:
+        """One frame: scene and plots from what the loop published; panels too if ``panels``."""
+        view = self.operator.snapshot()
+        samples = self.operator.drain_samples()
+        # GUI first, in a batch of its own: the browser applies a batch without 3D content at once, while a
+        # batch with scene updates waits for the next rendered frame (slow in a software-rendered browser).
+        with self.server.atomic():
+            if self.plots.render(samples, view.flight):
+                self.plot_updates += 1
+            if panels:
+                self.status.render(view)
+                self.flight.render(view)
+                self.gains.render(view)
+                self.plant.render(view)
+                self.review.render(view)
+        self.server.flush()
+        with self.server.atomic():
+            self.scene.render(view, samples)
+        self.frames += 1
+
+    def _run(self) -> None:
+        period = 1.0 / self.frame_rate
+        every = max(1, round(self.frame_rate / PANEL_RATE))
+        next_frame = time.monotonic()
+        n = 0
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            try:
+                self.publish(panels=n % every == 0)
+            except Exception as exc:  # a rendering bug must not freeze the page; say it once per second
+                if n % int(self.frame_rate) == 0:
+                    print(f"swingfree dashboard: {type(exc).__name__}: {exc}", flush=True)
+            n += 1
+            spent = time.monotonic() - t0
+            if len(self.publish_seconds) < 100_000:
+                self.publish_seconds.append(spent)
+            next_frame += period
+            delay = next_frame - time.monotonic()
+            if delay < -period:  # fell behind (a slow machine): skip frames rather than burst
+                next_frame = time.monotonic()
+                delay = 0.0
+            self._stop.wait(max(delay, 0.0))

@@ -1,0 +1,118 @@
+"""The Gains and Plant panels: sliders from ``core.params`` metadata, live gain conditions, revert buttons.
+
+A gain change takes effect at the next control tick (the loop reads its mailbox at the start of each tick)
+and is recorded (the ``gain_*`` columns and a ``gain_change`` event of the flight log). The plant panel
+changes the simulated plant while it flies, to test robustness; it is hidden for a real vehicle.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import viser
+
+from core.params import Gains, PlantParams
+from web.conditions_view import ConditionsView
+from web.ports import Operator, SessionView
+from web.sliders import ParameterSliders
+
+GAIN_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Position", ("k_px", "k_py", "k_pz", "k_dx", "k_dy", "k_dz")),
+    ("Swing", ("k_dgx", "k_dgy")),
+    ("Barrier", ("kappa_x", "kappa_y", "kappa_z", "eps_x", "eps_y", "eps_z")),
+    ("Adaptation", ("alpha", "mu_x", "mu_y", "mu_mp", "mu_z")),
+)
+PLANT_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Payload and cable", ("m_p", "l")),
+    ("Drag", ("c_x", "c_y", "c_z", "c_gx", "c_gy")),
+)
+#: Slider travel of the plant parameters (the admissible ranges of ``PlantParams`` are far wider).
+PLANT_TRAVEL: dict[str, tuple[float, float]] = {
+    "m_p": (0.01, 1.0),
+    "l": (0.2, 3.0),
+    "c_x": (0.0, 3.0),
+    "c_y": (0.0, 3.0),
+    "c_z": (0.0, 3.0),
+    "c_gx": (0.0, 0.5),
+    "c_gy": (0.0, 0.5),
+}
+
+
+def gains_note(lqr: bool) -> str:
+    """What a gain change does; with the LQR selected, that these gains do not act on it."""
+    text = (
+        '<div class="sf-note">A change takes effect at the next control tick and is recorded in the flight '
+        "log. Values outside a gain's safe range are refused.</div>"
+    )
+    if lqr:
+        text += (
+            '<div class="sf-msg bad">The LQR baseline is selected: it flies its own fixed state feedback K '
+            "and ignores these gains (they are still recorded).</div>"
+        )
+    return text
+
+
+class GainsPanel:
+    """Gain sliders by group, "Revert to last good", "Paper defaults"; the gain conditions (shown in their
+    own ``ConditionsView``, beside the sliders) are asked for whenever the gains change."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        operator: Operator,
+        on_refused: Callable[[str, viser.ClientHandle | None], None],
+        conditions: ConditionsView,
+    ) -> None:
+        gui = server.gui
+        self.conditions = conditions
+        conditions.add_summary()
+        self._lqr: bool | None = None
+        self.note = gui.add_html(gains_note(lqr=False))
+        self.revert = gui.add_button(
+            "Revert to last good",
+            icon=viser.Icon.ARROW_BACK_UP,
+            hint="the gains the last flight started with",
+        )
+        self.defaults = gui.add_button("Paper defaults", icon=viser.Icon.BOOK, color="gray")
+        self.revert.on_click(lambda e: operator.revert_gains())
+        self.defaults.on_click(lambda e: operator.default_gains())
+        self.sliders = ParameterSliders(server, Gains, GAIN_GROUPS, operator.set_gains, on_refused)
+
+    def render(self, v: SessionView) -> None:
+        lqr = v.controller == "lqr"
+        if lqr != self._lqr:
+            self._lqr = lqr
+            self.note.content = gains_note(lqr)
+        self.sliders.sync(v.gains)
+        self.revert.disabled = v.gains == v.start_gains
+        self.defaults.disabled = v.gains == Gains()
+        self.conditions.request(v.gains, v.plant, v.initial_error)
+
+    def close(self) -> None:
+        self.conditions.close()
+
+
+class PlantPanel:
+    """Payload mass, cable length and drag of the simulated plant, applied live."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        operator: Operator,
+        on_refused: Callable[[str, viser.ClientHandle | None], None],
+    ) -> None:
+        self.note = server.gui.add_html(
+            '<div class="sf-note">Simulated plant only. Changes apply at the next tick, also in flight: the '
+            "controller is not told (robustness test); the log records the true payload mass.</div>"
+        )
+        self.sliders = ParameterSliders(
+            server, PlantParams, PLANT_GROUPS, operator.set_plant, on_refused, ui_range=PLANT_TRAVEL
+        )
+
+    def render(self, v: SessionView) -> None:
+        if v.plant is None:
+            self.note.content = '<div class="sf-note">No simulated plant: flying a real vehicle.</div>'
+            for folder in self.sliders.folders:
+                folder.visible = False
+            return
+        self.sliders.sync(v.plant)
