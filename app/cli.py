@@ -63,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        recover_on_start(args)  # interrupted flights in the library become readable logs (one directory listing)
+        # Interrupted flights in the library become readable logs (one directory listing when none are).
+        recover_on_start(args)
         return int(args.run(args))
     except USER_ERRORS as exc:
         print(f"swingfree {args.command}: error: {exc}", file=sys.stderr)
