@@ -33,17 +33,9 @@ sys.path.insert(0, str(ROOT))
 from app.serve import GroundStation, start_ground_station  # noqa: E402
 from core.scenarios import case  # noqa: E402
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+sys.path.insert(0, str(ROOT / "tests"))
+from chromium import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
+
 TARGET_RATIO = 1.2
 
 

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from cli_process import run_cli
 
 from app.cli import main
 from core.log_schema import REQUIRED_COLUMNS, TRUE_COLUMNS
@@ -67,17 +66,6 @@ def test_fly_prints_the_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert main(["fly", "--duration", "12", "--out", str(tmp_path / "f")]) == 0
     out = capsys.readouterr().out
     assert "T_a (s)" in out and "gamma_y" in out and "m_p_hat" in out
-
-
-def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-        check=False,
-    )
 
 
 @pytest.mark.parametrize(

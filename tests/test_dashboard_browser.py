@@ -3,15 +3,13 @@
 One ground station and one browser serve the whole module (start-up is the slow part). The tests run in
 file order and build on each other like an operator's session: look, fly, tune, stop, review.
 
-``SWINGFREE_DOCS_SCREENSHOT=1`` also writes ``docs/dashboard.png`` (the README's screenshot): a full case-1
+``pytest -m docs tests/test_dashboard_browser.py`` also writes ``docs/dashboard.png`` (the README's screenshot): a full case-1
 flight, then a case-4 flight in the air with the first one's metrics on the page.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,29 +18,18 @@ from typing import Any
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from chromium import CHROMIUM, CHROMIUM_ARGS, require_chromium
+from playwright import sync_api
 
 from app.serve import GroundStation, start_ground_station
 
 pytestmark = [pytest.mark.browser, pytest.mark.network]
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts"
 VIEWPORT = {"width": 1440, "height": 900}
 
-if not Path(CHROMIUM).exists() or shutil.which(CHROMIUM) is None:
-    pytest.skip("Debian chromium is not installed", allow_module_level=True)
-sync_api = pytest.importorskip("playwright.sync_api")
+require_chromium()
 
 
 @pytest.fixture(scope="module")
@@ -229,9 +216,7 @@ def test_a_second_browser_and_a_reload_see_the_same_state(
         other.close()
 
 
-@pytest.mark.skipif(
-    not os.environ.get("SWINGFREE_DOCS_SCREENSHOT"), reason="SWINGFREE_DOCS_SCREENSHOT not set"
-)
+@pytest.mark.docs  # refreshes docs/dashboard.png; deselected by default: pytest -m docs
 def test_docs_screenshot(browser: Any, station: GroundStation) -> None:
     page = open_page(browser, station)
     page.set_viewport_size({"width": 1600, "height": 1000})

@@ -5,28 +5,16 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from cli_process import run_cli
 
 from app.errors import ConfigError
 from app.journal import JOURNAL_FILE
 from app.library import flight_folder, flights_root, list_flights, recover_on_start
 from app.recorder import FlightRecorder
 from core.metrics import AXES
-
-
-def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-        check=False,
-    )
 
 
 def test_folder_names_are_utc_time_scenario_controller_and_unique(tmp_path: Path) -> None:

@@ -11,7 +11,6 @@ import contextlib
 import dataclasses
 import math
 import os
-import shutil
 import socket
 import subprocess
 import sys
@@ -363,7 +362,6 @@ def test_fly_through_mavlink_converges(tmp_path: Path, capsys: pytest.CaptureFix
     assert not emu.armed or emu.mode_name == "LAND"  # on_end = land
 
 
-@pytest.mark.skipif(not MAVPROXY.exists() or shutil.which("python3") is None, reason="MAVProxy not installed")
 def test_through_mavproxy(tmp_path: Path) -> None:
     """Emulator -> MAVProxy (headless) -> ground station, and the commands back the same way."""
     a, b = free_port(), free_port()

@@ -5,13 +5,12 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from cli_process import run_cli
 from mcap.reader import make_reader
 
 from app.commands.fly import start_recorder, write_flight
@@ -31,17 +30,6 @@ def lqr_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     result = fly_sim(sc, "lqr", start_recorder(folder, flight_metadata(sc, "lqr", "sim")))
     write_flight(folder, result, "lqr", report=False)
     return folder
-
-
-def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-        check=False,
-    )
 
 
 def test_csv_has_every_column_and_value(lqr_flight: Path, tmp_path: Path) -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from cli_process import run_cli
 
 from app.errors import LogError
 from app.journal import (
@@ -174,17 +175,6 @@ def test_a_journal_killed_before_its_first_tick_is_removed(tmp_path: Path) -> No
     rec = FlightRecorder(with_truth=False, journal=tmp_path, metadata=META)  # schema only, no tick
     rec.abort()
     assert recover(tmp_path).action == "empty"
-
-
-def run_cli(*args: str, cwd: Path, timeout: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=timeout,
-        check=False,
-    )
 
 
 @pytest.mark.parametrize("how", ["recover-command", "next-start"])

@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -14,6 +12,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from chromium import CHROMIUM, CHROMIUM_ARGS, require_chromium
+from cli_process import run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,17 +25,6 @@ from app.recorder import FlightRecorder
 from app.report import decimate_minmax, render_report, write_report
 from core.metrics import AXES, compute_metrics
 from core.scenarios import case
-
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 def fly(folder: Path, number: int, controller: str, duration: float, rate: float = 500.0) -> Path:
@@ -157,7 +146,8 @@ def test_report_renders_in_headless_chromium(flights: dict[str, Path], tmp_path:
     out = write_report([flights["adaptive"], flights["lqr"]], tmp_path / "comparison.html")
     requests: list[str] = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        require_chromium()
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page()
             page.on("request", lambda r: requests.append(r.url))
@@ -242,17 +232,6 @@ def test_decimation_keeps_the_extremes_in_time_order(values: list[float], bucket
 
 
 # ------------------------------------------------------------------------------------------- bad input
-
-
-def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-        check=False,
-    )
 
 
 def bad_logs(src: Path, d: Path) -> dict[str, Path]:
