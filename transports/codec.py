@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from core.attitude import quat_conjugate, quat_multiply
 from core.estimation import MocapSample, Quat, Vec3
 from core.log_schema import MODES
 from core.params import Gains, as_dict
@@ -96,22 +97,6 @@ def _integer(value: object, what: str) -> int:
 # ------------------------------------------------------------------------------------------- rotations
 
 
-def quat_mul(a: Quat, b: Quat) -> Quat:
-    """Hamilton product ``a * b``."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def _conj(q: Quat) -> Quat:
-    return (q[0], -q[1], -q[2], -q[3])
-
-
 def to_world(frame: str, p: Vec3) -> Vec3:
     """A position (m) in mocap ``frame`` expressed in the world frame."""
     x, y, z = p
@@ -135,13 +120,13 @@ def from_world(frame: str, p: Vec3) -> Vec3:
 def quat_to_world(frame: str, q: Quat) -> Quat:
     """A body-to-mocap-frame attitude as body-to-world, both sets of axes rotated by the frame change."""
     r = FRAME_ROTATION[frame]
-    return quat_mul(quat_mul(r, q), _conj(r))
+    return quat_multiply(quat_multiply(r, q), quat_conjugate(r))
 
 
 def quat_from_world(frame: str, q: Quat) -> Quat:
     """The inverse of ``quat_to_world``."""
     r = FRAME_ROTATION[frame]
-    return quat_mul(quat_mul(_conj(r), q), r)
+    return quat_multiply(quat_multiply(quat_conjugate(r), q), r)
 
 
 # ----------------------------------------------------------------------------------------------- mocap
