@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -82,8 +83,17 @@ def flight_metadata(
     }
 
 
-def fly_sim(sc: Scenario, controller_name: str, recorder: FlightRecorder | None = None) -> FlightResult:
-    """Fly ``sc`` on the simulated plant as fast as the machine allows and record every control tick."""
+def fly_sim(
+    sc: Scenario,
+    controller_name: str,
+    recorder: FlightRecorder | None = None,
+    pace: Callable[[float], None] | None = None,
+) -> FlightResult:
+    """Fly ``sc`` on the simulated plant and record every control tick.
+
+    As fast as the machine allows, unless ``pace(t)`` is given: it is called before the tick at flight time
+    ``t`` (s) and may wait (``swingfree fly --realtime`` paces to the wall clock).
+    """
     validate(sc)
     controller = make_controller(controller_name, sc)
     plant = make_plant(sc)
@@ -96,6 +106,8 @@ def fly_sim(sc: Scenario, controller_name: str, recorder: FlightRecorder | None 
     kicked = sc.disturbance is None
     for i in range(n_ticks + 1):
         t = i * dt_ctrl
+        if pace is not None:
+            pace(t)
         if not kicked and sc.disturbance is not None and t >= sc.disturbance.t - 1e-12:
             state = plant.kick(state, sc.disturbance.dgamma_x, sc.disturbance.dgamma_y)
             rec.event(

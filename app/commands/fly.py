@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +15,7 @@ from app.flight import CONTROLLERS, FlightResult, flight_metadata, fly_sim
 from app.library import finish_flight, flight_folder, flights_root, recover_folder
 from app.recorder import FlightRecorder
 from app.tables import metrics_table
-from core.controllers.base import ControlOutput, Measurement
-from core.params import Gains, ParameterError
+from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, validate
 
 NAME = "fly"
@@ -50,38 +48,25 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return apply_overrides(case(args.case), overrides)
 
 
-class RealTimeRecorder(FlightRecorder):
-    """A recorder that holds each tick back until the wall clock reaches its flight time ``t`` (s).
+def wall_clock_pacer() -> Callable[[float], None]:
+    """A ``pace(t)`` for ``fly_sim`` that holds each tick until the wall clock reaches flight time ``t`` (s).
 
     It paces a simulated flight (which otherwise runs as fast as the machine allows) to real time, so it can
-    be watched, or interrupted like a real one; ``t = 0`` is the moment the recorder was made.
+    be watched, or interrupted like a real one; ``t = 0`` is the moment this is called.
     """
+    t_zero = time.monotonic()
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._t_zero = time.monotonic()
-
-    def append(
-        self,
-        t: float,
-        meas: Measurement,
-        target: Sequence[float],
-        out: ControlOutput,
-        mode: str,
-        gains: Gains,
-        truth: Measurement | None = None,
-        true_m_p: float = math.nan,
-    ) -> None:
-        ahead = t - (time.monotonic() - self._t_zero)
+    def pace(t: float) -> None:
+        ahead = t - (time.monotonic() - t_zero)
         if ahead > 0.002:
             time.sleep(ahead)
-        super().append(t, meas, target, out, mode, gains, truth, true_m_p)
+
+    return pace
 
 
-def start_recorder(folder: Path, metadata: dict[str, Any], realtime: bool = False) -> FlightRecorder:
+def start_recorder(folder: Path, metadata: dict[str, Any]) -> FlightRecorder:
     """A journaling recorder for a simulated flight (true state recorded) in ``folder``."""
-    cls = RealTimeRecorder if realtime else FlightRecorder
-    return cls(with_truth=True, journal=folder, metadata=metadata)
+    return FlightRecorder(with_truth=True, journal=folder, metadata=metadata)
 
 
 def write_flight(folder: Path, result: FlightResult, controller: str, report: bool = True) -> dict[str, Any]:
@@ -119,9 +104,9 @@ def run(args: argparse.Namespace) -> int:
         return run_fly(args, sc)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
-    rec = start_recorder(folder, flight_metadata(sc, args.controller, "sim", started_at), args.realtime)
+    rec = start_recorder(folder, flight_metadata(sc, args.controller, "sim", started_at))
     try:
-        result = fly_sim(sc, args.controller, rec)
+        result = fly_sim(sc, args.controller, rec, pace=wall_clock_pacer() if args.realtime else None)
     except KeyboardInterrupt:
         rec.abort()
         print(f"swingfree fly: {recover_folder(folder)}", file=sys.stderr)  # keep what was flown
