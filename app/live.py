@@ -180,7 +180,14 @@ class LiveSettings:
 
 
 _POSITIVE_TOP = ("watchdog_s", "state_period_s", "wait_for_mocap_s")
-_SAFETY_SECONDS = ("stale_hold_s", "stale_land_s", "payload_stale_s", "violation_land_s", "resume_after_s")
+_SAFETY_SECONDS = (
+    "stale_hold_s",
+    "stale_land_s",
+    "payload_stale_s",
+    "violation_land_s",
+    "resume_after_s",
+    "link_land_s",
+)
 _LIVE_KEYS = (
     *_POSITIVE_TOP,
     "state_rate_hz",
@@ -266,6 +273,28 @@ class Mailbox:
             return None
 
 
+class GatedMailbox(Mailbox):
+    """The loop's mailbox with a gate on mocap and a tap on the latest raw sample.
+
+    ``put_mocap`` is called from receiver threads: it keeps the latest raw payload (for a forwarder, or a
+    dashboard that shows the vehicle before take-off) and passes the payload on to the loop only while
+    ``gate`` is set. Closed, the loop sees no mocap and stays ``idle`` (zero thrust): the MAVLink bridge
+    opens it once the autopilot is armed in offboard, the dashboard when the operator presses Start.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.gate = threading.Event()
+        self.fresh = threading.Event()
+        self.latest: tuple[float, bytes] | None = None
+
+    def put_mocap(self, arrival: float, payload: bytes) -> None:
+        self.latest = (arrival, payload)
+        self.fresh.set()
+        if self.gate.is_set():
+            super().put_mocap(arrival, payload)
+
+
 # ---------------------------------------------------------------------------------------------- ticks
 
 
@@ -277,7 +306,8 @@ class LiveTick:
     ``meas``: the estimate the controller used (m, rad; world frame); ``output``: the loop's output (force
     in N, attitude, thrust, mode, transition); ``cmd``: the message sent; ``gains`` and ``target`` (m) in
     force; ``estimates``: the controller's adaptive estimates; ``mocap_age``: s since the last sample with
-    the quadrotor tracked; ``recorded``: the tick went into a flight record.
+    the quadrotor tracked; ``recorded``: the tick went into a flight record; ``compute_s``: wall time the
+    tick took up to this point (estimate, law, command sent, record), s.
     """
 
     t: float
@@ -291,6 +321,7 @@ class LiveTick:
     cable_length: float
     cable_length_ok: bool
     recorded: bool
+    compute_s: float = 0.0
 
 
 class _RateLimitedCounter:
@@ -375,7 +406,9 @@ class MocapFeed:
         age = now - self.last_quad
         return measurement(self.estimate, ahead=age if math.isfinite(age) else 0.0)
 
-    def loop_input(self, now: float, t: float, kill: bool = False, confirm: bool = False) -> LoopInput:
+    def loop_input(
+        self, now: float, t: float, kill: bool = False, confirm: bool = False, autopilot_ok: bool = True
+    ) -> LoopInput:
         """The input of a tick at receiver time ``now`` and loop time ``t`` (s)."""
         meas = self.measurement(now)
         return LoopInput(
@@ -385,6 +418,7 @@ class MocapFeed:
             payload_age=now - self.last_payload,
             kill=kill,
             confirm=confirm,
+            autopilot_ok=autopilot_ok,
         )
 
     def thresholds(self) -> list[float]:
@@ -416,6 +450,8 @@ class LiveLoop:
     itself (and the commands) runs from ``run()`` to its end whether or not a flight is recorded.
     ``on_tick`` is called in the loop's thread after every tick; keep it short (decimate inside it).
     ``latest`` is the last ``LiveTick`` (an immutable value, safe to read from any thread).
+    ``autopilot_ok`` (optional) is asked at every tick whether the autopilot link is up (the MAVLink link's
+    ``link_ok``); a lost link is a failsafe input (``core.safety``: hold, then land).
     """
 
     def __init__(
@@ -430,8 +466,10 @@ class LiveLoop:
         make_recorder: RecorderFactory | None = None,
         on_tick: Callable[[LiveTick], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        autopilot_ok: Callable[[], bool] | None = None,
     ) -> None:
         self.scenario = sc
+        self._autopilot_ok = autopilot_ok
         self.controller_name = controller_name
         self.settings = settings
         self.mailbox = mailbox
@@ -486,6 +524,16 @@ class LiveLoop:
     def set_target(self, target: Vec3) -> None:
         """Move the target (m, world frame)."""
         self.mailbox.put_local(("target", tuple(float(v) for v in target)))
+
+    def configure(self, sc: Scenario, controller_name: str) -> Future[str | None]:
+        """Fly ``sc`` (its target, gains and the plant the controller knows) with ``controller_name`` from
+        the next tick: a fresh controller state, the loop back in ``idle`` until the next mocap sample.
+
+        Refused while a flight is being recorded; the future gives None, or why it was refused.
+        """
+        done: Future[str | None] = Future()
+        self.mailbox.put_local(("configure", (sc, controller_name, done)))
+        return done
 
     def begin_flight(self, make_recorder: RecorderFactory) -> None:
         """Start recording a flight now (or at the first mocap sample if none has arrived yet).
@@ -554,6 +602,8 @@ class LiveLoop:
                 candidates.append(self._origin + safety.violation_since + s.violation_land_s)
             if safety.clear_since is not None and safety.mode in ("hold", "land"):
                 candidates.append(self._origin + safety.clear_since + s.resume_after_s)
+            if safety.link_lost_since is not None:
+                candidates.append(self._origin + safety.link_lost_since + s.link_land_s)
         for c in candidates:
             c += 5e-4
             if self._last_tick < c < deadline:
@@ -595,10 +645,29 @@ class LiveLoop:
             elif request == "end":
                 rec, self.recorder, self._make_recorder, self._flight_t0 = self.recorder, None, None, None
                 value.set_result(rec)
+            elif request == "configure":
+                self._configure(*value)
             elif request == "target":
                 self._loop = dataclasses.replace(self._loop, target=value)
                 log.info("target moved to (%.3f, %.3f, %.3f) m", *value)
                 self._event("target", {"target": list(value)})
+
+    def _configure(self, sc: Scenario, controller_name: str, done: Future[str | None]) -> None:
+        if self.recorder is not None or self._make_recorder is not None:
+            done.set_result("a flight is being recorded: end it first")
+            return
+        try:
+            controller = make_controller(controller_name, sc)
+            config = self.settings.loop_config(sc)
+        except ParameterError as exc:
+            done.set_result(str(exc))
+            return
+        self.scenario, self.controller_name, self._controller = sc, controller_name, controller
+        self._loop = initial_loop_state(controller, sc.gains, sc.target, config=config)
+        self.feed.cable_length = sc.plant.l
+        self.gains_payload = encode_gains(sc.gains)
+        log.info("flying %s with the %s controller from the next mocap sample", sc.name, controller_name)
+        done.set_result(None)
 
     def _operator(self, action: str, source: str, now: float) -> None:
         log.warning("operator %s (%s)", action, source)
@@ -704,8 +773,10 @@ class LiveLoop:
                 )
 
     def _tick(self, now: float, mocap_seq: int | None) -> None:
+        t_start = time.perf_counter()
         t_loop = now - self._origin
-        inp = self.feed.loop_input(now, t_loop, kill=self._kill, confirm=self._confirm)
+        link_ok = self._autopilot_ok() if self._autopilot_ok is not None else True
+        inp = self.feed.loop_input(now, t_loop, kill=self._kill, confirm=self._confirm, autopilot_ok=link_ok)
         self._kill = self._confirm = False
         dt = now - self._last_tick if math.isfinite(self._last_tick) else 0.0
         out, self._loop = loop_step(self._controller, self._loop, inp, min(max(dt, 0.0), 0.1))
@@ -736,6 +807,7 @@ class LiveLoop:
             cable_length=est.length,
             cable_length_ok=est.length_ok,
             recorded=rec is not None,
+            compute_s=time.perf_counter() - t_start,
         )
         self.latest = tick
         if self._publish_state is not None and now - self._last_state >= self.settings.state_period_s:
@@ -824,15 +896,17 @@ def open_live(
     listen: list[str],
     make_recorder: RecorderFactory | None = None,
     on_tick: Callable[[LiveTick], None] | None = None,
+    mailbox: Mailbox | None = None,
 ) -> LiveSession:
     """Open a zenoh session and wire a ``LiveLoop`` to the keys of ``vehicle``; run it with
-    ``live.loop.run(...)`` in the thread of your choice, then ``close()``."""
+    ``live.loop.run(...)`` in the thread of your choice, then ``close()``. ``mailbox``: the loop's mailbox
+    (a ``GatedMailbox`` to hold mocap back until take-off; default a plain one)."""
     from transports.zenoh_link import GroundLink, check_vehicle_name, open_session
 
     check_vehicle_name(vehicle)
     make_controller(controller_name, sc)  # a bad controller name fails before any socket is opened
     session = open_session(connect, listen)
-    mailbox = Mailbox()
+    mailbox = mailbox if mailbox is not None else Mailbox()
     holder: list[LiveLoop] = []
     try:
         link = GroundLink(

@@ -15,8 +15,9 @@ Wiring (the loop is the live mode's, unchanged: its failsafes, estimator, record
 - **Commands.** Every loop tick (mocap rate, and at least ``min_rate_hz`` from the watchdog) becomes one
   ``SET_ATTITUDE_TARGET`` with the loop's attitude and thrust (at most ``command_rate_hz``); ``kill`` also
   force-disarms the autopilot.
-- **Link loss.** 2 s without an autopilot heartbeat is logged and recorded as an event (and, with
-  measurements through MAVLink, the loop's stale-mocap failsafes act); heartbeats returning end it.
+- **Link loss.** 2 s without an autopilot heartbeat is logged and recorded as an event, and is a failsafe
+  input of the loop (``LoopInput.autopilot_ok``): ``hold`` at once, ``land`` after ``[live] link_land_s``
+  (1 s), each recorded as a ``failsafe`` event; heartbeats returning end it (resume as for stale mocap).
 
 Settings: the ``[mavlink]`` table of the config file, overridden by ``--set mavlink.KEY=VALUE``
 (``MavlinkSettings``); the thrust normalisation is ``[live] hover_thrust`` (PX4 ``MPC_THR_HOVER``,
@@ -44,6 +45,7 @@ from app.config import load_config
 from app.errors import ConfigError
 from app.flight import FlightResult, flight_metadata
 from app.live import (
+    GatedMailbox,
     LiveLoop,
     LiveSettings,
     LiveTick,
@@ -189,26 +191,6 @@ def live_settings_for_mavlink(config: Mapping[str, Any], settings: MavlinkSettin
 
 
 # ------------------------------------------------------------------------------------------- mailboxes
-
-
-class GatedMailbox(Mailbox):
-    """The loop's mailbox with a gate on mocap (open once armed and offboard) and a tap for forwarding.
-
-    ``put_mocap`` is called from receiver threads: it keeps the latest raw payload for the forwarder and
-    passes the payload on to the loop only while ``gate`` is set.
-    """
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.gate = threading.Event()
-        self.fresh = threading.Event()
-        self.latest: tuple[float, bytes] | None = None
-
-    def put_mocap(self, arrival: float, payload: bytes) -> None:
-        self.latest = (arrival, payload)
-        self.fresh.set()
-        if self.gate.is_set():
-            super().put_mocap(arrival, payload)
 
 
 class MavlinkMocapSource:
@@ -630,6 +612,7 @@ def open_mavlink_live(
             publish_state=publish_state,
             make_recorder=make_recorder,
             on_tick=tick,
+            autopilot_ok=link.link_ok,
         )
         holder.append(loop)
         bridge.loop = loop

@@ -1,7 +1,9 @@
-"""The ground station: the control loop (``app.session``) wired to the browser dashboard (``web.dashboard``).
+"""The ground station: a control loop wired to the browser dashboard (``web.dashboard``).
 
-This is the composition root of ``swingfree serve``: it picks the measurement port (the simulated plant; a
-live driver later), the flight library, the config file's starting gains and plant, and the viser server.
+This is the composition root of ``swingfree serve``: it picks the loop (``app.session.Session`` on the
+simulated plant; ``app.live.LiveLoop`` behind ``app.live_station.LiveStation`` for a live vehicle, with mocap
+over zenoh and/or an autopilot over MAVLink), the flight library, the scenario (``--case``, ``--set``,
+config: target, gains, plant), and the viser server.
 """
 
 from __future__ import annotations
@@ -11,9 +13,11 @@ import ipaddress
 import signal
 import sys
 import threading
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 import viser
 
@@ -21,24 +25,23 @@ from app.commands.fly import write_flight
 from app.config import load_config, overrides_from
 from app.flight import CONTROLLERS, make_plant
 from app.library import flight_folder, flights_root
+from app.live import GatedMailbox, LiveSettings, LiveTick, live_settings_from_config, open_live
+from app.live_station import AutopilotHooks, LiveStation
 from app.session import SPEEDS, Session, SimPort
 from core.params import ParameterError
-from core.scenarios import Scenario, apply_overrides, case
+from core.scenarios import Scenario, apply_overrides, case, validate
 from web.dashboard import Dashboard
-
-LIVE_NOT_READY = (
-    "live mode (--mocap zenoh) is not available in the dashboard yet; "
-    "run 'swingfree serve' for the simulated plant"
-)
 
 
 @dataclass
 class GroundStation:
-    """A running ground station: viser server, control loop and dashboard. ``close`` stops all three."""
+    """A running ground station: viser server, control loop and dashboard. ``close`` stops all three
+    (a flight in the air is ended and saved first)."""
 
     server: viser.ViserServer
-    session: Session
+    session: Session | LiveStation
     dashboard: Dashboard
+    notes: list[str] = field(default_factory=list)
 
     @property
     def port(self) -> int:
@@ -81,22 +84,153 @@ def start_ground_station(
     return GroundStation(server, session, dashboard)
 
 
+def _dashboard(server: viser.ViserServer, station: LiveStation, sc: Scenario, autopilot: bool) -> Dashboard:
+    try:
+        return Dashboard(
+            server, station, CONTROLLERS, ("real time",), initial=sc, simulated=False, autopilot=autopilot
+        )
+    except BaseException:
+        server.stop()
+        raise
+
+
+def start_live_station(
+    host: str,
+    port: int,
+    flights: Path,
+    scenario: Scenario,
+    controller: str,
+    settings: LiveSettings,
+    *,
+    vehicle: str,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    mocap_zenoh: bool = True,
+    mavlink: tuple[str, Any] | None = None,
+) -> GroundStation:
+    """The dashboard on a live vehicle: mocap over zenoh (``mocap_zenoh``) and/or an autopilot over MAVLink
+    (``mavlink = (url, MavlinkSettings)``; without zenoh the measurements come from the autopilot)."""
+    validate(scenario)
+    holder: list[LiveStation] = []
+
+    def on_tick(tick: LiveTick) -> None:
+        if holder:
+            holder[0].on_tick(tick)
+
+    zenoh = {"vehicle": vehicle, "connect": list(connect or []), "listen": list(listen or [])}
+    meta: dict[str, Any] = {"vehicle": vehicle}
+    if mavlink is None:
+        mailbox = GatedMailbox()
+        live = open_live(
+            scenario, controller, settings, vehicle=vehicle, connect=zenoh["connect"], listen=zenoh["listen"],
+            on_tick=on_tick, mailbox=mailbox,
+        )  # fmt: skip
+        station = LiveStation(
+            live.loop, mailbox, settings=settings, source="zenoh", open_gate=True, flights_root=flights,
+            write_flight=write_flight, choose_folder=flight_folder, metadata=meta, close_link=live.close,
+        )  # fmt: skip
+        notes = [f"live over zenoh: waiting for mocap on swingfree/{vehicle}/mocap"]
+    else:
+        from app.mavlink_flight import open_mavlink_live
+
+        url, msettings = mavlink
+        ml = open_mavlink_live(
+            scenario,
+            controller,
+            url,
+            msettings,
+            settings,
+            zenoh=zenoh if mocap_zenoh else None,
+            on_tick=on_tick,
+        )
+        meta.update(
+            mavlink={**msettings.describe(), "url": url}, measurements="zenoh" if mocap_zenoh else "mavlink"
+        )
+
+        def close_link() -> None:
+            ml.bridge.finish()
+            ml.close()
+
+        station = LiveStation(
+            ml.loop, ml.mailbox, settings=settings, source="mavlink", open_gate=False, flights_root=flights,
+            write_flight=write_flight, choose_folder=flight_folder, metadata=meta, close_link=close_link,
+            autopilot=AutopilotHooks(status=ml.status, arm=ml.arm, disarm=ml.disarm, kill=ml.kill),
+        )  # fmt: skip
+        st = ml.status()
+        where = f"zenoh mocap (swingfree/{vehicle}/mocap)" if mocap_zenoh else "the autopilot (MAVLink alone)"
+        notes = [
+            f"MAVLink: {st.autopilot} autopilot on {url}, mode {st.mode or '?'}; measurements from {where}",
+            "arm in the Autopilot panel (or by the pilot): the controller takes over once armed in offboard",
+        ]
+    holder.append(station)
+    try:
+        server = viser.ViserServer(host=host, port=port, label="swingfree", verbose=False)
+    except BaseException:
+        station.close()
+        raise
+    try:
+        dashboard = _dashboard(server, station, scenario, autopilot=mavlink is not None)
+    except BaseException:
+        station.close()
+        raise
+    station.run_in_thread()
+    dashboard.start()
+    return GroundStation(server, station, dashboard, notes)
+
+
+def scenario_from(args: argparse.Namespace, config: dict[str, Any], assignments: list[str]) -> Scenario:
+    """``--case`` with the config file's and ``--set``'s overrides."""
+    sc = apply_overrides(case(args.case), overrides_from(config, assignments))
+    validate(sc)
+    return sc
+
+
 def serve(args: argparse.Namespace) -> int:
     """``swingfree serve``: run until Ctrl-C or SIGTERM."""
-    if args.mocap == "zenoh":
-        raise ParameterError(LIVE_NOT_READY)
     if not 0 <= args.port <= 65535:
         raise ParameterError(f"--port must be in 0-65535, got {args.port}")
+    if args.controller not in CONTROLLERS:
+        raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
     config = load_config(args.config)
-    scenario = apply_overrides(case(1), overrides_from(config, []))
-    root = flights_root(args, config)
+    live = args.mocap == "zenoh" or args.mavlink
+    make: Callable[[], GroundStation]
+    if live:
+        from app.mavlink_flight import live_settings_for_mavlink, settings_from, split_mavlink_assignments
+
+        rest, mav_overrides = split_mavlink_assignments(list(args.assignments))
+        scenario = scenario_from(args, config, rest)
+        vehicle = args.vehicle or config.get("vehicle") or "quad1"
+        mavlink = None
+        if args.mavlink:
+            msettings = settings_from(config, mav_overrides)
+            settings = live_settings_for_mavlink(config, msettings)
+            mavlink = (args.mavlink, msettings)
+        else:
+            if mav_overrides:
+                raise ParameterError("--set mavlink.* needs --mavlink URL")
+            settings = live_settings_from_config(config)
+        root = flights_root(args, config)
+
+        def make() -> GroundStation:
+            return start_live_station(
+                args.host, args.port, root, scenario, args.controller, settings, vehicle=vehicle,
+                connect=list(args.zenoh_connect), listen=list(args.zenoh_listen),
+                mocap_zenoh=args.mocap == "zenoh", mavlink=mavlink,
+            )  # fmt: skip
+    else:
+        scenario = scenario_from(args, config, list(args.assignments))
+        root = flights_root(args, config)
+
+        def make() -> GroundStation:
+            return start_ground_station(args.host, args.port, root, scenario)
+
     if not is_loopback(args.host):
         print(
             f"swingfree serve: warning: --host {args.host} opens the dashboard to the network: "
             "anyone who can reach this machine can fly the vehicle",
             file=sys.stderr,
         )
-    station = start_ground_station(args.host, args.port, root, scenario)
+    station = make()
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -107,7 +241,15 @@ def serve(args: argparse.Namespace) -> int:
     shown = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
     note = "" if station.port == args.port or args.port == 0 else f" (port {args.port} was taken)"
     print(f"swingfree ground station: http://{shown}:{station.port}{note}", flush=True)
-    print(f"simulated plant; flights are saved in {root}/; Ctrl-C to stop", flush=True)
+    if live:
+        for note in station.notes:
+            print(note, flush=True)
+        print(
+            f"live vehicle ({scenario.name}, {args.controller}); flights are saved in {root}/; Ctrl-C to stop",
+            flush=True,
+        )
+    else:
+        print(f"simulated plant; flights are saved in {root}/; Ctrl-C to stop", flush=True)
     try:
         while not stop.wait(0.5):
             pass

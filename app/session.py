@@ -7,9 +7,9 @@ other way as an immutable ``Snapshot`` (an atomic reference swap, at most ``SNAP
 and a queue of decimated ``Sample`` rows for the plots and trails. The loop thread never calls viser: a slow
 browser cannot stretch a control tick, only compete for the interpreter.
 
-Where measurements come from is a port (``MeasurementPort``): ``SimPort`` wraps the simulated plant now; a
-live driver (mocap over zenoh) plugs in later without touching the loop. The sim port is paced here against
-the wall clock at the chosen speed (real time, 2x, as fast as possible); a live port paces itself.
+The plant is ``SimPort`` (the simulated plant), paced here against the wall clock at the chosen speed (real
+time, 2x, as fast as possible). A live vehicle is not flown by this loop: ``app.live.LiveLoop`` (driven by
+mocap arrival) is, and ``app.live_station.LiveStation`` puts it behind the same operator port and snapshot.
 
 Units: SI, world frame z up (INTERFACES.md 1); times in s (flight time from the start of the flight, wall
 time from ``clock``).
@@ -27,12 +27,13 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from app.flight import CONTROLLERS, FlightResult, flight_metadata, make_controller
 from app.recorder import FlightRecorder
+from core.autopilot import AutopilotStatus
 from core.controllers.base import Controller, Measurement
 from core.loop import LoopInput, LoopState, initial_loop_state, loop_step
 from core.metrics import MetricsError
@@ -77,56 +78,8 @@ class Reading(NamedTuple):
     true_m_p: float
 
 
-class MeasurementPort(Protocol):
-    """Where measurements come from and where the commanded force goes.
-
-    ``SimPort`` is the simulated plant; a live driver (mocap in, commands out) implements the same methods.
-    Only the loop thread calls them.
-    """
-
-    @property
-    def source(self) -> str:
-        """``sim`` or ``zenoh`` (the log's ``source``)."""
-        ...
-
-    @property
-    def paced_by_wall_clock(self) -> bool:
-        """True if the session must pace ticks against the wall clock (a simulation); False if ``read``
-        itself waits for the next measurement (a live vehicle)."""
-        ...
-
-    @property
-    def plant(self) -> PlantParams | None:
-        """The simulated plant's parameters; None for a real vehicle."""
-        ...
-
-    def configure(self, scenario: Scenario) -> None:
-        """A flight of ``scenario`` is prepared: a simulation builds its plant (model and parameters)."""
-        ...
-
-    def reset(self, q0: Vec5, dq0: Vec5) -> None:
-        """Put the vehicle at ``q0`` (m, rad) with rates ``dq0`` (m/s, rad/s) if it can be put anywhere."""
-        ...
-
-    def read(self, t: float) -> Reading:
-        """The measurement for flight time ``t`` s."""
-        ...
-
-    def apply(self, force: Vec3, dt: float) -> None:
-        """Command the world force ``force`` (N) for the next ``dt`` s."""
-        ...
-
-    def kick(self, dgamma_x: float, dgamma_y: float) -> bool:
-        """Add the swing-rate jump (rad/s) to the payload; False where that is impossible (a real vehicle)."""
-        ...
-
-    def set_plant(self, params: PlantParams) -> bool:
-        """Change the simulated plant; False where there is none."""
-        ...
-
-
 class SimPort:
-    """The simulated plant behind ``MeasurementPort``: RK4 physics, perfect measurements, truth recorded.
+    """The simulated plant the session flies: RK4 physics, perfect measurements, truth recorded.
 
     ``make_plant`` builds the plant of a scenario (``app.flight.make_plant``: the model it names, at its
     physics rate); the default is the paper's 5-DOF model.
@@ -146,11 +99,7 @@ class SimPort:
         return "sim"
 
     @property
-    def paced_by_wall_clock(self) -> bool:
-        return True
-
-    @property
-    def plant(self) -> PlantParams:
+    def plant(self) -> PlantParams | None:
         return self._plant.params
 
     def reset(self, q0: Vec5, dq0: Vec5) -> None:
@@ -225,7 +174,9 @@ class Snapshot:
     (s); ``q``, ``dq``, ``force``, ``target``, ``payload`` as in the log (m, rad, N, world frame).
     ``gains_seq`` increases whenever the gains in force change. ``tick_p99_ms`` is the 99th percentile of the
     last ticks' compute time, ``control_rate_hz`` ticks per wall second, ``sim_rate`` simulated s per wall s.
-    ``message`` is the last notice for the operator (refusals, saves), numbered by ``message_seq``.
+    ``message`` is the last notice for the operator (refusals, saves), numbered by ``message_seq``;
+    ``reason`` why the loop is in its mode (live failsafes); ``autopilot`` the MAVLink link's status (None
+    without one).
     """
 
     phase: str = "ready"
@@ -262,6 +213,8 @@ class Snapshot:
     previous: FlightSummary | None = None
     message: str = ""
     message_seq: int = 0
+    reason: str = ""
+    autopilot: AutopilotStatus | None = None
 
 
 # Mailbox messages: what the operator asks for. Each is applied at the start of the next tick.
@@ -386,7 +339,7 @@ class Session:
 
     def __init__(
         self,
-        port: MeasurementPort,
+        port: SimPort,
         flights_root: Path,
         write_flight: FlightWriter,
         choose_folder: FolderChooser,
@@ -503,6 +456,19 @@ class Session:
         """Simulation speed, one of ``SPEEDS``."""
         self._mailbox.put(_SetSpeed(speed))
 
+    def kill(self) -> None:
+        """Live only: a simulated flight is ended with Stop."""
+        self._mailbox.put(_Simple("live_only"))
+
+    def confirm(self) -> None:
+        self._mailbox.put(_Simple("live_only"))
+
+    def arm(self) -> None:
+        self._mailbox.put(_Simple("live_only"))
+
+    def disarm(self) -> None:
+        self._mailbox.put(_Simple("live_only"))
+
     def snapshot(self) -> Snapshot:
         """The latest published state."""
         return self._snapshot
@@ -560,7 +526,7 @@ class Session:
         flight = self._flight
         assert flight is not None
         speed = SPEEDS[self._speed]
-        paced = self._port.paced_by_wall_clock and math.isfinite(speed)
+        paced = math.isfinite(speed)
         clock = self._clock
         budget_end = clock() + 0.02  # return to the outer loop (stop flag) at least every 20 ms
         while self._flight is flight:
@@ -713,6 +679,8 @@ class Session:
             self._replace_gains(self._start_gains, "revert to last good")
         elif what == "default_gains":
             self._replace_gains(Gains(), "paper defaults")
+        elif what == "live_only":
+            raise ParameterError("kill, confirm, arm and disarm are for a live vehicle (serve --mocap zenoh)")
 
     def _prepare(self, scenario: Scenario, controller: str) -> None:
         if self._flight is not None:

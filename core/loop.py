@@ -92,7 +92,8 @@ class LoopInput:
     """What arrives for one tick: loop time ``t`` (s) and the measurement the controller acts on.
 
     Live mode also reads: ``mocap_age`` / ``payload_age``, the time since the last accepted sample with the
-    quadrotor / payload tracked (s, ``inf`` if never); ``kill`` / ``confirm``, operator actions this tick.
+    quadrotor / payload tracked (s, ``inf`` if never); ``kill`` / ``confirm``, operator actions this tick;
+    ``autopilot_ok``, the autopilot link is up (True without one; see ``core.safety`` for what a loss does).
     """
 
     t: float
@@ -101,6 +102,7 @@ class LoopInput:
     payload_age: float = 0.0
     kill: bool = False
     confirm: bool = False
+    autopilot_ok: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,6 +192,7 @@ def _supervised_step(
         estimate_ok=estimate_ok,
         kill=inp.kill,
         confirm=inp.confirm,
+        autopilot_ok=inp.autopilot_ok,
     )
     safety, transition = safety_step(safety, sin, cfg.safety)
     mode = safety.mode

@@ -11,6 +11,13 @@ Modes (``core.log_schema.MODES``), from least to most severe:
   level attitude, thrust below hover.
 * ``kill``: operator kill: zero thrust. Latched until the operator confirms.
 
+Autopilot link (``SafetyInputs.autopilot_ok``, fed by the MAVLink link when there is one; always True
+without): the link counts as lost after ``core.autopilot.LINK_TIMEOUT`` (2 s) without an autopilot
+heartbeat. Lost: ``hold`` at once; still lost ``link_land_s`` (1 s) later: ``land``; back: ``track`` again
+by the resume rules below, like stale mocap. The more severe of the mocap and the link demand wins (stale
+mocap for ``stale_land_s`` lands whatever the link); in ``idle`` (no mocap seen yet) a lost link changes
+nothing (zero thrust already).
+
 Escalation is immediate. Leaving ``hold`` or ``land`` happens once the conditions have been clear for
 ``resume_after_s`` (``resume="auto"``) or when the operator confirms while they are clear
 (``resume="confirm"``). ``track`` and ``degraded`` follow the payload both ways at once.
@@ -43,6 +50,7 @@ class SafetyConfig:
     violation_land_s: float = 1.0
     resume: Literal["auto", "confirm"] = "auto"
     resume_after_s: float = 0.2
+    link_land_s: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,7 +59,8 @@ class SafetyInputs:
 
     ``t``: loop time (s); ``mocap_age`` / ``payload_age``: time since the last accepted sample with the
     quadrotor / payload tracked (s, ``inf`` if never); ``position`` (m) and ``swing`` (rad) the current
-    estimate; ``estimate_ok``: the estimate is finite; ``kill`` / ``confirm``: operator actions this tick.
+    estimate; ``estimate_ok``: the estimate is finite; ``kill`` / ``confirm``: operator actions this tick;
+    ``autopilot_ok``: the autopilot link is up (True where there is no autopilot link).
     """
 
     t: float
@@ -62,11 +71,13 @@ class SafetyInputs:
     estimate_ok: bool = True
     kill: bool = False
     confirm: bool = False
+    autopilot_ok: bool = True
 
 
 @dataclass(frozen=True, slots=True)
 class SafetyState:
-    """The mode, when (loop time, s) and why it was entered, and the timers of the resume logic."""
+    """The mode, when (loop time, s) and why it was entered, and the timers of the resume logic;
+    ``link_lost_since``: loop time (s) the autopilot link was first seen lost (None while it is up)."""
 
     mode: str = "idle"
     since: float = 0.0
@@ -74,6 +85,7 @@ class SafetyState:
     violation_since: float | None = None
     violating: bool = False
     clear_since: float | None = None
+    link_lost_since: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,18 +142,36 @@ def demanded_mode(
     return "track", "mocap and payload tracked", None, False
 
 
+def link_demand(state: SafetyState, inp: SafetyInputs, cfg: SafetyConfig) -> tuple[str, str, float | None]:
+    """The mode the autopilot link calls for: ``(mode, reason, link_lost_since)``; ``track`` while it is up."""
+    if inp.autopilot_ok:
+        return "track", "", None
+    since = state.link_lost_since if state.link_lost_since is not None else inp.t
+    if inp.t - since >= cfg.link_land_s:
+        return "land", f"autopilot link lost for {cfg.link_land_s:g} s", since
+    return "hold", "autopilot link lost", since
+
+
 def safety_step(
     state: SafetyState, inp: SafetyInputs, cfg: SafetyConfig = SafetyConfig()
 ) -> tuple[SafetyState, Transition | None]:
     """The mode for this tick and the transition that led to it (None when the mode is unchanged)."""
     mode = state.mode
     if inp.kill:
-        new = SafetyState("kill", inp.t, "operator kill")
+        link_since = (
+            None
+            if inp.autopilot_ok
+            else (state.link_lost_since if state.link_lost_since is not None else inp.t)
+        )
+        new = SafetyState("kill", inp.t, "operator kill", link_lost_since=link_since)
         return new, None if mode == "kill" else Transition(inp.t, mode, "kill", "operator kill")
     want, reason, vsince, violating = demanded_mode(state, inp, cfg)
+    link_mode, link_reason, link_since = link_demand(state, inp, cfg)
+    if want != "idle" and SEVERITY[link_mode] > SEVERITY[want]:
+        want, reason = link_mode, link_reason
     clear = SEVERITY[want] <= 1
     clear_since = (state.clear_since if state.clear_since is not None else inp.t) if clear else None
-    keep = SafetyState(state.mode, state.since, state.reason, vsince, violating, clear_since)
+    keep = SafetyState(state.mode, state.since, state.reason, vsince, violating, clear_since, link_since)
     if mode == "kill":
         if inp.confirm and clear:
             return _enter(keep, inp.t, want, "operator confirmed after kill")

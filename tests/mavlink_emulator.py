@@ -237,7 +237,8 @@ class AutopilotEmulator:
                 if now >= next_sys:
                     self._send_sys_status()
                     next_sys = now + 0.5
-            wait = min(next_state, next_att) - time.monotonic()
+            # While silent the send deadlines do not advance: wait on the socket instead of spinning.
+            wait = 0.005 if silent else min(next_state, next_att) - time.monotonic()
             if wait > 0:
                 self._conn.select(min(wait, 0.01))
 

@@ -422,6 +422,12 @@ class MavlinkLink:
             last_ack=b.last_ack,
         )
 
+    def link_ok(self) -> bool:
+        """An autopilot heartbeat arrived within the link timeout (thread-safe, cheap: the failsafe input)."""
+        with self._lock:
+            last = self._box.last_heartbeat
+        return link_ok(last, self.clock(), self.link_timeout)
+
     def bodies(self) -> tuple[BodySample | None, BodySample | None]:
         """The latest quadrotor (``LOCAL_POSITION_NED``) and payload (``ODOMETRY``) samples, world frame."""
         with self._lock:

@@ -16,8 +16,10 @@ from collections.abc import Sequence
 import viser
 
 from core.scenarios import Scenario, case
+from web.autopilot_panel import AutopilotPanel
 from web.conditions_view import ConditionsView
 from web.flight_panel import FlightPanel, StatusBar
+from web.live_panel import LiveControls
 from web.plots import LivePlots
 from web.ports import Operator
 from web.review import ReviewPanel
@@ -35,7 +37,10 @@ PLOTS_WIDTH = 470
 
 class Dashboard:
     """The page and its publisher thread. ``controllers`` and ``speeds`` are the names the loop accepts;
-    ``initial`` is the flight the loop has prepared (shown in the Flight panel)."""
+    ``initial`` is the flight the loop has prepared (shown in the Flight panel). ``simulated``: the loop
+    flies the simulated plant (False: a live vehicle; no Plant tab, KILL and Confirm instead of the kick);
+    ``autopilot``: a MAVLink link is configured (the Autopilot panel, wired to the operator's arm, disarm
+    and kill)."""
 
     def __init__(
         self,
@@ -45,6 +50,8 @@ class Dashboard:
         speeds: Sequence[str],
         initial: Scenario | None = None,
         frame_rate: float = FRAME_RATE,
+        simulated: bool = True,
+        autopilot: bool = False,
     ) -> None:
         self.server = server
         self.operator = operator
@@ -74,6 +81,12 @@ class Dashboard:
                 on_force_arrow=self._set_force_arrow,
                 on_refused=self._refused,
             )
+            self.live = LiveControls(server, operator) if not simulated else None
+            self.autopilot = (
+                AutopilotPanel(server, on_arm=operator.arm, on_disarm=operator.disarm, on_kill=operator.kill)
+                if autopilot
+                else None
+            )
             with gui.add_folder("After the flight", expand_by_default=True):
                 self.review = ReviewPanel(server)
         self.plots_panel = gui.add_panel()
@@ -83,8 +96,10 @@ class Dashboard:
             self.conditions = ConditionsView(server)
         with tabs.add_tab("Gains", viser.Icon.ADJUSTMENTS):
             self.gains = GainsPanel(server, operator, self._refused, self.conditions)
-        with tabs.add_tab("Plant", viser.Icon.SCALE):
-            self.plant = PlantPanel(server, operator, self._refused)
+        self.plant: PlantPanel | None = None
+        if simulated:
+            with tabs.add_tab("Plant", viser.Icon.SCALE):
+                self.plant = PlantPanel(server, operator, self._refused)
         self.plots_panel.dock_right()
         self.plots_panel.set_width(PLOTS_WIDTH)
         server.on_client_connect(self._on_connect)
@@ -129,7 +144,12 @@ class Dashboard:
                 self.status.render(view)
                 self.flight.render(view)
                 self.gains.render(view)
-                self.plant.render(view)
+                if self.plant is not None:
+                    self.plant.render(view)
+                if self.live is not None:
+                    self.live.render(view)
+                if self.autopilot is not None:
+                    self.autopilot.update(view.autopilot)
                 self.review.render(view)
         self.server.flush()
         with self.server.atomic():

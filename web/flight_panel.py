@@ -47,22 +47,40 @@ def scenario_label(name: str) -> str:
     return CUSTOM
 
 
-def build_scenario(choice: str, start: Sequence[float], target: Sequence[float], duration: float) -> Scenario:
-    """The scenario the operator picked: a paper case, or case 1 moved to a custom start and target (m).
+#: How the vehicle is modelled and flown rather than which flight it is: kept from the station's scenario
+#: (``serve --case/--set/--config``) whichever case the operator picks.
+CARRIED = ("plant_model", "attitude_tau", "control_rate", "physics_rate", "barrier", "barrier_in_z")
+
+
+def build_scenario(
+    choice: str,
+    start: Sequence[float],
+    target: Sequence[float],
+    duration: float,
+    base: Scenario | None = None,
+) -> Scenario:
+    """The scenario the operator picked: a paper case, or ``base`` (default case 1) moved to a custom start
+    and target (m). ``base`` is the station's scenario: picking its own case gives it back with all its
+    overrides; another case keeps its ``CARRIED`` settings (the plant model above all).
 
     ``ParameterError`` for a bad duration or coordinate.
     """
     number = SCENARIOS.get(choice)
     overrides: dict[str, object] = {"scenario.duration": float(duration)}
+    home = base if base is not None else case(1)
+    carried = {k: getattr(home, k) for k in CARRIED}
     if number is None:
-        base = case(1)
+        base = dataclasses.replace(home, name="case1") if home.name == "custom" else home
         for key, v in zip(("x0", "y0", "z0"), start, strict=True):
             overrides[f"scenario.{key}"] = float(v)
         for key, v in zip(("x_d", "y_d", "z_d"), target, strict=True):
             overrides[f"scenario.{key}"] = float(v)
         sc = apply_overrides(base, overrides)
         return dataclasses.replace(sc, name="custom", notes="custom start and target")
-    return apply_overrides(case(number), overrides)
+    chosen = case(number)
+    if chosen.name == home.name:
+        return apply_overrides(home, overrides)
+    return apply_overrides(dataclasses.replace(chosen, **carried), overrides)
 
 
 def status_html(v: SessionView) -> str:
@@ -80,10 +98,16 @@ def status_html(v: SessionView) -> str:
         rec = '<span style="color:#71717a">not recording</span>'
     q = v.q
     over = f' <span style="color:#f5a524">{v.overruns} overruns</span>' if v.overruns else ""
+    alarm = v.mode in ("hold", "land", "kill", "degraded")
+    reason = (
+        f' <span data-testid="reason" style="color:#f5a524">({html.escape(v.reason)})</span>'
+        if alarm and v.reason
+        else ""
+    )
     return (
         '<div class="sf-status" data-testid="status">'
         f"{pill}<b>{html.escape(v.scenario)}</b> &middot; {html.escape(v.controller)} &middot; "
-        f'<span class="k">mode</span> <span data-testid="mode">{html.escape(v.mode)}</span> &middot; '
+        f'<span class="k">mode</span> <span data-testid="mode">{html.escape(v.mode)}</span>{reason} &middot; '
         f'<span class="k">{html.escape(v.source)}</span><br>'
         f'<span class="k">t</span> <span data-testid="t">{v.t:6.2f}</span> / {v.duration:g} s &nbsp; '
         f'<span class="k">control</span> <span data-testid="rate">{rate}</span><br>'
@@ -112,6 +136,7 @@ class FlightPanel:
     ) -> None:
         gui = server.gui
         self._op = operator
+        self._base = initial
         self._on_refused = on_refused
         self.scenario = gui.add_dropdown(
             "Scenario", tuple(SCENARIOS), initial_value=scenario_label(initial.name)
@@ -162,7 +187,9 @@ class FlightPanel:
             self.scenario.value = CUSTOM
             choice = CUSTOM
         try:
-            sc = build_scenario(choice, self.start_pos.value, self.target.value, float(self.duration.value))
+            sc = build_scenario(
+                choice, self.start_pos.value, self.target.value, float(self.duration.value), self._base
+            )
         except ParameterError as exc:
             self._on_refused(f"refused: {exc}", event.client)
             return
@@ -174,9 +201,12 @@ class FlightPanel:
             handle.disabled = flying
         self.start.disabled = flying
         self.stop.disabled = not flying
-        self.kick.disabled = not flying or v.source != "sim"
+        sim = v.source == "sim"
+        self.kick.disabled = not flying or not sim
+        self.kick.visible = sim
         self._show(self.speed, v.speed)
-        self.speed.visible = v.source == "sim"
+        self.speed.visible = sim
+        self.start_pos.visible = sim  # a live vehicle starts where it is
         # The flight the loop has prepared (it may have been chosen elsewhere: another browser, a script).
         self._show(self.controller, CONTROLLER_LABELS.get(v.controller, v.controller))
         self._show(self.scenario, scenario_label(v.scenario))

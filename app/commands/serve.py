@@ -5,13 +5,19 @@ from __future__ import annotations
 import argparse
 
 NAME = "serve"
-HELP = "start the ground station: control loop + browser dashboard (default: simulated plant)"
+HELP = (
+    "start the ground station: control loop + browser dashboard (default: simulated plant; "
+    "--mocap zenoh and/or --mavlink URL: a live vehicle)"
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="HTTP/websocket port (default 8080)")
     p.add_argument("--mocap", choices=("sim", "zenoh"), default="sim", help="sim (default) or zenoh")
+    p.add_argument("--case", type=int, default=1, help="paper case 1-4: target, gains, plant (default 1)")
+    p.add_argument("--controller", default="adaptive", help="adaptive or lqr (default adaptive)")
+    p.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,514 @@
+"""The dashboard's operator port on a live vehicle: ``LiveStation`` drives ``app.live.LiveLoop``.
+
+``swingfree serve --mocap zenoh`` and ``serve --mavlink URL`` fly the same ``LiveLoop`` as ``fly --mocap
+zenoh`` / ``fly --mavlink`` (estimator, failsafes, recorder, events), run in a thread of its own. This module
+is only the adapter between that loop and ``web.ports.Operator``: every operator command becomes one of the
+loop's thread-safe requests (``begin_flight``, ``end_flight``, ``set_gains``, ``configure``, ``kill``,
+``confirm``: each only posts to the loop's mailbox), and ``snapshot()`` builds the dashboard's view from the
+loop's latest immutable ``LiveTick``. ``on_tick`` (the loop's thread) only appends decimated plot samples,
+counts, and turns mode transitions into operator notices; it never blocks.
+
+Flights: Start opens the mocap gate (zenoh: before it the loop sees no mocap, stays ``idle`` and commands
+zero thrust, so ``mocap-sim`` stays on its stand; MAVLink: the bridge opens it once the autopilot is armed in
+offboard) and asks the loop to record from the next measurement; Stop, the scenario's duration or closing
+the station end the record, which a writer thread saves into the flight library (``flight.parquet``,
+metrics, report) like a simulated flight. After Stop the loop goes on flying the vehicle at the target (a
+real vehicle cannot vanish); KILL (hold to confirm) latches zero thrust, Confirm leaves kill / a failsafe
+when ``[live] resume = "confirm"``.
+
+Units: SI, world frame z up; times in s.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import dataclasses
+import datetime as dt
+import logging
+import math
+import threading
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future
+from pathlib import Path
+from typing import Any
+
+from app.flight import CONTROLLERS, FlightResult, flight_metadata
+from app.live import GatedMailbox, LiveLoop, LiveSettings, LiveTick
+from app.recorder import FlightRecorder
+from app.session import FlightSummary, FlightWriter, FolderChooser, Sample, Snapshot, TickStats
+from core.autopilot import AutopilotStatus
+from core.controllers.base import Measurement
+from core.estimation import swing_angles
+from core.metrics import MetricsError
+from core.model import Vec5, payload_position
+from core.params import Gains, ParameterError, as_dict, check_value
+from core.scenarios import Scenario
+from transports.codec import DecodeError, decode_mocap
+
+log = logging.getLogger("swingfree.live")
+
+Vec3 = tuple[float, float, float]
+#: Plot samples per second of flight time.
+SAMPLE_RATE = 50.0
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class AutopilotHooks:
+    """The autopilot side of a MAVLink link: its status and the panel's actions (all thread-safe)."""
+
+    status: Callable[[], AutopilotStatus]
+    arm: Callable[[], Any]
+    disarm: Callable[[], Any]
+    kill: Callable[[], Any]
+
+
+class LiveStation:
+    """``web.ports.Operator`` over a running ``LiveLoop`` (see the module docstring).
+
+    ``mailbox`` is the loop's gated mailbox; ``open_gate`` says whether Start opens it (zenoh) or someone
+    else does (the MAVLink bridge). ``source`` is the logs' ``source``; ``metadata`` is merged into every
+    flight's metadata; ``autopilot`` the MAVLink hooks (None without a link); ``close_link`` closes the
+    transports after the loop stopped.
+    """
+
+    def __init__(
+        self,
+        loop: LiveLoop,
+        mailbox: GatedMailbox,
+        *,
+        settings: LiveSettings,
+        source: str,
+        open_gate: bool,
+        flights_root: Path,
+        write_flight: FlightWriter,
+        choose_folder: FolderChooser,
+        metadata: Mapping[str, Any] | None = None,
+        autopilot: AutopilotHooks | None = None,
+        close_link: Callable[[], None] | None = None,
+    ) -> None:
+        self.loop = loop
+        self.mailbox = mailbox
+        self.settings = settings
+        self.source = source
+        self.autopilot = autopilot
+        self._open_gate = open_gate
+        self._root = flights_root
+        self._write_flight = write_flight
+        self._choose_folder = choose_folder
+        self._extra = dict(metadata or {})
+        self._close_link = close_link
+        self._lock = threading.Lock()
+        self._samples: collections.deque[Sample] = collections.deque(maxlen=8192)
+        self._writer = concurrent.futures.ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="flight-writer"
+        )
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.error: str | None = None
+        # Shared state below: written under ``_lock``.
+        self._scenario: Scenario = loop.scenario
+        self._controller = loop.controller_name
+        self._flight_count = 0
+        self._flying = False  # Start pressed, the record not yet ended
+        self._ending = False
+        self._flight_number = 0
+        self._start_q: Vec3 | None = None
+        self._start_gains: Gains = loop.scenario.gains
+        self._last: FlightSummary | None = None
+        self._previous: FlightSummary | None = None
+        self._saving = 0
+        self._message = ""
+        self._message_seq = 0
+        self._ever_flown = False
+        self._folders: dict[int, tuple[Path, str, str]] = {}
+        # Loop-thread state (``on_tick``).
+        self._stats = TickStats()
+        self._rate = 0.0
+        self._next_rate = 0.0
+        self._recorded = 0
+        self._next_sample = -math.inf
+        self._gains_seq = 0
+        self._gains_seen: Gains | None = None
+        self._t_shown = 0.0
+
+    # --------------------------------------------------------------------------------------- threads
+
+    def run_in_thread(self) -> LiveStation:
+        """Run the loop in its own thread (once)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="live-loop", daemon=True)
+            self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        try:
+            self.loop.run(stop=self._stop)
+        except Exception as exc:  # never silently: the operator sees it, the log says it
+            self.error = f"{type(exc).__name__}: {exc}"
+            log.error("the live loop stopped: %s", self.error)
+            self._notify(f"could not go on flying: {self.error}")
+
+    def close(self, timeout: float = 10.0) -> None:
+        """End and save a flight being recorded, stop the loop, close the link, wait for the saves."""
+        if self._thread is not None and self._thread.is_alive():
+            with self._lock:
+                flying = self._flying
+            if flying:
+                self._end("session closed").result(timeout)
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        if self._close_link is not None:
+            self._close_link()
+        self._writer.shutdown(wait=True)
+
+    # ------------------------------------------------------------------------------- loop callback
+
+    def on_tick(self, tick: LiveTick) -> None:
+        """The loop's thread, after every tick: stats, plot samples, notices, end of the flight's time."""
+        now = tick.cmd.t
+        self._stats.add(tick.compute_s)
+        if now >= self._next_rate:
+            self._next_rate = now + 0.25
+            self._rate = self._stats.rate(now)
+        if tick.gains != self._gains_seen:
+            self._gains_seen = tick.gains
+            self._gains_seq += 1
+        tr = tick.output.transition
+        if tr is not None:
+            self._notify(f"mode {tr.from_mode} -> {tr.to_mode}: {tr.reason}")
+        if not tick.recorded:
+            return
+        self._recorded += 1
+        self._t_shown = tick.t
+        if tick.t >= self._next_sample:
+            self._next_sample = tick.t + 1.0 / SAMPLE_RATE
+            self._sample(tick)
+        with self._lock:
+            due = self._flying and not self._ending and tick.t >= self._scenario.duration
+        if due:
+            self._end("complete")
+
+    def _sample(self, tick: LiveTick) -> None:
+        q, f, target = tick.meas.q, tick.cmd.force, tick.target
+        p = payload_position(q, self.loop.scenario.plant)
+        self._samples.append(
+            Sample(
+                self._flight_number, tick.t, q[0], q[1], q[2], target[0], target[1], target[2], q[3], q[4],
+                f[0], f[1], f[2], tick.estimates.m_p_hat, math.nan, float(p[0]), float(p[1]), float(p[2]),
+            )
+        )  # fmt: skip
+
+    # ----------------------------------------------------------------------------- operator commands
+
+    def _notify(self, text: str) -> None:
+        with self._lock:
+            self._message = text
+            self._message_seq += 1
+
+    def prepare(self, scenario: Scenario, controller: str) -> None:
+        """Fly ``scenario``'s target and the plant the controller knows with ``controller``, keeping the gains
+        in force (the start is wherever the vehicle is)."""
+        with self._lock:
+            flying = self._flying
+        if flying:
+            self._notify("refused: stop the flight before choosing another scenario or controller")
+            return
+        if controller not in CONTROLLERS:
+            self._notify(f"refused: unknown controller {controller!r}")
+            return
+        latest = self.loop.latest
+        gains = latest.gains if latest is not None else self._scenario.gains
+        sc = dataclasses.replace(scenario, gains=gains)
+
+        def done(fut: Future[str | None]) -> None:
+            why = fut.result()
+            if why is not None:
+                self._notify(f"refused: {why}")
+                return
+            with self._lock:
+                self._scenario, self._controller = sc, controller
+
+        self.loop.configure(sc, controller).add_done_callback(done)
+
+    def start_flight(self) -> None:
+        """Record a flight from the next measurement; opens the mocap gate (zenoh)."""
+        with self._lock:
+            if self._flying:
+                self._message, self._message_seq = (
+                    "refused: a flight is already in the air",
+                    self._message_seq + 1,
+                )
+                return
+            self._flying, self._ending = True, False
+            self._flight_count += 1
+            number = self._flight_count
+            sc, controller = self._scenario, self._controller
+            self._start_q = None
+        folder = self._choose_folder(self._root, sc.name, controller)
+        latest = self.loop.latest
+        gains = latest.gains if latest is not None else sc.gains
+        with self._lock:
+            self._start_gains = gains
+        self._recorded = 0
+        self._next_sample = -math.inf
+        self.loop.begin_flight(self._recorder_factory(number, sc, controller, folder))
+        if self._open_gate:
+            self.mailbox.gate.set()
+        waiting = (
+            ""
+            if self.mailbox.gate.is_set()
+            else " (recording starts once the autopilot is armed in offboard)"
+        )
+        self._notify(f"flight {number} started: {sc.name}, {controller}{waiting}")
+
+    def _recorder_factory(
+        self, number: int, sc: Scenario, controller: str, folder: Path
+    ) -> Callable[[Measurement], FlightRecorder]:
+        def make(first: Measurement) -> FlightRecorder:  # the loop's thread, at the flight's t = 0
+            started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
+            meta = flight_metadata(
+                dataclasses.replace(sc, gains=self.loop.loop_state.gains), controller, self.source, started_at
+            )
+            meta.update(q0=list(first.q), session_flight=number, **self._extra)
+            meta["live"] = {"settings": self.settings.describe()}
+            with self._lock:
+                self._start_q = (first.q[0], first.q[1], first.q[2])
+                self._flight_number = number
+            return FlightRecorder(with_truth=False, journal=folder, metadata=meta)
+
+        self._folders[number] = (folder, controller, f"#{number} {sc.name} {controller}")
+        return make
+
+    def stop_flight(self) -> None:
+        with self._lock:
+            flying = self._flying and not self._ending
+        if not flying:
+            self._notify("refused: no flight in the air to stop")
+            return
+        self._end("operator stop")
+
+    def _end(self, why: str) -> Future[FlightRecorder | None]:
+        with self._lock:
+            self._ending = True
+            number = self._flight_count
+        fut = self.loop.end_flight()
+        fut.add_done_callback(lambda f: self._ended(number, why, f.result()))
+        return fut
+
+    def _ended(self, number: int, why: str, rec: FlightRecorder | None) -> None:
+        """The loop's thread: the record is handed back; save it on the writer thread."""
+        with self._lock:
+            self._flying = self._ending = False
+            self._ever_flown = True
+        if rec is None or len(rec) == 0:
+            if rec is not None:
+                rec.abort()
+            self._notify(f"flight {number} ended before its first measurement: nothing recorded")
+            return
+        folder, controller, label = self._folders[number]
+        meta = dict(rec.metadata)
+        meta["live"] = {"settings": self.settings.describe(), "counters": self.loop.snapshot_counters()}
+        meta["ended"] = why
+        meta["t_end"] = rec.t_last
+        with self._lock:
+            self._saving += 1
+        self._notify(f"flight {number} {why} at t = {rec.t_last:.2f} s; saving")
+        self._writer.submit(
+            self._save, number, folder, controller, label, FlightResult(recorder=rec, metadata=meta)
+        )
+
+    def _save(self, number: int, folder: Path, controller: str, label: str, result: FlightResult) -> None:
+        metrics: dict[str, Any] | None = None
+        note = ""
+        try:
+            metrics = self._write_flight(folder, result, controller)
+        except MetricsError as exc:
+            note = f"no metrics: {exc}"
+        except Exception as exc:  # the operator must hear about any failure
+            note = f"could not save the flight: {type(exc).__name__}: {exc}"
+        summary = FlightSummary(number, folder, label, metrics, note)
+        with self._lock:
+            self._saving -= 1
+            if metrics is not None:
+                self._previous, self._last = self._last, summary
+        self._notify(
+            f"flight {number} saved to {folder}" if metrics is not None else f"flight {number}: {note}"
+        )
+
+    def reset(self) -> None:
+        """End a flight being recorded (saved); the vehicle stays where it is (it is real)."""
+        with self._lock:
+            flying = self._flying and not self._ending
+        if flying:
+            self._end("operator reset")
+        else:
+            self._notify("a live vehicle cannot be put back at the start: it stays where it is")
+
+    def kick(self) -> None:
+        self._notify("refused: this vehicle cannot be kicked (not a simulation)")
+
+    def set_gains(self, changes: Mapping[str, float], source: str = "dashboard") -> None:
+        try:
+            for name, value in changes.items():
+                check_value(Gains, name, value)
+            self._check_barrier(changes)
+        except ParameterError as exc:
+            self._notify(f"refused: {exc}")
+            return
+        self.loop.set_gains(dict(changes))
+        if source != "dashboard":
+            self._notify(f"gains: {source}")
+
+    def _check_barrier(self, changes: Mapping[str, float]) -> None:
+        """Refuse an overshoot bound the vehicle is already outside of (eq 17 while flying)."""
+        latest = self.loop.latest
+        if latest is None or not math.isfinite(latest.mocap_age):
+            return
+        for i, axis in enumerate("xyz"):
+            eps = changes.get(f"eps_{axis}")
+            if eps is None:
+                continue
+            e = abs(latest.meas.q[i] - latest.target[i])
+            if eps <= e:
+                raise ParameterError(
+                    f"eps_{axis}={eps:g} m would put the vehicle outside its barrier (|e_{axis}| = {e:.3g} m now)"
+                )
+
+    def _replace_gains(self, new: Gains, what: str) -> None:
+        latest = self.loop.latest
+        old = latest.gains if latest is not None else self._scenario.gains
+        diff = {k: v for k, v in as_dict(new).items() if v != as_dict(old)[k]}
+        if diff:
+            self.set_gains(diff, what)
+
+    def revert_gains(self) -> None:
+        with self._lock:
+            start = self._start_gains
+        self._replace_gains(start, "revert to last good")
+
+    def default_gains(self) -> None:
+        self._replace_gains(Gains(), "paper defaults")
+
+    def set_plant(self, changes: Mapping[str, float]) -> None:
+        self._notify("refused: the plant can only be changed in simulation")
+
+    def set_speed(self, speed: str) -> None:
+        if speed != "real time":
+            self._notify("refused: a live vehicle flies in real time")
+
+    def kill(self) -> None:
+        """Operator kill: zero thrust, latched (and a forced disarm through MAVLink)."""
+        if self.autopilot is not None:
+            self.autopilot.kill()
+        else:
+            self.loop.kill()
+        self._notify("KILL: zero thrust (Confirm to resume)")
+
+    def confirm(self) -> None:
+        """Leave kill, or a failsafe under ``resume = "confirm"``, once the conditions are clear."""
+        self.loop.confirm()
+
+    def arm(self) -> None:
+        if self.autopilot is None:
+            self._notify("refused: no autopilot link (start with --mavlink URL)")
+            return
+        self.autopilot.arm()
+        self._notify("arming: switching to offboard, then arming")
+
+    def disarm(self) -> None:
+        if self.autopilot is None:
+            self._notify("refused: no autopilot link (start with --mavlink URL)")
+            return
+        self.autopilot.disarm()
+        self._notify("disarm requested")
+
+    # -------------------------------------------------------------------------------------- views
+
+    def drain_samples(self) -> list[Sample]:
+        out: list[Sample] = []
+        pop = self._samples.popleft
+        try:
+            while True:
+                out.append(pop())
+        except IndexError:
+            return out
+
+    def _preview(self) -> tuple[Vec5, Vec3] | None:
+        """Where mocap sees the vehicle while the gate is closed: ``(q, payload position)``, or None."""
+        item = self.mailbox.latest
+        if item is None:
+            return None
+        try:
+            s = decode_mocap(item[1])
+        except DecodeError:
+            return None
+        if not s.quad_valid:
+            return None
+        p = s.quad_p
+        swing = swing_angles(p, s.payload_p) if s.payload_valid else None
+        gx, gy = (swing[0], swing[1]) if swing is not None else (0.0, 0.0)
+        nan3: Vec3 = (math.nan, math.nan, math.nan)
+        return (p[0], p[1], p[2], gx, gy), s.payload_p if s.payload_valid else nan3
+
+    def snapshot(self) -> Snapshot:
+        tick = self.loop.latest
+        with self._lock:
+            sc, controller = self._scenario, self._controller
+            flying, number, count = self._flying, self._flight_number, self._flight_count
+            start_q, start_gains = self._start_q, self._start_gains
+            last, previous, saving = self._last, self._previous, self._saving
+            message, message_seq, ever = self._message, self._message_seq, self._ever_flown
+        plant = self.loop.scenario.plant
+        zero5: Vec5 = (0.0, 0.0, 0.0, 0.0, 0.0)
+        q, dq, payload = zero5, zero5, (math.nan, math.nan, math.nan)
+        tracked = tick is not None and math.isfinite(tick.mocap_age)
+        if tick is not None and tracked:
+            q, dq = tick.meas.q, tick.meas.dq
+            payload = tuple(float(v) for v in payload_position(q, plant))
+        else:
+            preview = self._preview()
+            if preview is not None:
+                q, payload = preview
+        recording = tick is not None and tick.recorded
+        p50, p99 = self._stats.percentiles_ms()
+        start = start_q if start_q is not None else (q[0], q[1], q[2])
+        target = tick.target if tick is not None else sc.target
+        return Snapshot(
+            phase="flying" if flying else ("finished" if ever else "ready"),
+            mode=tick.output.mode if tick is not None else "idle",
+            reason=tick.output.reason if tick is not None else "",
+            source=self.source,
+            scenario=sc.name,
+            scenario_notes=sc.notes,
+            controller=controller,
+            speed="real time",
+            flight=number if recording or ever else count,
+            t=self._t_shown if (recording or ever) else 0.0,
+            duration=sc.duration,
+            q=q,
+            dq=dq,
+            force=tick.cmd.force if tick is not None else (0.0, 0.0, 0.0),
+            target=target,
+            start=start,
+            payload=payload,  # type: ignore[arg-type]
+            initial_error=(start[0] - target[0], start[1] - target[1], start[2] - target[2]),
+            plant=None,
+            gains=tick.gains if tick is not None else sc.gains,
+            gains_seq=self._gains_seq,
+            start_gains=start_gains,
+            mp_hat=tick.estimates.m_p_hat if tick is not None else math.nan,
+            control_rate_hz=self._rate,
+            sim_rate=1.0 if tick is not None else 0.0,
+            tick_p50_ms=p50,
+            tick_p99_ms=p99,
+            recording=recording,
+            recorded_ticks=self._recorded if recording else 0,
+            saving=saving,
+            last=last,
+            previous=previous,
+            message=message,
+            message_seq=message_seq,
+            autopilot=self.autopilot.status() if self.autopilot is not None else None,
+        )

@@ -1,0 +1,70 @@
+"""The live-vehicle controls of the Flight panel: KILL behind hold-to-confirm, and Confirm (resume).
+
+Shown only for a live vehicle (``serve --mocap zenoh``). KILL latches zero thrust in the loop (the failsafe
+mode ``kill``); Confirm asks the loop to leave ``kill``, or ``hold`` / ``land`` when ``[live] resume =
+"confirm"``, once the conditions are clear. Both only call the ``Operator``, which posts to the loop's
+mailbox. With a MAVLink link the Autopilot panel carries the kill instead (it also force-disarms).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import viser
+
+from web.autopilot_panel import HOLD_HZ, HOLD_SECONDS, HoldState, hold_released, hold_step
+from web.ports import Operator, SessionView
+
+
+class LiveControls:
+    """KILL (hold) and Confirm buttons in the current GUI container."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        operator: Operator,
+        hold_seconds: float = HOLD_SECONDS,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._op = operator
+        self._clock = clock
+        self._hold_s = hold_seconds
+        self._lock = threading.Lock()
+        self._hold = HoldState()
+        self.kills = 0
+        gui = server.gui
+        self.kill_button = gui.add_button(
+            f"KILL (hold {hold_seconds:g} s)",
+            color="red",
+            hint="zero thrust at once, in the air too: hold the button down",
+        )
+        self.kill_progress = gui.add_progress_bar(0.0, color="red", visible=False)
+        self.confirm_button = gui.add_button(
+            "Confirm (resume)", color="gray", hint="leave kill / hold / land once mocap is back"
+        )
+        self.kill_button.on_hold(self._held, callback_hz=HOLD_HZ)
+        self.confirm_button.on_click(lambda _e: self._op.confirm())
+
+    def _held(self, _event: viser.GuiEvent[Any] | None = None) -> None:
+        with self._lock:
+            self._hold, progress, fire = hold_step(self._hold, self._clock(), self._hold_s)
+        self.kill_progress.visible = True
+        self.kill_progress.value = 100.0 * progress
+        if fire:
+            self.kills += 1
+            self._op.kill()
+
+    def render(self, v: SessionView) -> None:
+        visible = v.source != "sim" and v.autopilot is None
+        self.kill_button.visible = visible
+        self.confirm_button.visible = v.source != "sim"
+        with self._lock:
+            released = hold_released(self._hold, self._clock())
+            if released:
+                self._hold = HoldState()
+        if released or not visible:
+            self.kill_progress.value = 0.0
+            self.kill_progress.visible = False
