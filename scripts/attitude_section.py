@@ -92,11 +92,15 @@ def attitude_section(
     controller: str = "adaptive",
     taus: Sequence[float] = DEFAULT_TAUS,
     heading: str = "##",
+    duration: float | None = None,
 ) -> str:
-    """The markdown section (a heading, an explanation, a ``T_a`` table, the differences, notes)."""
+    """The markdown section (a heading, an explanation, a ``T_a`` table, the differences, notes).
+
+    ``duration`` (s) shortens the flights (tests); None flies the case's own duration.
+    """
     t0 = time.perf_counter()
-    point = fly(case_number, controller, None)
-    runs = [point] + [fly(case_number, controller, tau) for tau in taus]
+    point = fly(case_number, controller, None, duration)
+    runs = [point] + [fly(case_number, controller, tau, duration) for tau in taus]
     wall = time.perf_counter() - t0
     axes = list(AXES)
     names = {"x": "x", "y": "y", "z": "z", "gamma_x": "gamma_x", "gamma_y": "gamma_y"}
@@ -160,7 +164,9 @@ def attitude_section(
         f"- The limits alone matter little here: the point-plant controller asks for more than they allow for "
         f"{ex['saturated_s']:.2f} s, at the start (largest commanded tilt {ex['max_tilt_deg']:.0f} deg, "
         "from `e_y(0) = 2.5 m`).",
-        f"- Up to `tau = 0.1 s` the positions settle at most {worst:.2f} s later than on the point plant.",
+        f"- Up to `tau = 0.1 s` the positions settle at most {worst:.2f} s later than on the point plant."
+        if math.isfinite(worst)
+        else "- Up to `tau = 0.1 s` the positions do not all settle on both plants, so no delay is given.",
     ]
     if big:
         lines.append(

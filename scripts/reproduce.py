@@ -604,9 +604,10 @@ def section_mass(runs: Runs) -> str:
 
 def section_attitude(runs: Runs) -> str:
     """What the paper's Remark 3 (attitude faster than translation) costs: the attitude-lag plant."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))  # attitude_section.py lies beside this script
     from attitude_section import attitude_section
 
-    return attitude_section()
+    return attitude_section(duration=None if runs.durations is None else runs.durations.get(1))
 
 
 def section_footer(runs: Runs) -> str:
