@@ -271,8 +271,8 @@ class LivePlots:
             legend={"show": False},
             height=height,
         )
-        self._estimate = True
-        self.mass_legend = gui.add_html(mass_legend(True))
+        self._legend = (True, True)
+        self.mass_legend = gui.add_html(mass_legend(True, True))
         self.mass = gui.add_uplot(
             (t, z, z),
             (
@@ -295,10 +295,12 @@ class LivePlots:
         self.swing.data = (a.t, a.g_x, a.g_y)
         self.force.data = (a.t, a.f_x, a.f_y, a.f_z)
         estimate = bool(np.isfinite(a.mp_hat).any())
-        self.mass.data = (a.t, a.mp_hat if estimate else no_estimate(a.true_m_p), a.true_m_p)
-        if estimate != self._estimate:
-            self._estimate = estimate
-            self.mass_legend.content = mass_legend(estimate)
+        truth = bool(np.isfinite(a.true_m_p).any())  # unknown on a live vehicle
+        mp_hat = a.mp_hat if estimate else no_estimate(a.true_m_p)
+        self.mass.data = (a.t, mp_hat, a.true_m_p if truth else no_estimate(mp_hat))
+        if (estimate, truth) != self._legend:
+            self._legend = (estimate, truth)
+            self.mass_legend.content = mass_legend(estimate, truth)
         self.updates += 1
         return True
 
@@ -311,7 +313,8 @@ def no_estimate(reference: np.ndarray) -> np.ndarray:
     return out
 
 
-def mass_legend(estimate: bool) -> str:
-    """Legend of the mass chart; says so when the controller has no estimate."""
+def mass_legend(estimate: bool, truth: bool = True) -> str:
+    """Legend of the mass chart; says so when the controller has no estimate or the true mass is unknown."""
     label = "m&#770;<sub>p</sub> estimate" if estimate else "no estimate (LQR)"
-    return legend_html([(label, MASS_COLOR, False), ("true m<sub>p</sub>", TRUE_COLOR, True)])
+    true_label = "true m<sub>p</sub>" if truth else "true m<sub>p</sub> unknown (live)"
+    return legend_html([(label, MASS_COLOR, False), (true_label, TRUE_COLOR, True)])
