@@ -18,8 +18,6 @@ from typing import Any
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from chromium import CHROMIUM, CHROMIUM_ARGS, require_chromium
-from playwright import sync_api
 
 from app.serve import GroundStation, start_ground_station
 
@@ -29,22 +27,12 @@ ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "test-artifacts"
 VIEWPORT = {"width": 1440, "height": 900}
 
-require_chromium()
-
 
 @pytest.fixture(scope="module")
 def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[GroundStation]:
     gs = start_ground_station(host="127.0.0.1", port=0, flights=tmp_path_factory.mktemp("flights"))
     yield gs
     gs.close()
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 def open_page(browser: Any, station: GroundStation) -> Any:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 import subprocess
 import time
 from collections.abc import Iterator
@@ -23,7 +22,7 @@ from typing import Any
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from test_dashboard_browser import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, slider_thumb
+from test_dashboard_browser import VIEWPORT, slider_thumb
 from test_zenoh_live import NEAR_START, endpoint, free_port, spawn
 
 from app.live import LiveSettings
@@ -33,9 +32,6 @@ from core.scenarios import apply_overrides, case
 
 pytestmark = [pytest.mark.browser, pytest.mark.network]
 
-if not Path(CHROMIUM).exists() or shutil.which(CHROMIUM) is None:
-    pytest.skip("Debian chromium is not installed", allow_module_level=True)
-sync_api = pytest.importorskip("playwright.sync_api")
 
 VEHICLE = "dash"
 STOP_AFTER = 7.0  # s of simulated flight before mocap-sim stops publishing
@@ -50,14 +46,6 @@ def wait_snapshot(station: GroundStation, pred: Any, timeout: float = 20.0) -> A
         time.sleep(0.02)
     snap = station.session.snapshot()
     raise AssertionError(f"timed out: phase {snap.phase}, mode {snap.mode}, message {snap.message!r}")
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 def open_page(browser: Any, station: GroundStation) -> Any:
