@@ -1,7 +1,8 @@
 """Config files (TOML): ``[gains]``, ``[plant]`` and ``[scenario]`` tables become dotted ``--set`` overrides.
 
 Other top-level keys (``flights``, ``vehicle``, ...) are settings for the app layer. Command-line ``--set``
-values are applied after the file's, so they win.
+values are applied after the file's, so they win; ``--set live.KEY=VALUE`` lands in the ``[live]`` table
+(read as a TOML value, so ``0.2``, ``true`` and ``"confirm"`` or plain ``confirm`` all work).
 """
 
 from __future__ import annotations
@@ -14,19 +15,41 @@ from app.errors import ConfigError
 from core.scenarios import parse_assignment
 
 OVERRIDE_SECTIONS = ("gains", "plant", "scenario")
+#: ``--set`` prefixes that are settings tables of the config file rather than scenario overrides.
+TABLE_PREFIXES = ("live.",)
 
 
-def load_config(path: str | None) -> dict[str, Any]:
-    """The parsed TOML file at ``path`` ({} when ``path`` is None). ``ConfigError`` on a bad file."""
-    if path is None:
-        return {}
+def load_config(path: str | None, assignments: list[str] | None = None) -> dict[str, Any]:
+    """The parsed TOML file at ``path`` ({} when ``path`` is None) with ``--set live.*`` merged into ``[live]``.
+
+    ``ConfigError`` on a bad file.
+    """
+    config: dict[str, Any] = {}
+    if path is not None:
+        try:
+            with Path(path).open("rb") as fh:
+                config = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(f"config file {path} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+    for text in assignments or []:
+        key, value = parse_assignment(text)
+        if key.startswith(TABLE_PREFIXES):
+            table_name, _, name = key.partition(".")
+            table = config.setdefault(table_name, {})
+            if not isinstance(table, dict) or not name:
+                raise ConfigError(f"--set {key}: [{table_name}] must be a table and the key must be named")
+            table[name] = _toml_value(value)
+    return config
+
+
+def _toml_value(text: str) -> object:
+    """``text`` read as a TOML value (number, boolean, string, array); a bare word stays a string."""
     try:
-        with Path(path).open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"config file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
 
 
 def overrides_from(config: dict[str, Any], assignments: list[str]) -> dict[str, object]:
@@ -40,5 +63,6 @@ def overrides_from(config: dict[str, Any], assignments: list[str]) -> dict[str, 
             out[f"{section}.{key}"] = value
     for text in assignments:
         key, value = parse_assignment(text)
-        out[key] = value
+        if not key.startswith(TABLE_PREFIXES):  # those went into the config by load_config
+            out[key] = value
     return out

@@ -1020,7 +1020,7 @@ def run_fly(args: Any, sc: Scenario) -> int:
     from app.library import flight_folder, flights_root
     from app.tables import metrics_table
 
-    config = load_config(args.config)
+    config = load_config(args.config, getattr(args, "assignments", None))
     settings = live_settings_from_config(config)
     vehicle = args.vehicle or config.get("vehicle") or "quad1"
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)

@@ -678,7 +678,7 @@ def run_fly_mavlink(args: argparse.Namespace) -> int:
     from app.tables import metrics_table
 
     rest, mav_overrides = split_mavlink_assignments(list(args.assignments))
-    config = load_config(args.config)
+    config = load_config(args.config, getattr(args, "assignments", None))
     settings = settings_from(config, mav_overrides)
     live = live_settings_for_mavlink(config, settings)
     sc = scenario_from_args(argparse.Namespace(**{**vars(args), "assignments": rest}))

@@ -191,7 +191,7 @@ def serve(args: argparse.Namespace) -> int:
         raise ParameterError(f"--port must be in 0-65535, got {args.port}")
     if args.controller not in CONTROLLERS:
         raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
-    config = load_config(args.config)
+    config = load_config(args.config, getattr(args, "assignments", None))
     live = args.mocap == "zenoh" or args.mavlink
     make: Callable[[], GroundStation]
     if live:

@@ -41,7 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The case chosen on the command line with the config file's and ``--set``'s overrides applied."""
-    config = load_config(args.config)
+    config = load_config(args.config, getattr(args, "assignments", None))
     overrides = overrides_from(config, args.assignments)
     if args.duration is not None:
         overrides["scenario.duration"] = args.duration

@@ -72,7 +72,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from transports.zenoh_link import VehicleLink, open_session
 
-    config = load_config(args.config)
+    config = load_config(args.config, getattr(args, "assignments", None))
     sc = apply_overrides(case(args.case), overrides_from(config, args.assignments))
     try:
         settings = MocapSimSettings(
