@@ -21,7 +21,6 @@ Units: SI, world frame z up; times in s.
 
 from __future__ import annotations
 
-import collections
 import concurrent.futures
 import dataclasses
 import datetime as dt
@@ -36,7 +35,7 @@ from typing import Any
 from app.flight import CONTROLLERS, FlightResult, flight_metadata
 from app.live import GatedMailbox, LiveLoop, LiveSettings, LiveTick
 from app.recorder import FlightRecorder
-from app.session import FlightSummary, FlightWriter, FolderChooser, Sample, Snapshot, TickStats
+from app.session import FlightSummary, FlightWriter, FolderChooser, PlotSamples, Sample, Snapshot, TickStats
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
 from core.estimation import swing_angles
@@ -99,7 +98,7 @@ class LiveStation:
         self._extra = dict(metadata or {})
         self._close_link = close_link
         self._lock = threading.Lock()
-        self._samples: collections.deque[Sample] = collections.deque(maxlen=8192)
+        self._samples = PlotSamples()
         self._writer = concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="flight-writer"
         )
@@ -191,13 +190,10 @@ class LiveStation:
             self._end("complete")
 
     def _sample(self, tick: LiveTick) -> None:
-        q, f, target = tick.meas.q, tick.cmd.force, tick.target
-        p = payload_position(q, self.loop.scenario.plant)
-        self._samples.append(
-            Sample(
-                self._flight_number, tick.t, q[0], q[1], q[2], target[0], target[1], target[2], q[3], q[4],
-                f[0], f[1], f[2], tick.estimates.m_p_hat, math.nan, float(p[0]), float(p[1]), float(p[2]),
-            )
+        # The true payload mass is unknown on a live vehicle.
+        self._samples.add(
+            self._flight_number, tick.t, tick.meas.q, tick.target, tick.cmd.force, tick.estimates.m_p_hat,
+            math.nan, self.loop.scenario.plant,
         )  # fmt: skip
 
     # ----------------------------------------------------------------------------- operator commands
@@ -427,13 +423,7 @@ class LiveStation:
     # -------------------------------------------------------------------------------------- views
 
     def drain_samples(self) -> list[Sample]:
-        out: list[Sample] = []
-        pop = self._samples.popleft
-        try:
-            while True:
-                out.append(pop())
-        except IndexError:
-            return out
+        return self._samples.drain()
 
     def _preview(self) -> tuple[Vec5, Vec3] | None:
         """Where mocap sees the vehicle while the gate is closed: ``(q, payload position)``, or None."""

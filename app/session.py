@@ -24,7 +24,7 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -151,6 +151,46 @@ class Sample(NamedTuple):
     p_x: float
     p_y: float
     p_z: float
+
+
+class PlotSamples:
+    """The plot rows the loop thread publishes for the dashboard thread: bounded, oldest dropped first.
+
+    ``add`` (loop thread) builds a ``Sample``, the payload position included; ``drain`` (one consumer)
+    takes every row added since its last call. ``collections.deque`` makes both safe without a lock.
+    """
+
+    def __init__(self, maxlen: int = 8192) -> None:
+        self._rows: collections.deque[Sample] = collections.deque(maxlen=maxlen)
+
+    def add(
+        self,
+        flight: int,
+        t: float,
+        q: Sequence[float],
+        target: Sequence[float],
+        force: Sequence[float],
+        mp_hat: float,
+        true_m_p: float,
+        plant: PlantParams | None,
+    ) -> None:
+        """One row: flight number, time (s), ``q`` (m, rad), target (m), force (N), masses (kg)."""
+        p = payload_position(q, plant) if plant is not None else (math.nan,) * 3
+        self._rows.append(
+            Sample(
+                flight, t, q[0], q[1], q[2], target[0], target[1], target[2], q[3], q[4],
+                force[0], force[1], force[2], mp_hat, true_m_p, float(p[0]), float(p[1]), float(p[2]),
+            )
+        )  # fmt: skip
+
+    def drain(self) -> list[Sample]:
+        out: list[Sample] = []
+        pop = self._rows.popleft
+        try:
+            while True:
+                out.append(pop())
+        except IndexError:
+            return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -360,7 +400,7 @@ class Session:
         self._clock = clock
         self._sleep = sleep
         self._mailbox: queue.SimpleQueue[_Message] = queue.SimpleQueue()
-        self._samples: collections.deque[Sample] = collections.deque(maxlen=8192)
+        self._samples = PlotSamples()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._writer = concurrent.futures.ThreadPoolExecutor(
@@ -475,13 +515,7 @@ class Session:
 
     def drain_samples(self) -> list[Sample]:
         """The plot samples published since the last call (oldest first). One consumer at a time."""
-        out: list[Sample] = []
-        pop = self._samples.popleft
-        try:
-            while True:
-                out.append(pop())
-        except IndexError:
-            return out
+        return self._samples.drain()
 
     def tick_durations(self) -> np.ndarray:
         """Compute time of the recent ticks in s, oldest first (for benchmarks). Any thread; approximate."""
@@ -594,31 +628,15 @@ class Session:
         self._stats.add(time.perf_counter() - t_start)
 
     def _sample(self, flight: _Flight, reading: Reading, force: Vec3, mp_hat: float) -> None:
-        q = reading.meas.q
-        plant = self._port.plant
-        p = payload_position(q, plant) if plant is not None else (math.nan,) * 3
-        target = flight.loop.target
-        self._samples.append(
-            Sample(
-                flight.number,
-                flight.t,
-                q[0],
-                q[1],
-                q[2],
-                target[0],
-                target[1],
-                target[2],
-                q[3],
-                q[4],
-                force[0],
-                force[1],
-                force[2],
-                mp_hat,
-                reading.true_m_p,
-                float(p[0]),
-                float(p[1]),
-                float(p[2]),
-            )
+        self._samples.add(
+            flight.number,
+            flight.t,
+            reading.meas.q,
+            flight.loop.target,
+            force,
+            mp_hat,
+            reading.true_m_p,
+            self._port.plant,
         )
 
     # ----------------------------------------------------------------------------------------------
