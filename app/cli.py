@@ -9,7 +9,7 @@ import sys
 from typing import NoReturn
 
 from app.errors import USER_ERRORS
-from app.library import recover_on_start
+from app.recording.library import recover_on_start
 
 #: Subcommand modules; each defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``.
 COMMANDS: tuple[str, ...] = (

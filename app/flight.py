@@ -8,7 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from app.recorder import FlightRecorder
+from app.recording.recorder import FlightRecorder
 from core.controllers.adaptive import AdaptiveController
 from core.controllers.base import Controller, Measurement
 from core.controllers.lqr import LQRController

@@ -33,7 +33,7 @@ from typing import Any, Literal
 
 from app.errors import ConfigError
 from app.flight import FlightResult, flight_metadata, make_controller
-from app.recorder import FlightRecorder
+from app.recording.recorder import FlightRecorder
 from core.controllers.base import Estimates, Measurement
 from core.estimation import (
     EstimatorConfig,
@@ -1017,8 +1017,8 @@ def run_fly(args: Any, sc: Scenario) -> int:
 
     from app.commands.fly import write_flight
     from app.config import load_config
-    from app.library import flight_folder, flights_root
-    from app.tables import metrics_table
+    from app.recording.library import flight_folder, flights_root
+    from app.recording.tables import metrics_table
 
     config = load_config(args.config, getattr(args, "assignments", None))
     settings = live_settings_from_config(config)

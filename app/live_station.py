@@ -34,7 +34,7 @@ from typing import Any
 
 from app.flight import CONTROLLERS, FlightResult, flight_metadata
 from app.live import GatedMailbox, LiveLoop, LiveSettings, LiveTick
-from app.recorder import FlightRecorder
+from app.recording.recorder import FlightRecorder
 from app.session import FlightSummary, FlightWriter, FolderChooser, PlotSamples, Sample, Snapshot, TickStats
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement

@@ -54,7 +54,7 @@ from app.live import (
     ensure_log_handler,
     live_settings_from_config,
 )
-from app.recorder import FlightRecorder
+from app.recording.recorder import FlightRecorder
 from core.attitude import AttitudeError, ThrustModel, estimate_hover_throttle, level_attitude, thrust_axis
 from core.autopilot import AutopilotStatus, Paired
 from core.controllers.base import Measurement
@@ -674,8 +674,8 @@ def fly_mavlink(
 def run_fly_mavlink(args: argparse.Namespace) -> int:
     """``swingfree fly --mavlink URL [--mocap zenoh]``: one live flight through an autopilot."""
     from app.commands.fly import scenario_from_args, write_flight
-    from app.library import flight_folder, flights_root
-    from app.tables import metrics_table
+    from app.recording.library import flight_folder, flights_root
+    from app.recording.tables import metrics_table
 
     rest, mav_overrides = split_mavlink_assignments(list(args.assignments))
     config = load_config(args.config, getattr(args, "assignments", None))

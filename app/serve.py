@@ -24,7 +24,7 @@ import viser
 from app.commands.fly import write_flight
 from app.config import load_config, overrides_from
 from app.flight import CONTROLLERS, make_plant
-from app.library import flight_folder, flights_root
+from app.recording.library import flight_folder, flights_root
 from app.live import GatedMailbox, LiveSettings, LiveTick, live_settings_from_config, open_live
 from app.live_station import AutopilotHooks, LiveStation
 from app.session import SPEEDS, Session, SimPort

@@ -32,7 +32,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from app.flight import CONTROLLERS, FlightResult, flight_metadata, make_controller
-from app.recorder import FlightRecorder
+from app.recording.recorder import FlightRecorder
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Controller, Measurement
 from core.loop import LoopInput, LoopState, initial_loop_state, loop_step

@@ -135,7 +135,7 @@ def closed_loop(seconds: float) -> dict[str, str]:
         settings = MavlinkSettings(arm=True, wait_s=10.0)
         live = live_settings_for_mavlink({}, settings)
         t0 = time.monotonic()
-        from app.recorder import FlightRecorder
+        from app.recording.recorder import FlightRecorder
 
         flight = fly_mavlink(
             sc,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.recorder import FlightRecorder
+from app.recording.recorder import FlightRecorder
 from core.controllers.base import ControlOutput, Estimates, Measurement
 from core.log_schema import NUMERIC_COLUMNS, TRUE_COLUMNS
 from core.params import Gains

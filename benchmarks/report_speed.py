@@ -24,9 +24,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from app.flight import flight_metadata
-from app.journal import log_schema, write_parquet
-from app.logfile import read_log
-from app.report import render_report
+from app.recording.journal import log_schema, write_parquet
+from app.recording.logfile import read_log
+from app.recording.report import render_report
 from core.log_schema import GAIN_COLUMNS, NUMERIC_COLUMNS, TRUE_COLUMNS
 from core.metrics import compute_metrics
 from core.params import Gains, as_dict

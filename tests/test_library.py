@@ -11,9 +11,9 @@ import pytest
 from cli_process import run_cli
 
 from app.errors import ConfigError
-from app.journal import JOURNAL_FILE
-from app.library import flight_folder, flights_root, list_flights, recover_on_start
-from app.recorder import FlightRecorder
+from app.recording.journal import JOURNAL_FILE
+from app.recording.library import flight_folder, flights_root, list_flights, recover_on_start
+from app.recording.recorder import FlightRecorder
 from core.metrics import AXES
 
 

@@ -488,7 +488,7 @@ def test_link_loss_during_a_flight_holds_lands_and_recovers(tmp_path: Path) -> N
     import threading
 
     from app.mavlink_flight import MavlinkSettings, fly_mavlink, live_settings_for_mavlink
-    from app.recorder import FlightRecorder
+    from app.recording.recorder import FlightRecorder
     from core.scenarios import apply_overrides, case
 
     port = free_port()

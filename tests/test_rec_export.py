@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 
 from app.commands.fly import start_recorder, write_flight
 from app.flight import flight_metadata, fly_sim
-from app.logfile import read_log
+from app.recording.logfile import read_log
 from core.log_schema import GAIN_COLUMNS
 from core.model import payload_position
 from core.params import PlantParams

@@ -18,7 +18,7 @@ import pytest
 from cli_process import run_cli
 
 from app.errors import LogError
-from app.journal import (
+from app.recording.journal import (
     EVENTS_FILE,
     FLUSH_INTERVAL,
     JOURNAL_FILE,
@@ -29,8 +29,8 @@ from app.journal import (
     read_header,
     recover,
 )
-from app.logfile import read_log
-from app.recorder import FlightRecorder
+from app.recording.logfile import read_log
+from app.recording.recorder import FlightRecorder
 from core.controllers.base import ControlOutput, Estimates, Measurement
 from core.log_schema import NUMERIC_COLUMNS, TRUE_COLUMNS
 from core.params import Gains

@@ -19,10 +19,10 @@ from hypothesis import strategies as st
 
 from app.commands.fly import start_recorder, write_flight
 from app.flight import flight_metadata, fly_sim
-from app.journal import recover
-from app.logfile import read_log
-from app.recorder import FlightRecorder
-from app.report import decimate_minmax, render_report, write_report
+from app.recording.journal import recover
+from app.recording.logfile import read_log
+from app.recording.recorder import FlightRecorder
+from app.recording.report import decimate_minmax, render_report, write_report
 from core.metrics import AXES, compute_metrics
 from core.scenarios import case
 

@@ -17,7 +17,7 @@ import pytest
 
 from app.commands.fly import write_flight
 from app.flight import FlightResult, fly_sim, make_plant
-from app.library import flight_folder
+from app.recording.library import flight_folder
 from app.session import KICK, SPEEDS, Session, SimPort, Snapshot
 from core.params import Gains
 from core.scenarios import case

@@ -25,7 +25,7 @@ from typing import Any
 
 import pytest
 
-from app.logfile import read_log
+from app.recording.logfile import read_log
 from transports.codec import DecodeError, decode_cmd, decode_json_object, decode_mocap, encode_operator
 from transports.zenoh_link import GroundLink, Keys, VehicleLink, check_vehicle_name, get_gains, open_session
 
@@ -439,7 +439,7 @@ def _is_sim_sample(raw: bytes) -> bool:
 def test_live_loop_in_process_flights_gains_and_operator() -> None:
     """The driver without zenoh: flights begun and ended from another thread, gains, kill, confirm."""
     from app.live import LiveLoop, LiveSettings, Mailbox
-    from app.recorder import FlightRecorder
+    from app.recording.recorder import FlightRecorder
     from core.estimation import MocapSample
     from core.scenarios import case
     from transports.codec import encode_mocap

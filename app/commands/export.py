@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.logfile import read_log
+from app.recording.logfile import read_log
 
 NAME = "export"
 HELP = "export a flight log as CSV or as MCAP with JSON channels (opens in Foxglove)"
@@ -18,7 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.export import export
+    from app.recording.export import export
 
     log = read_log(args.log)
     out = Path(args.out) if args.out else log.path.with_suffix(f".{args.format}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from app.library import FlightSummary, flights_root, list_flights, summary_json
+from app.recording.library import FlightSummary, flights_root, list_flights, summary_json
 from core.metrics import AXES
 
 NAME = "flights"

@@ -12,9 +12,9 @@ from typing import Any
 
 from app.config import load_config, overrides_from
 from app.flight import CONTROLLERS, FlightResult, flight_metadata, fly_sim
-from app.library import finish_flight, flight_folder, flights_root, recover_folder
-from app.recorder import FlightRecorder
-from app.tables import metrics_table
+from app.recording.library import finish_flight, flight_folder, flights_root, recover_folder
+from app.recording.recorder import FlightRecorder
+from app.recording.tables import metrics_table
 from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, validate
 

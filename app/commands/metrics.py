@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from app.logfile import read_log
-from app.tables import metrics_table
+from app.recording.logfile import read_log
+from app.recording.tables import metrics_table
 from core.metrics import compute_metrics
 
 NAME = "metrics"

@@ -6,8 +6,8 @@ import argparse
 from pathlib import Path
 
 from app.errors import LogError
-from app.journal import JOURNAL_FILE, JournalState, journal_state, pending_journals
-from app.library import recover_folder
+from app.recording.journal import JOURNAL_FILE, JournalState, journal_state, pending_journals
+from app.recording.library import recover_folder
 
 NAME = "recover"
 HELP = "recover interrupted flights (a flight folder, or every interrupted flight in a library folder)"

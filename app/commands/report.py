@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.logfile import read_log
+from app.recording.logfile import read_log
 
 NAME = "report"
 HELP = "post-flight report (self-contained HTML); several logs give a side-by-side comparison"
@@ -28,7 +28,7 @@ def default_out(paths: list[Path]) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.report import write_report
+    from app.recording.report import write_report
 
     logs = [read_log(p) for p in args.logs]
     out = Path(args.out) if args.out else default_out([log.path for log in logs])

@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from app.errors import LogError
-from app.logfile import FlightLog, read_log, require_settling_window
+from app.recording.logfile import FlightLog, read_log, require_settling_window
 from core.log_schema import GAIN_COLUMNS
 from core.metrics import AXES, THRESHOLDS, compute_metrics
 from core.model import payload_position

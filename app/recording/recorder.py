@@ -1,6 +1,6 @@
 """Flight recorder: one row per control tick (INTERFACES.md 3.1), journaled while flying, ``flight.parquet`` at the end.
 
-``FlightRecorder(with_truth, journal=FOLDER, metadata=META)`` writes the crash-safe journal of ``app.journal``
+``FlightRecorder(with_truth, journal=FOLDER, metadata=META)`` writes the crash-safe journal of ``app.recording.journal``
 into ``FOLDER`` while the loop flies; without ``journal`` it keeps the flushed batches in memory (tests, quick
 studies). Either way ``save(path, metadata)`` writes the log.
 
@@ -26,7 +26,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from app.journal import (
+from app.recording.journal import (
     FLUSH_INTERVAL,
     JournalWriter,
     WrittenLog,

@@ -2,7 +2,7 @@
 
 The root is ``--flights DIR``, else the config file's top-level ``flights`` key, else ``./flights`` (relative
 paths are relative to the working directory). A finished flight folder holds ``flight.parquet``,
-``metrics.json`` and ``report.html``; a flight in the air holds the journal of ``app.journal``.
+``metrics.json`` and ``report.html``; a flight in the air holds the journal of ``app.recording.journal``.
 
 The command line calls ``recover_on_start`` before every command: when nothing was interrupted that costs
 one directory listing. The report module (matplotlib) is imported only when a report is written.
@@ -24,8 +24,8 @@ import pyarrow.parquet as pq
 
 from app.config import load_config
 from app.errors import USER_ERRORS, ConfigError
-from app.journal import JOURNAL_FILE, LOG_FILE, JournalState, journal_state, read_header, recover
-from app.logfile import read_log, read_metadata
+from app.recording.journal import JOURNAL_FILE, LOG_FILE, JournalState, journal_state, read_header, recover
+from app.recording.logfile import read_log, read_metadata
 from core.metrics import AXES, MetricsError, compute_metrics
 
 DEFAULT_ROOT = "flights"
@@ -75,7 +75,7 @@ def finish_flight(folder: Path, metadata: Mapping[str, Any], report: bool = True
     tmp.write_text(json.dumps(metrics, indent=2) + "\n")
     tmp.replace(folder / "metrics.json")
     if report:
-        from app.report import write_report
+        from app.recording.report import write_report
 
         try:
             write_report([log], folder / "report.html")

@@ -31,7 +31,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 from mcap.writer import CompressionType, Writer
 
-from app.logfile import FlightLog
+from app.recording.logfile import FlightLog
 from core.log_schema import GAIN_COLUMNS
 from core.model import payload_position
 from core.params import GAIN_NAMES, PLANT_NAMES, PlantParams

@@ -1,0 +1,1 @@
+"""Recording: the flight recorder, its crash-safe journal, the flight library, log files, export and reports."""

@@ -1,0 +1,1 @@
+"""The station: one supervised loop driver over vehicle ports (simulated plant, zenoh mocap, MAVLink)."""
