@@ -6,6 +6,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from core.faults import Faults, parse_amount, parse_window
 from core.model import Vec5
 from core.params import GAIN_NAMES, PLANT_NAMES, Gains, ParameterError, PlantParams, with_values
 
@@ -43,6 +44,7 @@ class Scenario:
     physics_rate: float = 1000.0
     plant_model: str = "point"
     attitude_tau: float = 0.05
+    faults: Faults = Faults()
     notes: str = field(default="", compare=False)
 
     def initial_error(self) -> Vec3:
@@ -83,6 +85,9 @@ CASES: dict[int, Scenario] = {
     ),
 }
 
+#: Faults on the simulated plant's mocap (``core.faults``): windows ``T:D`` in s, noise in m, latency in s.
+FAULT_KEYS = ("mocap_loss", "payload_loss", "mocap_noise", "mocap_latency")
+
 SCENARIO_KEYS = (
     "duration",
     "t0",
@@ -100,6 +105,7 @@ SCENARIO_KEYS = (
     "x_d",
     "y_d",
     "z_d",
+    *FAULT_KEYS,
 )
 
 
@@ -161,7 +167,12 @@ def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
     sc = dataclasses.replace(sc, gains=with_values(sc.gains, gains), plant=with_values(sc.plant, plant))
     q0, target = list(sc.q0), list(sc.target)
     changes: dict[str, object] = {}
+    faults = _faults(sc.faults, {k: v for k, v in top.items() if k in FAULT_KEYS})
+    if faults != sc.faults:
+        changes["faults"] = faults
     for name, raw in top.items():
+        if name in FAULT_KEYS:
+            continue
         if name == "barrier":
             if raw not in ("error", "literal"):
                 raise ParameterError(f"scenario.barrier must be 'error' or 'literal', got {raw!r}")
@@ -196,6 +207,17 @@ def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
             else:
                 changes[name] = v
     return dataclasses.replace(sc, q0=tuple(q0), target=tuple(target), **changes)  # type: ignore[arg-type]
+
+
+def _faults(faults: Faults, raw: dict[str, object]) -> Faults:
+    values: dict[str, object] = {}
+    for name, value in raw.items():
+        key = f"scenario.{name}"
+        if name in ("mocap_loss", "payload_loss"):
+            values[name] = parse_window(key, value)
+        else:
+            values[name] = parse_amount(key, value, 1.0)
+    return dataclasses.replace(faults, **values) if values else faults  # type: ignore[arg-type]
 
 
 def validate(sc: Scenario) -> None:
