@@ -11,6 +11,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import viser
@@ -136,8 +137,27 @@ class Trail:
         return np.asarray(self._p, dtype=np.float32).reshape(-1, 3)
 
 
+@dataclass(frozen=True, eq=False)
+class ScenePose:
+    """The scene at one instant of a recorded flight (``web.playback``): layout (start, target in m, cable
+    length in m, barrier half-widths ``eps`` in m), quad and payload positions (m), commanded force (N,
+    world frame), payload mass (kg, sizes the sphere; None: keep), and the trails as points (n, 3) in m."""
+
+    start: Vec3
+    target: Vec3
+    cable: float
+    eps: Vec3
+    quad: Vec3
+    payload: Vec3
+    force: Vec3
+    m_p: float | None
+    quad_trail: np.ndarray
+    payload_trail: np.ndarray
+
+
 class SceneView:
-    """Scene nodes on a viser server, updated from snapshots by ``render``."""
+    """Scene nodes on a viser server, updated from snapshots by ``render`` (the live loop) or from a recorded
+    flight by ``show`` (playback)."""
 
     def __init__(self, server: viser.ViserServer) -> None:
         self.server = server
@@ -250,18 +270,17 @@ class SceneView:
         self.preset = preset
         self.apply_camera(self.server.get_clients().values())
 
-    def _layout_changed(self, view: SessionView) -> None:
-        plant_l = view.plant.l if view.plant is not None else 1.0
-        layout = (view.start, view.target, plant_l)
+    def _layout_changed(self, start: Vec3, target: Vec3, cable: float) -> None:
+        layout = (start, target, cable)
         if layout == self._layout:
             return
         self._layout = layout
-        self._center = scene_center(view.start, view.target, plant_l)
+        self._center = scene_center(start, target, cable)
         self.grid.position = (float(self._center[0]), float(self._center[1]), ground_height(*layout))
-        self.target.position = view.target
-        self.target_axes.position = view.target
-        self.barrier_edges.position = view.target
-        self.start_marker.position = view.start
+        self.target.position = target
+        self.target_axes.position = target
+        self.barrier_edges.position = target
+        self.start_marker.position = start
         self.server.initial_camera.position = tuple(camera_pose("overview", self._center, self._center)[0])
         self.server.initial_camera.look_at = tuple(self._center)
         if self.preset != "follow":
@@ -269,13 +288,9 @@ class SceneView:
 
     def render(self, view: SessionView, samples: Sequence[SampleView]) -> None:
         """Update every node from ``view`` and the new ``samples``; call inside ``server.atomic()``."""
-        self._layout_changed(view)
+        self._layout_changed(view.start, view.target, view.plant.l if view.plant is not None else 1.0)
         g = view.gains
-        eps = (g.eps_x, g.eps_y, g.eps_z)
-        if eps != self._eps:
-            self._eps = eps
-            dims = (2.0 * eps[0], 2.0 * eps[1], 2.0 * eps[2])
-            self.barrier_edges.points = box_edges(dims)
+        self._set_barrier((g.eps_x, g.eps_y, g.eps_z))
         if view.flight != self._flight:
             self._flight = view.flight
             self.quad_trail.clear()
@@ -285,26 +300,52 @@ class SceneView:
                 continue
             self.quad_trail.add(s.t, (s.x, s.y, s.z))
             self.payload_trail.add(s.t, (s.p_x, s.p_y, s.p_z))
-        quad = np.array(view.q[:3], dtype=float)
-        payload = np.array(view.payload, dtype=float)
+        m_p = view.plant.m_p if view.plant is not None else None
+        self._draw(view.q[:3], view.payload, view.force, view.phase != "ready", m_p)
+        now = time.monotonic()
+        if now >= self._next_trail:
+            self._next_trail = now + 1.0 / TRAIL_RATE
+            self._render_trail(self.quad_trail.points(), self.quad_trail_node, QUAD_TRAIL)
+            self._render_trail(self.payload_trail.points(), self.payload_trail_node, PAYLOAD_TRAIL)
+
+    def show(self, pose: ScenePose, trails: bool = True) -> None:
+        """Draw a recorded instant (playback) instead of the loop's state; call inside ``server.atomic()``.
+        ``trails``: send the trails too (they are the heavy part). The next ``render`` starts the live trails
+        afresh."""
+        self._flight = -1
+        self.quad_trail.clear()
+        self.payload_trail.clear()
+        self._layout_changed(pose.start, pose.target, pose.cable)
+        self._set_barrier(pose.eps)
+        self._draw(pose.quad, pose.payload, pose.force, True, pose.m_p)
+        if trails:
+            self._render_trail(pose.quad_trail, self.quad_trail_node, QUAD_TRAIL)
+            self._render_trail(pose.payload_trail, self.payload_trail_node, PAYLOAD_TRAIL)
+
+    def _set_barrier(self, eps: tuple[float, float, float]) -> None:
+        if eps != self._eps:
+            self._eps = eps
+            self.barrier_edges.points = box_edges((2.0 * eps[0], 2.0 * eps[1], 2.0 * eps[2]))
+
+    def _draw(
+        self, q: Sequence[float], p: Sequence[float], force: Sequence[float], flying: bool, m_p: float | None
+    ) -> None:
+        """Quad (m), payload (m) and force arrow (N) at one instant; ``flying`` False: level, no arrow."""
+        quad = np.array(q[:3], dtype=float)
+        payload = np.array(p, dtype=float)
         self.quad.position = tuple(quad)
-        self.quad.wxyz = thrust_attitude(view.force) if view.phase != "ready" else (1.0, 0.0, 0.0, 0.0)
+        self.quad.wxyz = thrust_attitude(force) if flying else (1.0, 0.0, 0.0, 0.0)
         if np.all(np.isfinite(payload)):
             self.payload.position = tuple(payload)
             self.cable.points = np.array([[quad, payload]], dtype=np.float32)
             self.payload.visible = True
         else:
             self.payload.visible = False
-        if view.plant is not None:
-            radius = 0.06 * (view.plant.m_p / 0.0761) ** (1.0 / 3.0)
+        if m_p is not None:
+            radius = 0.06 * (m_p / 0.0761) ** (1.0 / 3.0)
             self.payload.radius = float(min(max(radius, 0.03), 0.2))
-        now = time.monotonic()
-        if now >= self._next_trail:
-            self._next_trail = now + 1.0 / TRAIL_RATE
-            self._render_trail(self.quad_trail, self.quad_trail_node, QUAD_TRAIL)
-            self._render_trail(self.payload_trail, self.payload_trail_node, PAYLOAD_TRAIL)
-        f = np.asarray(view.force, dtype=float)
-        show = self.show_force and view.phase != "ready" and bool(np.all(np.isfinite(f)))
+        f = np.asarray(force, dtype=float)
+        show = self.show_force and flying and bool(np.all(np.isfinite(f)))
         self.force_arrow.visible = show
         if show:
             self.force_arrow.points = np.array([[quad, quad + FORCE_SCALE * f]], dtype=np.float32)
@@ -322,9 +363,8 @@ class SceneView:
                 cam.look_at = tuple(quad)
 
     def _render_trail(
-        self, trail: Trail, node: viser.LineSegmentsHandle, color: tuple[int, int, int]
+        self, pts: np.ndarray, node: viser.LineSegmentsHandle, color: tuple[int, int, int]
     ) -> None:
-        pts = trail.points()
         seg = trail_segments(pts)
         if len(seg) == 0:
             node.visible = False
