@@ -140,6 +140,8 @@ class FlightSummary:
     T_a: dict[str, float | None] = field(default_factory=dict)
     status: str = "ok"
     recovered: bool = False
+    #: The folder name of the flight this one re-flies (metadata ``replay_of``); None for an original.
+    replay_of: str | None = None
 
 
 def _duration(log_path: Path, meta: Mapping[str, Any]) -> float | None:
@@ -180,6 +182,8 @@ def summarize(folder: Path) -> FlightSummary:
     s.scenario = meta.get("scenario")
     s.controller = meta.get("controller")
     s.source = meta.get("source")
+    replay_of = meta.get("replay_of")
+    s.replay_of = Path(str(replay_of)).name if replay_of else None
     return s
 
 
