@@ -44,6 +44,8 @@ class Scenario:
     physics_rate: float = 1000.0
     plant_model: str = "point"
     attitude_tau: float = 0.05
+    limits: str = "paper"
+    max_tilt_deg: float = 35.0
     faults: Faults = Faults()
     notes: str = field(default="", compare=False)
 
@@ -55,6 +57,10 @@ class Scenario:
 #: ``point``: the paper's model with the force applied at once; ``attitude``: the force realised as
 #: ``T b3`` through a first-order attitude lag ``attitude_tau`` s (``core.plant_attitude``).
 PLANT_MODELS: tuple[str, ...] = ("point", "attitude")
+#: ``paper``: the unlimited force of the paper's model; ``vehicle``: the force through the live command
+#: path's limits (tilt at most ``max_tilt_deg``, set from ``[live] max_tilt_deg``; thrust at most the
+#: maximum thrust of a vehicle hovering at half throttle, ``2 (m_q + m_p) g``).
+LIMITS: tuple[str, ...] = ("paper", "vehicle")
 
 START: Vec3 = (-0.5, 1.5, -1.6)
 TARGET: Vec3 = (0.5, -1.0, -1.7)
@@ -95,6 +101,7 @@ SCENARIO_KEYS = (
     "physics_rate",
     "plant_model",
     "attitude_tau",
+    "limits",
     "barrier",
     "barrier_in_z",
     "x0",
@@ -182,6 +189,10 @@ def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
             if text not in ("true", "false", "1", "0"):
                 raise ParameterError(f"scenario.barrier_in_z must be true or false, got {raw!r}")
             changes["barrier_in_z"] = text in ("true", "1")
+        elif name == "limits":
+            if raw not in LIMITS:
+                raise ParameterError(f"scenario.limits must be one of {', '.join(LIMITS)}, got {raw!r}")
+            changes["limits"] = raw
         elif name == "plant_model":
             if raw not in PLANT_MODELS:
                 raise ParameterError(
