@@ -1,0 +1,204 @@
+"""Sweep specifications: ``--vary NAME=SPEC`` grids, ``--random NAME=DIST`` draws and per-flight seeds.
+
+``SPEC`` is ``A:B:N`` (N values from A to B inclusive) or ``V1,V2,...``; ``DIST`` is ``U(lo,hi)``,
+``LogU(lo,hi)`` or ``N(mu,sigma)``. Names are the dotted names of ``--set`` (``gains.k_dgx``, ``plant.m_p``,
+``scenario.gamma_x0`` in degrees, ...), values in the units ``--set`` takes. The flights are the grid's points
+in row-major order (the first ``--vary`` varies slowest), each repeated ``--samples`` times with fresh draws of
+the random names when there are any. Everything is a function of the seed, so the same seed gives the same
+table.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.params import ParameterError
+from core.scenarios import apply_overrides, case
+
+Value = float | str
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_DIST = re.compile(rf"^\s*(U|LogU|N)\s*\(\s*({_NUMBER})\s*,\s*({_NUMBER})\s*\)\s*$")
+DIST_KINDS = ("U", "LogU", "N")
+
+
+@dataclass(frozen=True, slots=True)
+class Vary:
+    """One ``--vary`` name and the values it takes (floats, or strings for words like ``vehicle``)."""
+
+    name: str
+    values: tuple[Value, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class RandomName:
+    """One ``--random`` name drawn from ``kind(a, b)``: ``U`` uniform on [a, b], ``LogU`` log-uniform on
+    [a, b] (a > 0), ``N`` normal with mean a and standard deviation b."""
+
+    name: str
+    kind: str
+    a: float
+    b: float
+
+    @property
+    def text(self) -> str:
+        return f"{self.kind}({self.a:g},{self.b:g})"
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` values (float64) from this distribution."""
+        if self.kind == "U":
+            return rng.uniform(self.a, self.b, n)
+        if self.kind == "LogU":
+            return np.exp(rng.uniform(math.log(self.a), math.log(self.b), n))
+        return rng.normal(self.a, self.b, n)
+
+
+def _split_assignment(option: str, text: str) -> tuple[str, str]:
+    name, sep, rhs = text.partition("=")
+    name, rhs = name.strip(), rhs.strip()
+    if not sep or not name or not rhs:
+        raise ParameterError(f"{option} expects NAME=SPEC, got {text!r}")
+    if "." not in name:
+        raise ParameterError(f"{option} {name}: use a dotted name such as gains.k_dgx or plant.m_p")
+    return name, rhs
+
+
+def _value(text: str) -> Value:
+    try:
+        v = float(text)
+    except ValueError:
+        return text
+    if not math.isfinite(v):
+        raise ParameterError(f"value {text!r} must be finite")
+    return v
+
+
+def parse_vary(text: str) -> Vary:
+    """``NAME=A:B:N`` or ``NAME=V1,V2,...``; ``ParameterError`` on a malformed spec."""
+    name, rhs = _split_assignment("--vary", text)
+    if ":" in rhs:
+        parts = rhs.split(":")
+        if len(parts) != 3:
+            raise ParameterError(f"--vary {name}: range must be A:B:N, got {rhs!r}")
+        try:
+            a, b, n_text = float(parts[0]), float(parts[1]), parts[2].strip()
+            n = int(n_text)
+        except ValueError:
+            raise ParameterError(
+                f"--vary {name}: range must be A:B:N with numbers A, B and a count N, got {rhs!r}"
+            ) from None
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise ParameterError(f"--vary {name}: A and B must be finite, got {rhs!r}")
+        if n < 1 or (n == 1 and a != b):
+            raise ParameterError(f"--vary {name}: N must be at least 1 (2 when A != B), got {n_text}")
+        return Vary(name, tuple(float(v) for v in np.linspace(a, b, n)))
+    items = [s.strip() for s in rhs.split(",")]
+    if any(not s for s in items):
+        raise ParameterError(f"--vary {name}: empty value in {rhs!r}")
+    values = tuple(_value(s) for s in items)
+    if len({type(v) for v in values}) > 1:
+        raise ParameterError(f"--vary {name}: mixes numbers and words in {rhs!r}")
+    return Vary(name, values)
+
+
+def parse_random(text: str) -> RandomName:
+    """``NAME=U(lo,hi)``, ``NAME=LogU(lo,hi)`` or ``NAME=N(mu,sigma)``; ``ParameterError`` otherwise."""
+    name, rhs = _split_assignment("--random", text)
+    m = _DIST.match(rhs)
+    if m is None:
+        raise ParameterError(
+            f"--random {name}: distribution must be U(lo,hi), LogU(lo,hi) or N(mu,sigma), got {rhs!r}"
+        )
+    kind, a, b = m.group(1), float(m.group(2)), float(m.group(3))
+    if kind in ("U", "LogU") and not a < b:
+        raise ParameterError(f"--random {name}: {kind} needs lo < hi, got {rhs!r}")
+    if kind == "LogU" and a <= 0:
+        raise ParameterError(f"--random {name}: LogU needs lo > 0, got {rhs!r}")
+    if kind == "N" and not b > 0:
+        raise ParameterError(f"--random {name}: N needs sigma > 0, got {rhs!r}")
+    return RandomName(name, kind, a, b)
+
+
+@dataclass(frozen=True, slots=True)
+class SweepSpec:
+    """What a sweep flies: the base flight (case, controller, dotted overrides), the grid and the draws."""
+
+    case: int
+    controller: str
+    base: dict[str, object]
+    vary: tuple[Vary, ...] = ()
+    random: tuple[RandomName, ...] = ()
+    samples: int = 1
+    seed: int = 0
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The varied and random dotted names, in the order of their table columns."""
+        return tuple(v.name for v in self.vary) + tuple(r.name for r in self.random)
+
+    @property
+    def n_grid(self) -> int:
+        return math.prod(len(v.values) for v in self.vary)
+
+    @property
+    def n_flights(self) -> int:
+        return self.n_grid * (self.samples if self.random else 1)
+
+
+def check_spec(spec: SweepSpec) -> None:
+    """``ParameterError`` (one line) when a name is unknown, repeated or a value out of range."""
+    if spec.samples < 1:
+        raise ParameterError(f"--samples must be at least 1, got {spec.samples}")
+    seen: set[str] = set()
+    for name in spec.names:
+        if name in seen:
+            raise ParameterError(f"{name} is varied twice")
+        seen.add(name)
+    base = case(spec.case)
+    for v in spec.vary:
+        for value in v.values:  # every value of a grid must be admissible (one flight each)
+            try:
+                apply_overrides(base, {**spec.base, v.name: value})
+            except ParameterError as exc:
+                raise ParameterError(f"--vary {v.name}={value}: {exc}") from None
+    for r in spec.random:  # the name must exist; each draw is checked when its flight is built
+        probe = r.a if r.kind == "N" else 0.5 * (r.a + r.b)
+        try:
+            apply_overrides(base, {**spec.base, r.name: probe})
+        except ParameterError as exc:
+            raise ParameterError(f"--random {r.name}: {exc}") from None
+
+
+def flight_seed(seed: int, flight: int) -> int:
+    """The seed of flight number ``flight`` of a sweep with seed ``seed`` (independent of chunking)."""
+    return int(np.random.SeedSequence([seed, flight]).generate_state(1, dtype=np.uint32)[0])
+
+
+def random_draws(spec: SweepSpec) -> dict[str, np.ndarray]:
+    """Every random name's ``n_flights`` values (grid point-major), drawn from ``spec.seed``."""
+    if not spec.random:
+        return {}
+    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, 0x5EED]))
+    return {r.name: r.draw(rng, spec.n_flights) for r in spec.random}
+
+
+def flight_values(spec: SweepSpec) -> dict[str, list[Value]]:
+    """The value of each varied and random name for every flight, in flight order (the table's columns)."""
+    per_point = spec.samples if spec.random else 1
+    grid = list(itertools.product(*(v.values for v in spec.vary)))
+    out: dict[str, list[Value]] = {}
+    for j, v in enumerate(spec.vary):
+        out[v.name] = [point[j] for point in grid for _ in range(per_point)]
+    for name, draws in random_draws(spec).items():
+        out[name] = [float(x) for x in draws]
+    return out
+
+
+def row_overrides(spec: SweepSpec, values: dict[str, Value]) -> dict[str, object]:
+    """The dotted overrides of one flight: the base ones with that flight's varied values on top."""
+    return {**spec.base, **values}
