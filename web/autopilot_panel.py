@@ -1,15 +1,16 @@
 """The Autopilot panel: link state, armed, mode, battery, the autopilot's attitude beside the commanded one;
 Arm / Disarm behind a confirmation dialog, KILL behind a hold-to-confirm button.
 
-Self-contained (imports ``core`` and ``viser`` only). The buttons never act themselves: they call the
+Imports ``core``, ``viser`` and ``web.operator_gate``. The buttons never act themselves: they call the
 ``on_arm`` / ``on_disarm`` / ``on_kill`` callbacks, which must only hand the request to the loop's mailbox
 (or the MAVLink link, whose sends are thread-safe) and return. ``update(status)`` draws an
 ``core.autopilot.AutopilotStatus``; call it from the dashboard's publish loop (30-60 Hz is plenty; the HTML
-is re-sent only when it changed).
+is re-sent only when it changed). Arm, Disarm (the button and its confirmation) and KILL are operator actions,
+registered through ``gate.guard`` (default: every browser is an operator).
 
 Wiring, in the dashboard (``web/dashboard.py``)::
 
-    self.autopilot = AutopilotPanel(server, on_arm=op.arm, on_disarm=op.disarm, on_kill=op.kill)
+    self.autopilot = AutopilotPanel(server, on_arm=op.arm, on_disarm=op.disarm, on_kill=op.kill, gate=gate)
     ...
     self.autopilot.update(snapshot.autopilot)  # AutopilotStatus, or None without --mavlink
 
@@ -31,6 +32,7 @@ import viser
 
 from core.attitude import euler_from_quat, quat_angle_between, quat_world_to_ned
 from core.autopilot import AutopilotStatus
+from web.operator_gate import OperatorGate
 
 #: Seconds the KILL button must be held; a gap longer than ``HOLD_GAP_S`` between hold events ends a hold.
 HOLD_SECONDS = 1.5
@@ -136,6 +138,7 @@ class AutopilotPanel:
         hold_seconds: float = HOLD_SECONDS,
         clock: Callable[[], float] = time.monotonic,
         label: str = "Autopilot",
+        gate: OperatorGate | None = None,
     ) -> None:
         self._on_arm, self._on_disarm, self._on_kill = on_arm, on_disarm, on_kill
         self._clock = clock
@@ -143,6 +146,7 @@ class AutopilotPanel:
         self._lock = threading.Lock()
         self._hold = HoldState()
         self._html = ""
+        self._gate = gate if gate is not None else OperatorGate.open()
         self.kills = 0
         gui = server.gui
         with gui.add_folder(label):
@@ -155,11 +159,16 @@ class AutopilotPanel:
                 hint="stops the motors at once, in the air too: hold the button down",
             )
             self.kill_progress = gui.add_progress_bar(0.0, color="red", visible=False)
-        self.arm_button.on_click(lambda event: self._confirm(event, "Arm the vehicle?", "Arm", self._on_arm))
-        self.disarm_button.on_click(
-            lambda event: self._confirm(event, "Disarm the vehicle?", "Disarm", self._on_disarm)
+        guard = self._gate.guard
+        self.arm_button.on_click(
+            guard("arm", lambda event: self._confirm(event, "Arm the vehicle?", "Arm", self._on_arm))
         )
-        self.kill_button.on_hold(self._kill_held, callback_hz=HOLD_HZ)
+        self.disarm_button.on_click(
+            guard(
+                "disarm", lambda event: self._confirm(event, "Disarm the vehicle?", "Disarm", self._on_disarm)
+            )
+        )
+        self.kill_button.on_hold(guard("kill", self._kill_held), callback_hz=HOLD_HZ)
 
     # ------------------------------------------------------------------------------- confirmations
 
@@ -176,10 +185,12 @@ class AutopilotPanel:
             yes = client.gui.add_button(action, color="green" if action == "Arm" else None)
             no = client.gui.add_button("Cancel")
 
-            @yes.on_click
-            def _(_: viser.GuiEvent[Any]) -> None:
+            def confirmed(_: viser.GuiEvent[Any]) -> None:
                 modal.close()
                 do()
+
+            # Checked again: the confirmation is the action itself.
+            yes.on_click(self._gate.guard(action.lower(), confirmed))
 
             @no.on_click
             def _(_: viser.GuiEvent[Any]) -> None:

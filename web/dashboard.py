@@ -5,6 +5,11 @@
 inside one ``server.atomic()`` block (panels and status at ``PANEL_RATE`` Hz). The publisher only reads what
 the loop published; the widgets' callbacks only post to the ``Operator``. All state lives on the server, so
 every browser sees the same page and a reload restores it.
+
+Viewers and operators: every browser sees the flight; the flying controls are guarded by ``gate``
+(``web.operator_gate.OperatorGate``). In operator mode each browser gets its own ``Operator token`` field
+(``OperatorLogin``) and stays a viewer until it signs in; every panel registers its controls through
+``gate.guard``.
 """
 
 from __future__ import annotations
@@ -15,13 +20,16 @@ from collections.abc import Sequence
 
 import viser
 
+from core.params import as_dict
 from core.scenarios import Scenario, case
 from web.autopilot_panel import AutopilotPanel
 from web.conditions_view import ConditionsView
 from web.flight_panel import FlightPanel, StatusBar
+from web.library_panel import LibraryPanel
 from web.live_panel import LiveControls
+from web.operator_gate import OperatorGate, OperatorLogin
 from web.plots import LivePlots
-from web.ports import Operator
+from web.ports import Library, Operator
 from web.review import ReviewPanel
 from web.scene import SceneView
 from web.style import BRAND, PAGE_CSS
@@ -40,7 +48,8 @@ class Dashboard:
     ``initial`` is the flight the loop has prepared (shown in the Flight panel). ``simulated``: the loop
     flies the simulated plant (False: a live vehicle; no Plant tab, KILL and Confirm instead of the kick);
     ``autopilot``: a MAVLink link is configured (the Autopilot panel, wired to the operator's arm, disarm
-    and kill)."""
+    and kill). ``gate``: who may fly (default: every browser, as on loopback without a token file).
+    ``library``: the flight library (a Library tab plays flights back in the 3D view; Re-fly is guarded)."""
 
     def __init__(
         self,
@@ -52,9 +61,12 @@ class Dashboard:
         frame_rate: float = FRAME_RATE,
         simulated: bool = True,
         autopilot: bool = False,
+        gate: OperatorGate | None = None,
+        library: Library | None = None,
     ) -> None:
         self.server = server
         self.operator = operator
+        self.gate = gate if gate is not None else OperatorGate.open()
         self.frame_rate = frame_rate
         self.frames = 0
         self.plot_updates = 0
@@ -69,6 +81,8 @@ class Dashboard:
         gui.add_html(PAGE_CSS)
         self.scene = SceneView(server)
         self.status = StatusBar(server)
+        # Each browser's own sign-in folder, just below the status (before the tabs).
+        self.login = OperatorLogin(server, self.gate, order=self.status.message.order + 0.5)
         tabs = gui.add_tab_group()
         with tabs.add_tab("Flight", viser.Icon.DRONE):
             self.flight = FlightPanel(
@@ -80,10 +94,17 @@ class Dashboard:
                 on_camera=self.scene.set_preset,
                 on_force_arrow=self._set_force_arrow,
                 on_refused=self._refused,
+                gate=self.gate,
             )
-            self.live = LiveControls(server, operator) if not simulated else None
+            self.live = LiveControls(server, operator, self.gate) if not simulated else None
             self.autopilot = (
-                AutopilotPanel(server, on_arm=operator.arm, on_disarm=operator.disarm, on_kill=operator.kill)
+                AutopilotPanel(
+                    server,
+                    on_arm=operator.arm,
+                    on_disarm=operator.disarm,
+                    on_kill=operator.kill,
+                    gate=self.gate,
+                )
                 if autopilot
                 else None
             )
@@ -95,11 +116,17 @@ class Dashboard:
         with self.plots_panel.add_tab("Gain conditions", viser.Icon.MATH_FUNCTION):
             self.conditions = ConditionsView(server)
         with tabs.add_tab("Gains", viser.Icon.ADJUSTMENTS):
-            self.gains = GainsPanel(server, operator, self._refused, self.conditions)
+            self.gains = GainsPanel(server, operator, self._refused, self.conditions, self.gate)
         self.plant: PlantPanel | None = None
         if simulated:
             with tabs.add_tab("Plant", viser.Icon.SCALE):
-                self.plant = PlantPanel(server, operator, self._refused)
+                self.plant = PlantPanel(server, operator, self._refused, self.gate)
+        self.library: LibraryPanel | None = None
+        if library is not None:
+            with tabs.add_tab("Library", viser.Icon.BOOKS):
+                self.library = LibraryPanel(
+                    server, library, lambda: as_dict(operator.snapshot().gains), self.gate.guard
+                )
         self.plots_panel.dock_right()
         self.plots_panel.set_width(PLOTS_WIDTH)
         server.on_client_connect(self._on_connect)
@@ -151,9 +178,17 @@ class Dashboard:
                 if self.autopilot is not None:
                     self.autopilot.update(view.autopilot)
                 self.review.render(view)
+                if self.library is not None:
+                    self.library.render(view.last.flight if view.last is not None else None)
         self.server.flush()
         with self.server.atomic():
-            self.scene.render(view, samples)
+            # An open flight of the Library tab replaces the loop's state in the 3D view (the loop flies on).
+            playback = self.library.step() if self.library is not None else None
+            if self.library is not None and self.library.active:
+                if playback is not None:
+                    self.scene.show(*playback)
+            else:
+                self.scene.render(view, samples)
         self.frames += 1
 
     def _run(self) -> None:

@@ -1,6 +1,8 @@
 """The Flight panel: scenario, controller, Start / Stop / Reset / kick payload, speed, camera, status line.
 
-Every control only posts to the ``Operator`` (the loop's mailbox). The status line shows what the loop
+Every control only posts to the ``Operator`` (the loop's mailbox), and only for an operator: each flying
+control is registered through ``gate.guard`` (``web.operator_gate``); a viewer's edit of a shared field is
+put back to what the loop reports. Camera and force arrow are views, open to everyone. The status line shows what the loop
 publishes: phase and mode, flight time, control rate and tick time, and whether the flight is recorded.
 """
 
@@ -17,6 +19,7 @@ import viser
 
 from core.params import ParameterError
 from core.scenarios import CASES, Scenario, apply_overrides, case
+from web.operator_gate import OperatorGate
 from web.ports import Operator, SessionView
 from web.scene import CAMERA_PRESETS
 from web.style import num
@@ -133,9 +136,11 @@ class FlightPanel:
         on_camera: Callable[[str], None],
         on_force_arrow: Callable[[bool], None],
         on_refused: Callable[[str, viser.ClientHandle | None], None],
+        gate: OperatorGate,
     ) -> None:
         gui = server.gui
         self._op = operator
+        self._view: SessionView | None = None
         self._base = initial
         self._on_refused = on_refused
         self.scenario = gui.add_dropdown(
@@ -163,13 +168,16 @@ class FlightPanel:
         self._ours: dict[int, float] = {}
         self._layout_inputs = (self.scenario, self.start_pos, self.target, self.duration, self.controller)
 
+        guard = gate.guard
         for handle in self._layout_inputs:
-            handle.on_update(self._prepare)
-        self.start.on_click(lambda e: self._op.start_flight())
-        self.stop.on_click(lambda e: self._op.stop_flight())
-        self.reset.on_click(lambda e: self._op.reset())
-        self.kick.on_click(lambda e: self._op.kick())
-        self.speed.on_update(lambda e: self._op.set_speed(self.speed.value) if e.client is not None else None)
+            handle.on_update(guard("prepare flight", self._prepare, undo=self._restore))
+        self.start.on_click(guard("start", lambda e: self._op.start_flight()))
+        self.stop.on_click(guard("stop", lambda e: self._op.stop_flight()))
+        self.reset.on_click(guard("reset", lambda e: self._op.reset()))
+        self.kick.on_click(guard("kick", lambda e: self._op.kick()))
+        self.speed.on_update(
+            guard("speed", lambda e: self._op.set_speed(self.speed.value), undo=self._restore)
+        )
         self.camera.on_update(lambda e: on_camera(self.camera.value))
         self.force_arrow.on_update(lambda e: on_force_arrow(bool(self.force_arrow.value)))
 
@@ -196,6 +204,7 @@ class FlightPanel:
         self._op.prepare(sc, self._controller_names[self.controller.value])
 
     def render(self, v: SessionView) -> None:
+        self._view = v
         flying = v.phase == "flying"
         for handle in self._layout_inputs:
             handle.disabled = flying
@@ -213,6 +222,22 @@ class FlightPanel:
         self._show(self.start_pos, tuple(v.start))
         self._show(self.target, tuple(v.target))
         self._show(self.duration, float(v.duration))
+
+    def _restore(self) -> None:
+        """Put the fields back to what the loop last reported (a viewer's edit was refused)."""
+        v = self._view
+        if v is None:
+            return
+        self._put(self.speed, v.speed)
+        self._put(self.controller, CONTROLLER_LABELS.get(v.controller, v.controller))
+        self._put(self.scenario, scenario_label(v.scenario))
+        self._put(self.start_pos, tuple(v.start))
+        self._put(self.target, tuple(v.target))
+        self._put(self.duration, float(v.duration))
+
+    def _put(self, handle: Any, value: Any) -> None:
+        handle.value = value
+        self._ours[id(handle)] = handle.update_timestamp
 
     def _show(self, handle: Any, value: Any) -> None:
         """Set ``handle`` to what the loop reports, unless an operator changed it in the last moments (that

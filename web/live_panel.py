@@ -3,7 +3,8 @@
 Shown only for a live vehicle (``serve --mocap zenoh``). KILL latches zero thrust in the loop (the failsafe
 mode ``kill``); Confirm asks the loop to leave ``kill``, or ``hold`` / ``land`` when ``[live] resume =
 "confirm"``, once the conditions are clear. Both only call the ``Operator``, which posts to the loop's
-mailbox. With a MAVLink link the Autopilot panel carries the kill instead (it also force-disarms).
+mailbox, and only for an operator (both registered through ``gate.guard``, ``web.operator_gate``). With a
+MAVLink link the Autopilot panel carries the kill instead (it also force-disarms).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 import viser
 
 from web.autopilot_panel import HOLD_HZ, HOLD_SECONDS, HoldState, hold_released, hold_step
+from web.operator_gate import OperatorGate
 from web.ports import Operator, SessionView
 
 
@@ -26,6 +28,7 @@ class LiveControls:
         self,
         server: viser.ViserServer,
         operator: Operator,
+        gate: OperatorGate,
         hold_seconds: float = HOLD_SECONDS,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -45,8 +48,8 @@ class LiveControls:
         self.confirm_button = gui.add_button(
             "Confirm (resume)", color="gray", hint="leave kill / hold / land once mocap is back"
         )
-        self.kill_button.on_hold(self._held, callback_hz=HOLD_HZ)
-        self.confirm_button.on_click(lambda _e: self._op.confirm())
+        self.kill_button.on_hold(gate.guard("kill", self._held), callback_hz=HOLD_HZ)
+        self.confirm_button.on_click(gate.guard("confirm (resume)", lambda _e: self._op.confirm()))
 
     def _held(self, _event: viser.GuiEvent[Any] | None = None) -> None:
         with self._lock:

@@ -3,8 +3,9 @@
 Ranges, units and descriptions come from the dataclass field metadata of ``core.params``. A value the
 operator enters is checked with ``core.params.check_value`` in the callback: one outside the safe range is
 refused with the check's own message and the slider goes back to the value in force; one inside is handed to
-``submit`` (the session's mailbox). ``sync`` brings the sliders to the values the loop reports, except a
-slider whose change is still on its way to the loop.
+``submit`` (the session's mailbox). Every slider's callback goes through ``gate.guard`` (``web.operator_gate``):
+a viewer's move is refused and the slider put back. ``sync`` brings the sliders to the values the loop
+reports, except a slider whose change is still on its way to the loop.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 import viser
 
 from core.params import ParameterError, check_value, field_meta
+from web.operator_gate import OperatorGate
 
 #: How long (s) a submitted value is trusted over what the loop reports, before the loop's value wins.
 PENDING_SECONDS = 1.5
@@ -40,7 +42,8 @@ class ParameterSliders:
 
     ``ui_range`` narrows the slider travel of some fields (``{name: (lo, hi)}``) where the admissible range
     is far wider than useful (the plant); values are still checked against the admissible range.
-    ``on_refused(message, client)`` tells the operator why a value was refused.
+    ``on_refused(message, client)`` tells the operator why a value was refused. ``gate`` lets only operators
+    move a slider (the refused action is named ``f"{action} {field}"``).
     """
 
     def __init__(
@@ -52,6 +55,9 @@ class ParameterSliders:
         on_refused: Callable[[str, viser.ClientHandle | None], None],
         ui_range: Mapping[str, tuple[float, float]] | None = None,
         expand: bool = True,
+        *,
+        gate: OperatorGate,
+        action: str,
     ) -> None:
         self.cls = cls
         self._submit = submit
@@ -61,6 +67,7 @@ class ParameterSliders:
         self._ours: dict[str, float] = {}
         self._current: dict[str, float] = {}
         defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+        guard = gate.guard
         for title, names in groups:
             with server.gui.add_folder(title, expand_by_default=expand) as folder:
                 self.folders.append(folder)
@@ -82,7 +89,7 @@ class ParameterSliders:
                         initial_value=default,
                         hint=hint,
                     )
-                    handle.on_update(self._callback(name))
+                    handle.on_update(guard(f"{action} {name}", self._callback(name), undo=self._undo(name)))
                     self.handles[name] = handle
                     self._current[name] = default
 
@@ -101,6 +108,9 @@ class ParameterSliders:
             self._submit({name: value})
 
         return on_update
+
+    def _undo(self, name: str) -> Callable[[], None]:
+        return lambda: self._set(name, self._current[name])
 
     def _set(self, name: str, value: float) -> None:
         """Move a slider ourselves (not the operator), remembering when."""

@@ -2,7 +2,8 @@
 
 A gain change takes effect at the next control tick (the loop reads its mailbox at the start of each tick)
 and is recorded (the ``gain_*`` columns and a ``gain_change`` event of the flight log). The plant panel
-changes the simulated plant while it flies, to test robustness; it is hidden for a real vehicle.
+changes the simulated plant while it flies, to test robustness; it is hidden for a real vehicle. Every
+control is an operator action, registered through ``gate.guard`` (``web.operator_gate``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import viser
 
 from core.params import Gains, PlantParams
 from web.conditions_view import ConditionsView
+from web.operator_gate import OperatorGate
 from web.ports import Operator, SessionView
 from web.sliders import ParameterSliders
 
@@ -62,6 +64,7 @@ class GainsPanel:
         operator: Operator,
         on_refused: Callable[[str, viser.ClientHandle | None], None],
         conditions: ConditionsView,
+        gate: OperatorGate,
     ) -> None:
         gui = server.gui
         self.conditions = conditions
@@ -74,9 +77,11 @@ class GainsPanel:
             hint="the gains the last flight started with",
         )
         self.defaults = gui.add_button("Paper defaults", icon=viser.Icon.BOOK, color="gray")
-        self.revert.on_click(lambda e: operator.revert_gains())
-        self.defaults.on_click(lambda e: operator.default_gains())
-        self.sliders = ParameterSliders(server, Gains, GAIN_GROUPS, operator.set_gains, on_refused)
+        self.revert.on_click(gate.guard("revert gains", lambda e: operator.revert_gains()))
+        self.defaults.on_click(gate.guard("paper default gains", lambda e: operator.default_gains()))
+        self.sliders = ParameterSliders(
+            server, Gains, GAIN_GROUPS, operator.set_gains, on_refused, gate=gate, action="gain"
+        )
 
     def render(self, v: SessionView) -> None:
         lqr = v.controller == "lqr"
@@ -100,14 +105,16 @@ class PlantPanel:
         server: viser.ViserServer,
         operator: Operator,
         on_refused: Callable[[str, viser.ClientHandle | None], None],
+        gate: OperatorGate,
     ) -> None:
         self.note = server.gui.add_html(
             '<div class="sf-note">Simulated plant only. Changes apply at the next tick, also in flight: the '
             "controller is not told (robustness test); the log records the true payload mass.</div>"
         )
         self.sliders = ParameterSliders(
-            server, PlantParams, PLANT_GROUPS, operator.set_plant, on_refused, ui_range=PLANT_TRAVEL
-        )
+            server, PlantParams, PLANT_GROUPS, operator.set_plant, on_refused, ui_range=PLANT_TRAVEL,
+            gate=gate, action="plant",
+        )  # fmt: skip
 
     def render(self, v: SessionView) -> None:
         if v.plant is None:
