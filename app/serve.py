@@ -31,6 +31,7 @@ from app.session import SPEEDS, Session, SimPort
 from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, validate
 from web.dashboard import Dashboard
+from web.operator_gate import OperatorGate, new_token, read_token
 
 
 @dataclass
@@ -69,13 +70,15 @@ def start_ground_station(
     flights: Path = Path("flights"),
     scenario: Scenario | None = None,
     speed: str = "real time",
+    gate: OperatorGate | None = None,
 ) -> GroundStation:
-    """Start the loop on the simulated plant and the dashboard on ``host:port`` (0: any free port)."""
+    """Start the loop on the simulated plant and the dashboard on ``host:port`` (0: any free port); ``gate``:
+    who may fly (default: every browser)."""
     sc = scenario if scenario is not None else case(1)
     session = Session(SimPort(make_plant), flights, write_flight, flight_folder, scenario=sc, speed=speed)
     server = viser.ViserServer(host=host, port=port, label="swingfree", verbose=False)
     try:
-        dashboard = Dashboard(server, session, CONTROLLERS, tuple(SPEEDS), initial=sc)
+        dashboard = Dashboard(server, session, CONTROLLERS, tuple(SPEEDS), initial=sc, gate=gate)
     except BaseException:
         server.stop()
         raise
@@ -84,11 +87,14 @@ def start_ground_station(
     return GroundStation(server, session, dashboard)
 
 
-def _dashboard(server: viser.ViserServer, station: LiveStation, sc: Scenario, autopilot: bool) -> Dashboard:
+def _dashboard(
+    server: viser.ViserServer, station: LiveStation, sc: Scenario, autopilot: bool, gate: OperatorGate | None
+) -> Dashboard:
     try:
         return Dashboard(
-            server, station, CONTROLLERS, ("real time",), initial=sc, simulated=False, autopilot=autopilot
-        )
+            server, station, CONTROLLERS, ("real time",), initial=sc, simulated=False, autopilot=autopilot,
+            gate=gate,
+        )  # fmt: skip
     except BaseException:
         server.stop()
         raise
@@ -107,6 +113,7 @@ def start_live_station(
     listen: list[str] | None = None,
     mocap_zenoh: bool = True,
     mavlink: tuple[str, Any] | None = None,
+    gate: OperatorGate | None = None,
 ) -> GroundStation:
     """The dashboard on a live vehicle: mocap over zenoh (``mocap_zenoh``) and/or an autopilot over MAVLink
     (``mavlink = (url, MavlinkSettings)``; without zenoh the measurements come from the autopilot)."""
@@ -169,7 +176,7 @@ def start_live_station(
         station.close()
         raise
     try:
-        dashboard = _dashboard(server, station, scenario, autopilot=mavlink is not None)
+        dashboard = _dashboard(server, station, scenario, autopilot=mavlink is not None, gate=gate)
     except BaseException:
         station.close()
         raise
@@ -185,12 +192,24 @@ def scenario_from(args: argparse.Namespace, config: dict[str, Any], assignments:
     return sc
 
 
+def operator_gate(host: str, token_file: str | None) -> tuple[OperatorGate, str | None]:
+    """Operator mode for ``--operator-token FILE`` or a ``--host`` that is not loopback: the gate, and the
+    token when it was generated here (to be printed). Loopback without a file: every browser flies."""
+    if token_file is not None:
+        return OperatorGate(required=True, token=read_token(Path(token_file))), None
+    if is_loopback(host):
+        return OperatorGate.open(), None
+    token = new_token()
+    return OperatorGate(required=True, token=token), token
+
+
 def serve(args: argparse.Namespace) -> int:
     """``swingfree serve``: run until Ctrl-C or SIGTERM."""
     if not 0 <= args.port <= 65535:
         raise ParameterError(f"--port must be in 0-65535, got {args.port}")
     if args.controller not in CONTROLLERS:
         raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
+    gate, generated = operator_gate(args.host, getattr(args, "operator_token", None))
     config = load_config(args.config, getattr(args, "assignments", None))
     live = args.mocap == "zenoh" or args.mavlink
     make: Callable[[], GroundStation]
@@ -215,21 +234,24 @@ def serve(args: argparse.Namespace) -> int:
             return start_live_station(
                 args.host, args.port, root, scenario, args.controller, settings, vehicle=vehicle,
                 connect=list(args.zenoh_connect), listen=list(args.zenoh_listen),
-                mocap_zenoh=args.mocap == "zenoh", mavlink=mavlink,
+                mocap_zenoh=args.mocap == "zenoh", mavlink=mavlink, gate=gate,
             )  # fmt: skip
     else:
         scenario = scenario_from(args, config, list(args.assignments))
         root = flights_root(args, config)
 
         def make() -> GroundStation:
-            return start_ground_station(args.host, args.port, root, scenario)
+            return start_ground_station(args.host, args.port, root, scenario, gate=gate)
 
-    if not is_loopback(args.host):
+    if generated is not None:
         print(
-            f"swingfree serve: warning: --host {args.host} opens the dashboard to the network: "
-            "anyone who can reach this machine can fly the vehicle",
+            f"swingfree serve: operator token: {generated} (--host {args.host}: browsers are viewers until "
+            "they enter it in the Operator token field)",
             file=sys.stderr,
+            flush=True,
         )
+    elif gate.required:
+        print(f"swingfree serve: operator mode: the token is in {args.operator_token}", file=sys.stderr)
     station = make()
     stop = threading.Event()
 

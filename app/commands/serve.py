@@ -18,6 +18,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--case", type=int, default=1, help="paper case 1-4: target, gains, plant (default 1)")
     p.add_argument("--controller", default="adaptive", help="adaptive or lqr (default adaptive)")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--operator-token",
+        metavar="FILE",
+        default=None,
+        help="operator mode: only browsers that enter the token in FILE may fly (a --host other than "
+        "loopback turns it on too, with a token generated and printed at start)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
