@@ -22,6 +22,7 @@ COMMANDS: tuple[str, ...] = (
     "app.commands.flights",
     "app.commands.recover",
     "app.commands.mocap_sim",
+    "app.commands.mocap_bridge",
 )
 
 
@@ -40,6 +41,9 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", default=None, help="vehicle name in zenoh keys (default quad1)")
     parser.add_argument("--zenoh-connect", metavar="ENDPOINT", action="append", default=[])
     parser.add_argument("--zenoh-listen", metavar="ENDPOINT", action="append", default=[])
+    parser.add_argument(
+        "--zenoh-config", metavar="FILE", default=None, help="zenoh JSON5 config (TLS, auth, access control)"
+    )
     parser.add_argument("--mavlink", metavar="URL", default=None, help="pymavlink connection string")
     parser.add_argument(
         "--flights", metavar="DIR", default=None, help="flight library folder (default ./flights)"

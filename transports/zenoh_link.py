@@ -17,6 +17,7 @@ from types import TracebackType
 from typing import Any, Self
 
 import zenoh
+import zenoh.ext
 
 from core.params import ParameterError
 
@@ -69,30 +70,71 @@ class Keys:
         return f"{self.prefix}/operator"
 
 
-def session_config(connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Config:
-    """A peer configuration with multicast scouting off and the given endpoints."""
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"peer"')
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+def _unset(cfg: zenoh.Config, key: str) -> bool:
+    return json.loads(cfg.get_json(key)) is None
+
+
+def _endpoints(cfg: zenoh.Config, key: str, extra: Sequence[str]) -> None:
+    current = json.loads(cfg.get_json(key)) or []
+    if isinstance(current, dict):  # zenoh's per-mode default ({"peer": ["tcp/[::]:0"], ...}): not ours
+        current = []
+    cfg.insert_json5(key, json.dumps([*current, *(e for e in extra if e not in current)]))
+
+
+def session_config(
+    connect: Sequence[str] = (), listen: Sequence[str] = (), config_file: str | None = None
+) -> zenoh.Config:
+    """A peer configuration with multicast scouting off and the given endpoints.
+
+    ``config_file``: zenoh's own JSON5 configuration (TLS certificates, user/password authentication,
+    access control, its own endpoints); ``connect`` and ``listen`` are added to its endpoints, and what it
+    leaves unset gets the defaults below. With a file and endpoints to connect to, a session that cannot
+    connect (a refused password or certificate) fails after ``connect/timeout_ms`` (default 10 s) instead of
+    retrying silently in the background.
+    """
+    if config_file is None:
+        cfg = zenoh.Config()
+    else:
+        try:
+            cfg = zenoh.Config.from_file(config_file)
+        except (zenoh.ZError, OSError, ValueError) as exc:
+            raise ParameterError(f"--zenoh-config {config_file}: {str(exc).splitlines()[0]}") from None
+    if _unset(cfg, "mode"):
+        cfg.insert_json5("mode", '"peer"')
+    if _unset(cfg, "scouting/multicast/enabled"):
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+    _endpoints(cfg, "connect/endpoints", connect)
+    _endpoints(cfg, "listen/endpoints", listen)
     # mocap and cmd are express REAL_TIME messages, one batch each: with the default two batches per queue
     # and 1 ms before dropping, a scheduling hiccup of a few ms on a busy machine drops commands. Sixteen
     # batches and 10 ms ride it out (a publisher waits at most that long when the link is truly stuck).
-    cfg.insert_json5("transport/link/tx/queue/size/real_time", "16")
-    cfg.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "10000")
+    if _unset(cfg, "transport/link/tx/queue/size/real_time"):
+        cfg.insert_json5("transport/link/tx/queue/size/real_time", "16")
+    if _unset(cfg, "transport/link/tx/queue/congestion_control/drop/wait_before_drop"):
+        cfg.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "10000")
+    if config_file is not None and json.loads(cfg.get_json("connect/endpoints")):
+        if _unset(cfg, "connect/exit_on_failure"):
+            cfg.insert_json5("connect/exit_on_failure", "true")
+        if _unset(cfg, "connect/timeout_ms"):
+            cfg.insert_json5("connect/timeout_ms", "10000")
     return cfg
 
 
-def open_session(connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Session:
-    """Open a peer session; ``ConnectionError`` (one line) when zenoh refuses the endpoints."""
+def open_session(
+    connect: Sequence[str] = (), listen: Sequence[str] = (), config_file: str | None = None
+) -> zenoh.Session:
+    """Open a peer session; ``ConnectionError`` (one line) when zenoh refuses the endpoints, or cannot
+    connect with the credentials of ``config_file`` (see ``session_config``)."""
     for endpoint in (*connect, *listen):
         if "/" not in endpoint:
             raise ParameterError(f"zenoh endpoint {endpoint!r} must look like tcp/127.0.0.1:7447")
+    cfg = session_config(connect, listen, config_file)
     try:
-        return zenoh.open(session_config(connect, listen))
+        return zenoh.open(cfg)
     except zenoh.ZError as exc:
-        raise ConnectionError(f"cannot open a zenoh session: {str(exc).splitlines()[0]}") from None
+        first = str(exc).splitlines()[0].split(" at /")[0]
+        hint = " (refused user/password or certificate, or nobody listening?)" if config_file else ""
+        raise ConnectionError(f"cannot open a zenoh session: {first}{hint}") from None
 
 
 def _bytes_sink(sink: Sink, clock: Callable[[], float]) -> Callable[[zenoh.Sample], None]:
@@ -193,6 +235,51 @@ class VehicleLink(_Link):
 
     def publish_mocap(self, payload: bytes) -> None:
         self._mocap.put(payload)
+
+
+KeyedSink = Callable[[float, str, bytes, bytes | None], None]
+
+
+def subscribe_keyed(
+    session: zenoh.Session, key: str, sink: KeyedSink, clock: Callable[[], float] = time.monotonic
+) -> Any:
+    """Subscribe to ``key`` (wildcards allowed) for foreign messages such as ROS 2 CDR samples:
+    ``sink(arrival, key, payload, attachment)``, arrival on ``clock`` (s). Undeclare the returned
+    subscriber with ``.undeclare()``."""
+
+    def handler(sample: zenoh.Sample) -> None:
+        att = sample.attachment
+        sink(
+            clock(), str(sample.key_expr), sample.payload.to_bytes(), None if att is None else att.to_bytes()
+        )
+
+    return session.declare_subscriber(key, zenoh.handlers.Callback(handler, indirect=False))
+
+
+def declare_raw_publisher(
+    session: zenoh.Session, key: str, attachment: Callable[[], bytes | None] | None = None
+) -> Callable[[bytes], None]:
+    """A ``put(payload)`` on ``key`` for foreign messages (CDR); ``attachment()`` gives each sample's
+    attachment (rmw_zenoh's sequence number and stamp), if any."""
+    pub = session.declare_publisher(key, express=True)
+
+    def put(payload: bytes) -> None:
+        pub.put(payload, attachment=None if attachment is None else attachment())
+
+    return put
+
+
+def rmw_attachment(sequence_number: int, source_timestamp_ns: int, gid: bytes = bytes(16)) -> bytes:
+    """rmw_zenoh's attachment (zenoh-ext serialized): sequence number, source timestamp (ns), 16-byte gid."""
+    fields = (zenoh.ext.Int64(sequence_number), zenoh.ext.Int64(source_timestamp_ns), gid)
+    return zenoh.ext.z_serialize(fields).to_bytes()
+
+
+def rmw_sequence_number(attachment: bytes | None) -> int | None:
+    """The sequence number of an rmw_zenoh attachment (its first field, a little-endian int64), or None."""
+    if attachment is None or len(attachment) < 8:
+        return None
+    return int.from_bytes(attachment[:8], "little", signed=True)
 
 
 def get_gains(session: zenoh.Session, vehicle: str, timeout: float = 2.0) -> bytes | None:
