@@ -1,19 +1,14 @@
-"""World force to body attitude and thrust (paper Remark 1), thrust models, and the frame conversions.
+"""World force to body attitude and thrust (paper Remark 1), the thrust models, and the hover-throttle fit.
 
 The controller outputs a world-frame force ``f`` (N, world frame z up). A multirotor realises a force only
 along its thrust axis ``b3`` (body z, FLU), so ``f`` becomes an attitude whose ``b3`` points along ``f`` and a
 thrust magnitude ``T = |f|``, after the tilt and thrust limits. The yaw is free and comes from a setpoint.
 
-Conventions (INTERFACES.md section 1 and 5):
-
-- Quaternions are ``[w, x, y, z]``, Hamilton product, body to world: ``v_world = q v_body q*``.
-- World frame: z up; body frame FLU (x forward, y left, z up).
-- MAVLink uses NED (local frame) and FRD (body). The world frame maps to NED as ``(x, y, z) -> (x, -y, -z)``
-  (the ``ned`` mocap frame of INTERFACES.md section 4), and FLU maps to FRD the same way; both are the
-  rotation by pi about x. A quaternion therefore converts as ``[w, x, y, z] -> [w, x, -y, -z]`` and a yaw
-  angle changes sign. So the autopilot's local "north" is the mocap world x axis; forwarding mocap in the
-  same convention keeps the autopilot's yaw reference and ours in agreement.
-- Euler angles are the aerospace ZYX (yaw, then pitch, then roll) of the rotation matrix.
+Conventions as in ``core.frames`` (docs/interfaces.md sections 1 and 5): quaternions ``[w, x, y, z]`` body
+(FLU) to world (z up); MAVLink's NED/FRD is the rotation by pi about x. The quaternion and frame algebra
+lives in ``core.frames`` and is re-exported here. The force limit and the force-to-attitude conversion are
+the compiled kernels of ``core.kernels.attitude``, the one implementation the live command path, the
+attitude-lag plant and the engine's vehicle limits share.
 
 Everything here is pure and total: functions never return NaN for finite input, and the force conversion
 returns a flagged safe setpoint (``valid=False``) for a non-finite force instead of raising.
@@ -29,13 +24,86 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from core.frames import (
+    IDENTITY,
+    Mat3,
+    Quat,
+    Vec3,
+    euler_from_quat,
+    level_attitude,
+    matrix_from_quat,
+    quat_angle_between,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_from_euler,
+    quat_from_matrix,
+    quat_is_valid,
+    quat_multiply,
+    quat_ned_to_world,
+    quat_normalize,
+    quat_rotate,
+    quat_slerp,
+    quat_to_rotvec,
+    quat_world_to_ned,
+    thrust_axis,
+    tilt_angle,
+    vector_flu_to_frd,
+    vector_frd_to_flu,
+    vector_ned_to_world,
+    vector_world_to_ned,
+    yaw_ned_to_world,
+    yaw_world_to_ned,
+)
+from core.kernels import attitude as _k
+from core.kernels.jit import FastCall
 from core.params import ParameterError
 
-Vec3 = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
-Mat3 = tuple[Vec3, Vec3, Vec3]
+__all__ = [  # the frame algebra lives in core.frames; re-exported for the modules that import it from here
+    "IDENTITY",
+    "AttitudeError",
+    "AttitudeLimits",
+    "AttitudeSetpoint",
+    "HoverEstimator",
+    "HoverFit",
+    "Mat3",
+    "Quat",
+    "ThrustModel",
+    "Vec3",
+    "attitude_from_force",
+    "attitude_from_yaw_and_axis",
+    "estimate_hover_throttle",
+    "euler_from_quat",
+    "force_from_attitude",
+    "force_to_attitude_thrust",
+    "level_attitude",
+    "limit_force",
+    "matrix_from_quat",
+    "quat_angle_between",
+    "quat_conjugate",
+    "quat_from_axis_angle",
+    "quat_from_euler",
+    "quat_from_matrix",
+    "quat_is_valid",
+    "quat_multiply",
+    "quat_ned_to_world",
+    "quat_normalize",
+    "quat_rotate",
+    "quat_slerp",
+    "quat_to_rotvec",
+    "quat_world_to_ned",
+    "thrust_axis",
+    "tilt_angle",
+    "vector_flu_to_frd",
+    "vector_frd_to_flu",
+    "vector_ned_to_world",
+    "vector_world_to_ned",
+    "yaw_ned_to_world",
+    "yaw_world_to_ned",
+]
 
-IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+_limit = FastCall(_k.limit_force, 0.0, 0.0, 1.0, 0.6, 0.0, 2.0)
+_from_force = FastCall(_k.attitude_from_force, 0.0, 0.0, 1.0, 0.0, 0.6, 0.0, 2.0)
+_from_axis = FastCall(_k.attitude_from_yaw_and_axis, (0.0, 0.0, 1.0), 0.0)
 DEFAULT_TILT_MAX = math.radians(35.0)
 #: Hover weight of the paper's vehicle with the nominal payload, ``(m_q + m_p) g`` in N.
 NOMINAL_HOVER_THRUST = (1.0082 + 0.0761) * 9.81
@@ -43,205 +111,6 @@ NOMINAL_HOVER_THRUST = (1.0082 + 0.0761) * 9.81
 
 class AttitudeError(ValueError):
     """Data that cannot give an estimate (too few or degenerate samples)."""
-
-
-# --------------------------------------------------------------------------------------------------------
-# Quaternion algebra on tuples (the loop calls these at 1 kHz; numpy would be slower for 4-vectors).
-
-
-def quat_multiply(a: Sequence[float], b: Sequence[float]) -> Quat:
-    """Hamilton product ``a b`` (apply ``b`` first, then ``a``)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def quat_conjugate(q: Sequence[float]) -> Quat:
-    """The inverse rotation of the unit quaternion ``q``."""
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def quat_normalize(q: Sequence[float]) -> Quat:
-    """``q / |q|`` with a non-negative ``w``; the identity for a zero or non-finite ``q``."""
-    n = math.sqrt(sum(c * c for c in q))
-    if not math.isfinite(n) or n < 1e-12:
-        return IDENTITY
-    s = 1.0 / n if q[0] >= 0.0 else -1.0 / n
-    return (q[0] * s, q[1] * s, q[2] * s, q[3] * s)
-
-
-def quat_is_valid(q: Sequence[float], tol: float = 1e-3) -> bool:
-    """True for four finite numbers of unit norm within ``tol``."""
-    if len(q) != 4 or not all(math.isfinite(c) for c in q):
-        return False
-    return abs(math.sqrt(sum(c * c for c in q)) - 1.0) <= tol
-
-
-def quat_rotate(q: Sequence[float], v: Sequence[float]) -> Vec3:
-    """``q v q*``: the vector ``v`` of the body frame expressed in the world frame."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # t = 2 (q_vec x v); v' = v + w t + q_vec x t
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (
-        vx + w * tx + (y * tz - z * ty),
-        vy + w * ty + (z * tx - x * tz),
-        vz + w * tz + (x * ty - y * tx),
-    )
-
-
-def matrix_from_quat(q: Sequence[float]) -> Mat3:
-    """Rotation matrix (rows) of the unit quaternion ``q``; its columns are the body axes in the world."""
-    w, x, y, z = q
-    return (
-        (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)),
-        (2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)),
-        (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)),
-    )
-
-
-def quat_from_matrix(r: Sequence[Sequence[float]]) -> Quat:
-    """Unit quaternion (``w >= 0``) of the rotation matrix ``r`` (rows), by Shepperd's method."""
-    r00, r01, r02 = r[0]
-    r10, r11, r12 = r[1]
-    r20, r21, r22 = r[2]
-    trace = r00 + r11 + r22
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
-    elif r00 > r11 and r00 > r22:
-        s = 2.0 * math.sqrt(max(1.0 + r00 - r11 - r22, 1e-300))
-        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
-    elif r11 > r22:
-        s = 2.0 * math.sqrt(max(1.0 + r11 - r00 - r22, 1e-300))
-        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
-    else:
-        s = 2.0 * math.sqrt(max(1.0 + r22 - r00 - r11, 1e-300))
-        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
-    return quat_normalize(q)
-
-
-def quat_from_axis_angle(axis: Sequence[float], angle: float) -> Quat:
-    """Rotation by ``angle`` rad about ``axis`` (any non-zero length)."""
-    n = math.sqrt(sum(c * c for c in axis))
-    if n < 1e-15:
-        return IDENTITY
-    s = math.sin(0.5 * angle) / n
-    return quat_normalize((math.cos(0.5 * angle), axis[0] * s, axis[1] * s, axis[2] * s))
-
-
-def quat_to_rotvec(q: Sequence[float]) -> Vec3:
-    """The rotation vector (axis times angle in rad, angle in ``[0, pi]``) of ``q``."""
-    w, x, y, z = quat_normalize(q)
-    s = math.sqrt(x * x + y * y + z * z)
-    if s < 1e-12:
-        return (2.0 * x, 2.0 * y, 2.0 * z)
-    angle = 2.0 * math.atan2(s, w)
-    k = angle / s
-    return (x * k, y * k, z * k)
-
-
-def quat_angle_between(a: Sequence[float], b: Sequence[float]) -> float:
-    """The rotation angle in rad (``[0, pi]``) that takes attitude ``a`` to attitude ``b``."""
-    d = abs(sum(x * y for x, y in zip(a, b, strict=True)))
-    return 2.0 * math.acos(min(1.0, d))
-
-
-def quat_slerp(a: Sequence[float], b: Sequence[float], s: float) -> Quat:
-    """Spherical interpolation from ``a`` (``s = 0``) to ``b`` (``s = 1``) along the shorter arc."""
-    rel = quat_multiply(quat_conjugate(a), b)
-    rv = quat_to_rotvec(rel)
-    angle = math.sqrt(rv[0] ** 2 + rv[1] ** 2 + rv[2] ** 2)
-    return quat_normalize(quat_multiply(a, quat_from_axis_angle(rv, s * angle)))
-
-
-def euler_from_quat(q: Sequence[float]) -> Vec3:
-    """ZYX Euler angles ``(roll, pitch, yaw)`` in rad of the rotation ``q``."""
-    w, x, y, z = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return (roll, pitch, yaw)
-
-
-def quat_from_euler(roll: float, pitch: float, yaw: float) -> Quat:
-    """The rotation ``Rz(yaw) Ry(pitch) Rx(roll)`` (ZYX Euler angles in rad)."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return quat_normalize(
-        (
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        )
-    )
-
-
-def thrust_axis(q: Sequence[float]) -> Vec3:
-    """``b3``: the body z axis (thrust direction, FLU up) in the world frame."""
-    w, x, y, z = q
-    return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-
-
-def tilt_angle(q: Sequence[float]) -> float:
-    """Angle in rad between the thrust axis ``b3`` and world up (0 when level)."""
-    return math.acos(max(-1.0, min(1.0, thrust_axis(q)[2])))
-
-
-# --------------------------------------------------------------------------------------------------------
-# Frames: world (z up) / FLU  <->  NED / FRD.  Both maps are the rotation by pi about x, an involution.
-
-
-def vector_world_to_ned(v: Sequence[float]) -> Vec3:
-    """A world-frame (z up) vector in the NED frame: ``(x, y, z) -> (x, -y, -z)``."""
-    return (float(v[0]), -float(v[1]), -float(v[2]))
-
-
-def vector_ned_to_world(v: Sequence[float]) -> Vec3:
-    """A NED vector in the world frame (z up): ``(n, e, d) -> (n, -e, -d)``."""
-    return (float(v[0]), -float(v[1]), -float(v[2]))
-
-
-def vector_flu_to_frd(v: Sequence[float]) -> Vec3:
-    """A body FLU vector in FRD: ``(x, y, z) -> (x, -y, -z)``."""
-    return (float(v[0]), -float(v[1]), -float(v[2]))
-
-
-def vector_frd_to_flu(v: Sequence[float]) -> Vec3:
-    """A body FRD vector in FLU."""
-    return (float(v[0]), -float(v[1]), -float(v[2]))
-
-
-def quat_world_to_ned(q: Sequence[float]) -> Quat:
-    """Body-FLU-to-world attitude ``q`` as the body-FRD-to-NED attitude MAVLink expects.
-
-    ``R_ned_frd = C R_world_flu C`` with ``C = diag(1, -1, -1)``, i.e. ``[w, x, y, z] -> [w, x, -y, -z]``.
-    """
-    return (float(q[0]), float(q[1]), -float(q[2]), -float(q[3]))
-
-
-def quat_ned_to_world(q: Sequence[float]) -> Quat:
-    """Body-FRD-to-NED attitude (MAVLink) as the body-FLU-to-world attitude."""
-    return (float(q[0]), float(q[1]), -float(q[2]), -float(q[3]))
-
-
-def yaw_world_to_ned(yaw: float) -> float:
-    """A world yaw (from x toward y, rad) as a NED heading (from north toward east, rad)."""
-    return -yaw
-
-
-def yaw_ned_to_world(yaw: float) -> float:
-    """A NED heading (rad) as a world yaw (rad)."""
-    return -yaw
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -348,28 +217,7 @@ def attitude_from_yaw_and_axis(b3: Sequence[float], yaw: float) -> Quat:
     ``b1 = normalize(y_c x b3)``, ``b2 = b3 x b1`` with ``y_c = (-sin yaw, cos yaw, 0)``: ``b1`` stays in the
     vertical plane of heading ``yaw``, so the Euler yaw of the result is exactly ``yaw``.
     """
-    b3x, b3y, b3z = b3
-    ycx, ycy = -math.sin(yaw), math.cos(yaw)
-    # b1 = y_c x b3
-    b1x, b1y, b1z = ycy * b3z, -ycx * b3z, ycx * b3y - ycy * b3x
-    n = math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
-    if n < 1e-9:  # b3 horizontal along y_c: fall back on x_c = (cos yaw, sin yaw, 0)
-        xcx, xcy = math.cos(yaw), math.sin(yaw)
-        b2x, b2y, b2z = b3y * 0.0 - b3z * xcy, b3z * xcx - b3x * 0.0, b3x * xcy - b3y * xcx
-        m = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
-        b2x, b2y, b2z = b2x / m, b2y / m, b2z / m
-        b1x, b1y, b1z = b2y * b3z - b2z * b3y, b2z * b3x - b2x * b3z, b2x * b3y - b2y * b3x
-    else:
-        b1x, b1y, b1z = b1x / n, b1y / n, b1z / n
-        b2x, b2y, b2z = b3y * b1z - b3z * b1y, b3z * b1x - b3x * b1z, b3x * b1y - b3y * b1x
-    return quat_from_matrix(((b1x, b2x, b3x), (b1y, b2y, b3y), (b1z, b2z, b3z)))
-
-
-def level_attitude(yaw: float) -> Quat:
-    """Level attitude with yaw ``yaw`` rad (the identity for ``yaw = 0`` or a non-finite yaw)."""
-    if not math.isfinite(yaw):
-        return IDENTITY
-    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+    return _from_axis((float(b3[0]), float(b3[1]), float(b3[2])), float(yaw))
 
 
 def limit_force(force: Sequence[float], limits: AttitudeLimits) -> tuple[Vec3, bool]:
@@ -378,17 +226,17 @@ def limit_force(force: Sequence[float], limits: AttitudeLimits) -> tuple[Vec3, b
     1. ``f_z`` is clipped to ``[thrust_min, thrust_max]`` (a multirotor cannot push down);
     2. the horizontal part keeps its direction and is shortened to the smaller of ``f_z tan(tilt_max)``
        (tilt limit) and ``sqrt(thrust_max^2 - f_z^2)`` (what thrust is left after holding ``f_z``).
-    Returns the force and whether it changed.
+    Returns the force and whether it changed (``core.kernels.attitude.limit_force``).
     """
-    fx, fy, fz = float(force[0]), float(force[1]), float(force[2])
-    fz_c = min(limits.thrust_max, max(limits.thrust_min, fz))
-    h = math.hypot(fx, fy)
-    h_max = min(fz_c * math.tan(limits.tilt_max), math.sqrt(max(0.0, limits.thrust_max**2 - fz_c**2)))
-    if h > h_max:
-        k = h_max / h
-        fx, fy = fx * k, fy * k
-    changed = fz_c != fz or h > h_max
-    return (fx, fy, fz_c), changed
+    fx, fy, fz, changed = _limit(
+        float(force[0]),
+        float(force[1]),
+        float(force[2]),
+        limits.tilt_max,
+        limits.thrust_min,
+        limits.thrust_max,
+    )
+    return (fx, fy, fz), changed
 
 
 def attitude_from_force(
@@ -397,20 +245,21 @@ def attitude_from_force(
     """Attitude (thrust axis along the limited force) and thrust for the world force ``force`` (N).
 
     ``yaw`` in rad (world frame, from x toward y). Non-finite ``force`` gives ``valid=False`` and a level
-    attitude at ``limits.thrust_min``; a non-finite yaw is taken as 0.
+    attitude at ``limits.thrust_min``; a non-finite yaw is taken as 0 (``core.kernels.attitude``).
     """
-    if not math.isfinite(yaw):
-        yaw = 0.0
-    if len(force) != 3 or not all(math.isfinite(c) for c in force):
+    if len(force) != 3:
         t = limits.thrust_min
         return AttitudeSetpoint(level_attitude(yaw), t, (0.0, 0.0, t), saturated=True, valid=False)
-    f, saturated = limit_force(force, limits)
-    t = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-    if t < 1e-9:
-        return AttitudeSetpoint(level_attitude(yaw), 0.0, (0.0, 0.0, 0.0), saturated=saturated)
-    b3 = (f[0] / t, f[1] / t, f[2] / t)
-    q = attitude_from_yaw_and_axis(b3, yaw)
-    return AttitudeSetpoint(q, t, f, saturated=saturated, tilt=math.acos(max(-1.0, min(1.0, b3[2]))))
+    valid, q, thrust, f, saturated, tilt = _from_force(
+        float(force[0]),
+        float(force[1]),
+        float(force[2]),
+        float(yaw),
+        limits.tilt_max,
+        limits.thrust_min,
+        limits.thrust_max,
+    )
+    return AttitudeSetpoint(q, thrust, f, saturated=saturated, valid=valid, tilt=tilt)
 
 
 def force_from_attitude(q: Sequence[float], thrust: float) -> Vec3:

@@ -5,8 +5,8 @@ and the swing angles in rad; ``dq`` their rates in m/s and rad/s. The payload ha
 ``p = [x + l sin(gx) cos(gy), y + l sin(gy), z - l cos(gx) cos(gy)]`` (world frame, m).
 
 The matrix functions (``mass_matrix``, ``coriolis_matrix``, ...) return numpy arrays and follow the paper's
-notation; ``accelerations`` is the fast closed form used by the simulator. The Coriolis matrix is derived from
-``M_c`` through its Christoffel symbols, so Property 2 (``dM/dt = C + C^T``) holds; the printed eq (3) has the
+notation; ``accelerations`` is the fast closed form used by the simulator (the compiled kernel of
+``core.kernels.model``). The Coriolis matrix is derived from ``M_c`` through its Christoffel symbols, so Property 2 (``dM/dt = C + C^T``) holds; the printed eq (3) has the
 wrong sign on the ``S_x S_y`` terms of ``c_34`` and ``c_35``.
 """
 
@@ -18,10 +18,15 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from core.kernels import model as _kernels
+from core.kernels.jit import FastCall
+from core.kernels.layout import plant_record
 from core.params import PlantParams
 
 Array = NDArray[np.float64]
 Vec5 = tuple[float, float, float, float, float]
+
+_accelerations = FastCall(_kernels.accelerations, *([0.0] * 10), plant_record(PlantParams()))
 
 
 def mass_matrix(q: Sequence[float], p: PlantParams) -> Array:
@@ -132,40 +137,12 @@ def energy(q: Sequence[float], dq: Sequence[float], p: PlantParams) -> float:
 def accelerations(q: Sequence[float], dq: Sequence[float], f: Sequence[float], p: PlantParams) -> Vec5:
     """Generalised accelerations ``ddq`` of eq (1) for the world force ``f = [f_x, f_y, f_z]`` in N.
 
-    Closed form: the pendulum equations decouple after eliminating the quadrotor acceleration, because
-    ``J^T J = diag(cos^2 gy, 1)`` for the cable direction Jacobian ``J``. Returns m/s^2 and rad/s^2.
-    Equivalent to ``solve(M_c, f + f_d - C dq - G)``; singular at ``gamma_y = +-90 deg``.
+    Closed form (``core.kernels.model.accelerations``, the one implementation): the pendulum equations
+    decouple after eliminating the quadrotor acceleration, because ``J^T J = diag(cos^2 gy, 1)`` for the cable
+    direction Jacobian ``J``. Returns m/s^2 and rad/s^2. Equivalent to ``solve(M_c, f + f_d - C dq - G)``;
+    singular at ``gamma_y = +-90 deg``.
     """
-    gx, gy = q[3], q[4]
-    xd, yd, zd, gxd, gyd = dq
-    sx, cx = math.sin(gx), math.cos(gx)
-    sy, cy = math.sin(gy), math.cos(gy)
-    m_p, l = p.m_p, p.l
-    mt = p.m_q + m_p
-    # w = dJ/dt gamma_dot: the centripetal part of the payload acceleration per unit cable length.
-    gxd2, gyd2, gxy2 = gxd * gxd, gyd * gyd, 2.0 * gxd * gyd
-    wx = -sx * cy * (gxd2 + gyd2) - cx * sy * gxy2
-    wy = -sy * gyd2
-    wz = cx * cy * (gxd2 + gyd2) - sx * sy * gxy2
-    mpl = m_p * l
-    # Right-hand side of the translational equations: forces, drag, weight, payload centripetal reaction.
-    r1x = f[0] - p.c_x * xd - mpl * wx
-    r1y = f[1] - p.c_y * yd - mpl * wy
-    r1z = f[2] - p.c_z * zd - mt * p.g - mpl * wz
-    # Cable-direction Jacobian columns J0 = du/dgx, J1 = du/dgy.
-    j0x, j0z = cx * cy, sx * cy
-    j1x, j1y, j1z = -sx * sy, cy, cx * sy
-    lwz_g = l * wz + p.g
-    r2x = -mpl * (j0x * l * wx + j0z * lwz_g) - p.c_gx * gxd
-    r2y = -mpl * (j1x * l * wx + j1y * l * wy + j1z * lwz_g) - p.c_gy * gyd
-    k = mpl / mt
-    denom = m_p * l * l * (p.m_q / mt)
-    ggx = (r2x - k * (j0x * r1x + j0z * r1z)) / (denom * cy * cy)
-    ggy = (r2y - k * (j1x * r1x + j1y * r1y + j1z * r1z)) / denom
-    ax = (r1x - mpl * (j0x * ggx + j1x * ggy)) / mt
-    ay = (r1y - mpl * (j1y * ggy)) / mt
-    az = (r1z - mpl * (j0z * ggx + j1z * ggy)) / mt
-    return (ax, ay, az, ggx, ggy)
+    return _accelerations(q[3], q[4], dq[0], dq[1], dq[2], dq[3], dq[4], f[0], f[1], f[2], plant_record(p))
 
 
 def accelerations_by_solve(

@@ -6,7 +6,8 @@ the attitude follows the setpoint as a first-order lag on the rotation (time con
 setpoint ``q_sp`` held over a control tick, the attitude moves along the geodesic from ``q`` to ``q_sp``
 and the remaining angle decays as ``exp(-t / tau)``, i.e. the body rate is ``Log(q^-1 q_sp) / tau``. The
 thrust is applied at once but saturates at ``limits.thrust_max``; the force on the 5-DOF model is
-``T b3(q(t))`` (N, world frame, z up), integrated by RK4 at ``physics_dt`` with ``b3`` exact at each stage.
+``T b3(q(t))`` (N, world frame, z up), integrated by RK4 at ``physics_dt`` with ``b3`` exact at each stage
+(the compiled kernel ``core.kernels.integrate.attitude_lag_advance``).
 
 ``advance(state, force, dt)`` keeps the ``Plant`` protocol of ``core.plant``: the force becomes a setpoint
 through ``attitude_from_force`` (tilt and thrust limits, yaw ``yaw``). ``advance_setpoint`` takes an attitude
@@ -20,26 +21,29 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from core.attitude import (
-    IDENTITY,
-    AttitudeLimits,
-    Quat,
-    attitude_from_force,
-    level_attitude,
-    matrix_from_quat,
-    quat_conjugate,
-    quat_from_axis_angle,
-    quat_multiply,
-    quat_normalize,
-    quat_to_rotvec,
-    thrust_axis,
-)
-from core.integrate import State, rk4_step
-from core.model import Vec5, accelerations
+from core.attitude import AttitudeLimits, attitude_from_force
+from core.frames import IDENTITY, Quat, level_attitude, thrust_axis
+from core.kernels.integrate import attitude_lag_advance
+from core.kernels.jit import FastCall
+from core.kernels.layout import plant_record
+from core.model import Vec5
 from core.params import ParameterError, PlantParams
 from core.plant import PayloadState
 
 Vec3 = tuple[float, float, float]
+
+_advance = FastCall(
+    attitude_lag_advance,
+    (0.0,) * 10,
+    IDENTITY,
+    IDENTITY,
+    1.0,
+    0.05,
+    2.0,
+    plant_record(PlantParams()),
+    1e-3,
+    1e-3,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,7 +57,8 @@ class AttitudeState:
 
 
 def default_limits(params: PlantParams, tilt_max: float | None = None) -> AttitudeLimits:
-    """Limits of a vehicle that hovers at half throttle: ``thrust_max = 2 (m_q + m_p) g``; tilt 35 deg."""
+    """Limits of a vehicle that hovers at half throttle: ``thrust_max = 2 (m_q + m_p) g``; tilt ``tilt_max``
+    rad (35 deg when None)."""
     t_max = 2.0 * (params.m_q + params.m_p) * params.g
     if tilt_max is None:
         return AttitudeLimits(thrust_max=t_max)
@@ -102,52 +107,18 @@ class AttitudeLagPlant:
     ) -> AttitudeState:
         """Integrate over ``duration`` s with the attitude setpoint ``q_sp`` (body FLU to world) and the
         thrust setpoint ``thrust`` (N, clipped to ``[0, limits.thrust_max]``) held constant."""
-        t_cmd = min(self.limits.thrust_max, max(0.0, thrust)) if math.isfinite(thrust) else 0.0
-        q0 = state.q
-        q_target = quat_normalize(q_sp)
-        # The geodesic from q0 to q_target, as a rotation vector in the body frame of q0.
-        rv = quat_to_rotvec(quat_multiply(quat_conjugate(q0), q_target))
-        angle = math.sqrt(rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2])
-        if angle > 1e-12:
-            ux, uy, uz = rv[0] / angle, rv[1] / angle, rv[2] / angle
-        else:
-            ux, uy, uz = 0.0, 0.0, 1.0
-        tau = self.tau
-        # Body z rotated about u by phi (Rodrigues): v = e_z cos + (u x e_z) sin + u u_z (1 - cos).
-        # u x e_z = (uy, -ux, 0). b3(phi) = R(q0) v.
-        r = matrix_from_quat(q0)
-
-        def fraction(s: float) -> float:
-            if tau <= 0.0:
-                return 1.0
-            return 1.0 - math.exp(-s / tau)
-
-        def force_at(s: float) -> Vec3:
-            phi = angle * fraction(s)
-            c, sn = math.cos(phi), math.sin(phi)
-            k = uz * (1.0 - c)
-            vx, vy, vz = uy * sn + ux * k, -ux * sn + uy * k, c + uz * k
-            return (
-                t_cmd * (r[0][0] * vx + r[0][1] * vy + r[0][2] * vz),
-                t_cmd * (r[1][0] * vx + r[1][1] * vy + r[1][2] * vz),
-                t_cmd * (r[2][0] * vx + r[2][1] * vy + r[2][2] * vz),
-            )
-
-        p = self.params
-
-        def deriv(x: State) -> State:
-            q, dq = x[:5], x[5:10]
-            return (*dq, *accelerations(q, dq, force_at(x[10]), p), 1.0)
-
-        n = max(1, math.ceil(duration / self.physics_dt - 1e-9))
-        h = duration / n
-        x: State = (*state.payload.q, *state.payload.dq, 0.0)
-        for _ in range(n):
-            x = rk4_step(deriv, x, h)
-        q_end = quat_normalize(
-            quat_multiply(q0, quat_from_axis_angle((ux, uy, uz), angle * fraction(duration)))
+        x, q_end, t_cmd = _advance(
+            (*state.payload.q, *state.payload.dq),
+            (state.q[0], state.q[1], state.q[2], state.q[3]),
+            (float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])),
+            float(thrust),
+            self.tau,
+            self.limits.thrust_max,
+            plant_record(self.params),
+            duration,
+            self.physics_dt,
         )
-        payload = PayloadState(q=x[:5], dq=x[5:10])  # type: ignore[arg-type]
+        payload = PayloadState(q=x[:5], dq=x[5:10])
         return AttitudeState(payload=payload, q=q_end, thrust=t_cmd)
 
     def coordinates(self, state: AttitudeState) -> PayloadState:

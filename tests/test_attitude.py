@@ -64,6 +64,7 @@ def same_rotation(a, b, tol=1e-9) -> bool:
 # ------------------------------------------------------------------------------------------- quaternions
 
 
+@settings(deadline=None)  # the first example loads the compiled kernels
 @given(quats, vecs)
 def test_rotation_matches_matrix_and_inverse(q, v) -> None:
     r = np.array(matrix_from_quat(q))
@@ -73,16 +74,19 @@ def test_rotation_matches_matrix_and_inverse(q, v) -> None:
     assert np.linalg.det(r) == pytest.approx(1.0)
 
 
+@settings(deadline=None)  # the first example loads the compiled kernels
 @given(quats)
 def test_matrix_round_trip(q) -> None:
     assert same_rotation(quat_from_matrix(matrix_from_quat(q)), q, 1e-9)
 
 
+@settings(deadline=None)  # the first example loads the compiled kernels
 @given(st.floats(-3.0, 3.0), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1))
 def test_euler_round_trip(roll, pitch, yaw) -> None:
     assert close(euler_from_quat(quat_from_euler(roll, pitch, yaw)), (roll, pitch, yaw), 1e-9)
 
 
+@settings(deadline=None)  # the first example loads the compiled kernels
 @given(quats, quats)
 def test_product_is_composition(a, b) -> None:
     v = (0.3, -1.2, 2.0)
@@ -99,6 +103,7 @@ def test_slerp_end_points_and_midpoint() -> None:
 # ------------------------------------------------------------------------------------------------ frames
 
 
+@settings(deadline=None)  # the first example loads the compiled kernels
 @given(vecs)
 def test_vector_frame_conversions_both_ways(v) -> None:
     assert close(vector_ned_to_world(vector_world_to_ned(v)), v)
@@ -113,6 +118,7 @@ def test_vector_frames_concrete() -> None:
     assert vector_flu_to_frd((0.0, 1.0, 0.0)) == (0.0, -1.0, -0.0)  # left is minus right
 
 
+@settings(deadline=None)  # the first example loads the compiled kernels
 @given(quats, vecs)
 def test_quaternion_conversion_both_ways(q, v_body) -> None:
     q_ned = quat_world_to_ned(q)
@@ -140,7 +146,7 @@ def test_attitude_conventions_concrete() -> None:
 # ------------------------------------------------------------------------------------ force -> attitude
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)  # no deadline: the first example loads the compiled kernels
 # |f_h| <= 3.5 sqrt(2) = 4.95 N over f_z >= 8 N tilts at most 31.7 deg, inside the 35 deg limit.
 @given(st.floats(-3.5, 3.5), st.floats(-3.5, 3.5), st.floats(8.0, 15.0), st.floats(-math.pi, math.pi))
 def test_unsaturated_force_is_realised_exactly(fx, fy, fz, yaw) -> None:

@@ -6,12 +6,16 @@ State ``[e_x, e_y, e_z, xdot, ydot, zdot, gamma_x, gamma_y, gxdot, gydot]`` (m, 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
 
 from core.controllers.base import NO_ESTIMATES, ControlOutput, Estimates, Measurement, Vec3
+from core.kernels import laws as _laws
+from core.kernels.jit import FastCall
+from core.kernels.layout import N_LQR_K
 from core.model import mass_matrix
 from core.params import Gains, PlantParams
 
@@ -56,8 +60,13 @@ def lqr_gain(
     return tuple(tuple(float(v) for v in row) for row in k)
 
 
+@functools.cache
 def _default_gain() -> Matrix:
+    """K for the nominal payload without drag (a pure function of constants: solved once per process)."""
     return lqr_gain(PlantParams(m_p=NOMINAL_M_P, c_x=0.0, c_y=0.0, c_z=0.0, c_gx=0.0, c_gy=0.0))
+
+
+_force = FastCall(_laws.lqr_force, (0.0,) * 5, (0.0,) * 5, (0.0, 0.0, 0.0), (0.0,) * N_LQR_K, 1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,6 +77,14 @@ class LQRController:
     g: float = 9.81
     m_p_nominal: float = NOMINAL_M_P
     k: Matrix = field(default_factory=_default_gain)
+    #: ``k`` flattened row-major (30 floats): the gain record of ``core.kernels.laws.lqr_force``.
+    k_flat: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        flat = tuple(float(v) for row in self.k for v in row)
+        if len(flat) != N_LQR_K:
+            raise ValueError(f"K must be 3x10, got {len(flat)} entries")
+        object.__setattr__(self, "k_flat", flat)
 
     @property
     def name(self) -> str:
@@ -79,22 +96,21 @@ class LQRController:
     def estimates(self, state: None) -> Estimates:
         return NO_ESTIMATES
 
+    @property
+    def weight(self) -> float:
+        """The feed-forward weight ``(m_q + m_p_nominal) g`` in N."""
+        return (self.m_q + self.m_p_nominal) * self.g
+
     def step(
         self, state: None, meas: Measurement, target: Vec3, gains: Gains, dt: float
     ) -> tuple[ControlOutput, None]:
+        """``f = -K x + [0, 0, weight]`` by the kernel ``core.kernels.laws.lqr_force``."""
         q, dq = meas.q, meas.dq
-        x = (
-            q[0] - target[0],
-            q[1] - target[1],
-            q[2] - target[2],
-            dq[0],
-            dq[1],
-            dq[2],
-            q[3],
-            q[4],
-            dq[3],
-            dq[4],
+        force = _force(
+            (q[0], q[1], q[2], q[3], q[4]),
+            (dq[0], dq[1], dq[2], dq[3], dq[4]),
+            (target[0], target[1], target[2]),
+            self.k_flat,
+            self.weight,
         )
-        fx, fy, fz = (-sum(kij * xj for kij, xj in zip(row, x, strict=True)) for row in self.k)
-        fz += (self.m_q + self.m_p_nominal) * self.g
-        return ControlOutput(force=(fx, fy, fz), estimates=NO_ESTIMATES), None
+        return ControlOutput(force=force, estimates=NO_ESTIMATES), None

@@ -1,0 +1,260 @@
+"""The compiled flight engine: many simulated flights at once, each with its own scenario and controller.
+
+``run_batch(specs)`` flies every ``FlightSpec`` in compiled code, in parallel over the cores, and returns one
+summary row per flight (the metrics of docs/interfaces.md 3.2 and more, computed in one pass without storing
+trajectories). ``run_flight(spec)`` flies one and returns every control tick as arrays, for writing a log.
+Both fly exactly what the step-by-step simulator (``app.flight.fly_sim``) flies: the same kernels in the
+same order. A flight's result depends on nothing but its own spec, so not on how a batch is split or on
+the thread count.
+
+The per-flight inputs are flat float64 records (``core.kernels.layout``): the set-up (``S_*``), the plant
+(``P_*``), the gains (``G_*``) and the LQR gain. ``scenario.limits``: ``paper`` flies the unlimited force
+of the paper's model; ``vehicle`` sends the force through the live command path's tilt and thrust limits
+(``scenario.max_tilt_deg``, and the thrust of a vehicle that hovers at half throttle).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.controllers.adaptive import AdaptiveController
+from core.controllers.lqr import LQRController
+from core.kernels import layout as lay
+from core.kernels.flight import flight_ticks, fly, fly_batch
+from core.kernels.jit import thread_count
+from core.metrics import AXES, THRESHOLDS
+from core.params import Gains, ParameterError
+from core.plant_attitude import default_limits
+from core.scenarios import Scenario, validate
+
+Array = NDArray[np.float64]
+CONTROLLERS: tuple[str, ...] = ("adaptive", "lqr")
+
+
+@dataclass(frozen=True, slots=True)
+class FlightSpec:
+    """One flight: the scenario (gains, plant, start, target, duration, disturbance, ``t0``, limits...), the
+    controller (``adaptive`` or ``lqr``) and a per-flight seed (derived by the caller from
+    ``numpy.random.SeedSequence``; unused until noise or wind exist)."""
+
+    scenario: Scenario
+    controller: str
+    seed: int = 0
+
+
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    *(f"T_a.{a}" for a in AXES),
+    *(f"sigma_d.{a}" for a in AXES),
+    *(f"M_r.{a}" for a in AXES),
+    *(f"mean.{a}" for a in AXES),
+    *(f"tail.sigma_d.{a}" for a in AXES),
+    *(f"tail.M_r.{a}" for a in AXES),
+    *(f"tail.mean.{a}" for a in AXES),
+    "mp_hat_final",
+    "max_swing_deg",
+    "max_tilt_deg",
+    "limit_fraction",
+    "ok",
+)
+"""Summary columns, in order. ``T_a`` in s; ``sigma_d``, ``M_r``, ``mean`` over ``t >= t_s`` in m (x, y, z)
+or degrees (swing), NaN when the axis did not settle; ``tail.*`` the same over the last 10 s;
+``mp_hat_final`` the last payload-mass estimate in kg (NaN for the LQR); ``max_swing_deg`` the largest
+``max(|gamma_x|, |gamma_y|)``; ``max_tilt_deg`` the largest tilt of the commanded thrust direction;
+``limit_fraction`` the fraction of ticks at which a tilt or thrust limit acted; ``ok`` (bool) finite
+throughout, swing below 89 deg and, with vehicle limits, the force within them."""
+
+assert len(SUMMARY_COLUMNS) == lay.N_SUMMARY and SUMMARY_COLUMNS[lay.R_OK] == "ok"
+assert (
+    SUMMARY_COLUMNS[lay.R_TAIL_MEAN] == "tail.mean.x"
+    and SUMMARY_COLUMNS[lay.R_MP_HAT_FINAL] == "mp_hat_final"
+)
+
+
+@dataclass(frozen=True)
+class BatchSummary:
+    """One row per flight: ``columns[name]`` is an array of length N for every name of ``SUMMARY_COLUMNS``
+    (float64, ``ok`` bool)."""
+
+    columns: Mapping[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.columns["ok"])
+
+
+@dataclass(frozen=True)
+class FlightArrays:
+    """Every control tick of one flight (N ticks at ``t = i / control_rate``).
+
+    ``t`` (s); ``q`` (N, 5): x, y, z (m), gamma_x, gamma_y (rad); ``dq`` (N, 5) their rates; ``target``
+    (N, 3) in m; ``force`` (N, 3) the force applied (N, world, z up); ``estimates`` (N, 4): ``mp_hat`` (kg),
+    ``cx_hat, cy_hat, cz_hat`` (N s/m) in force at each tick (NaN for the LQR); ``tilt`` (N,) of the
+    commanded thrust direction (rad); ``at_limit`` (N,) bool; ``mode`` the mode of every tick; ``gains`` the
+    gains in force throughout; ``summary`` the summary row of the flight (``summary_row``)."""
+
+    t: Array
+    q: Array
+    dq: Array
+    target: Array
+    force: Array
+    estimates: Array
+    tilt: Array
+    at_limit: NDArray[np.bool_]
+    mode: str
+    gains: Gains
+    summary: dict[str, float | bool | None]
+
+
+def controller_for(sc: Scenario, name: str) -> AdaptiveController | LQRController:
+    """The controller called ``name`` for scenario ``sc`` (the quadrotor mass and g are known to it)."""
+    if name == "adaptive":
+        return AdaptiveController(
+            m_q=sc.plant.m_q,
+            g=sc.plant.g,
+            barrier="literal" if sc.barrier == "literal" else "error",
+            barrier_in_z=sc.barrier_in_z,
+        )
+    if name == "lqr":
+        return LQRController(m_q=sc.plant.m_q, g=sc.plant.g)
+    raise ParameterError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+
+
+def vehicle_thrust_max(sc: Scenario) -> float:
+    """The largest thrust in N of the vehicle of ``sc``: one that hovers at half throttle, ``2 (m_q + m_p) g``."""
+    return default_limits(sc.plant).thrust_max
+
+
+def setup_record(sc: Scenario, controller: str) -> Array:
+    """The set-up record (``S_*``) of a flight of ``sc`` with ``controller``."""
+    law = controller_for(sc, controller)
+    s = np.zeros(lay.N_SETUP)
+    s[lay.S_Q0 : lay.S_Q0 + 5] = sc.q0
+    s[lay.S_DQ0 : lay.S_DQ0 + 5] = sc.dq0
+    s[lay.S_TARGET : lay.S_TARGET + 3] = sc.target
+    s[lay.S_DURATION] = sc.duration
+    s[lay.S_T0] = sc.t0
+    s[lay.S_CONTROL_RATE] = sc.control_rate
+    s[lay.S_PHYSICS_RATE] = sc.physics_rate
+    s[lay.S_LAW_M_Q] = law.m_q
+    s[lay.S_LAW_G] = law.g
+    if isinstance(law, LQRController):
+        s[lay.S_CONTROLLER] = lay.CONTROLLER_LQR
+        s[lay.S_LQR_WEIGHT] = law.weight
+    else:
+        s[lay.S_CONTROLLER] = lay.CONTROLLER_ADAPTIVE
+        s[lay.S_LITERAL_BARRIER] = 1.0 if law.barrier == "literal" else 0.0
+        s[lay.S_BARRIER_IN_Z] = 1.0 if law.barrier_in_z else 0.0
+    if sc.disturbance is not None:
+        s[lay.S_DIST_ON] = 1.0
+        s[lay.S_DIST_T] = sc.disturbance.t
+        s[lay.S_DIST_DGX] = sc.disturbance.dgamma_x
+        s[lay.S_DIST_DGY] = sc.disturbance.dgamma_y
+    vehicle = sc.limits == "vehicle"
+    tilt_max = math.radians(sc.max_tilt_deg)
+    s[lay.S_VEHICLE_LIMITS] = 1.0 if vehicle else 0.0
+    s[lay.S_TILT_MAX] = tilt_max
+    s[lay.S_THRUST_MAX] = vehicle_thrust_max(sc)
+    s[lay.S_PLANT_MODEL] = lay.PLANT_ATTITUDE if sc.plant_model == "attitude" else lay.PLANT_POINT
+    s[lay.S_ATTITUDE_TAU] = sc.attitude_tau
+    plant_limits = default_limits(sc.plant, tilt_max if vehicle else None)
+    s[lay.S_PLANT_TILT_MAX] = plant_limits.tilt_max
+    s[lay.S_PLANT_THRUST_MAX] = plant_limits.thrust_max
+    s[lay.S_YAW] = 0.0
+    return s
+
+
+@dataclass(frozen=True, slots=True)
+class FlightRecords:
+    """The flat records of N flights, one row each (``core.kernels.layout``)."""
+
+    setup: Array
+    plant: Array
+    gains: Array
+    lqr_gain: Array
+
+
+def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
+    """Validate every spec and pack it into the records the kernels fly (``ParameterError`` if one is bad)."""
+    n = len(specs)
+    setup = np.zeros((n, lay.N_SETUP))
+    plant = np.zeros((n, lay.N_PLANT))
+    gains = np.zeros((n, lay.N_GAINS))
+    lqr_gain = np.zeros((n, lay.N_LQR_K))
+    lqr_flat: tuple[float, ...] | None = None
+    for i, spec in enumerate(specs):
+        sc = spec.scenario
+        validate(sc)
+        setup[i] = setup_record(sc, spec.controller)
+        plant[i] = lay.plant_record(sc.plant)
+        gains[i] = lay.gain_record(sc.gains)
+        if spec.controller == "lqr":
+            if lqr_flat is None:  # the same default K for every flight (linearised at the nominal payload)
+                lqr_flat = LQRController().k_flat
+            lqr_gain[i] = lqr_flat
+    return FlightRecords(setup, plant, gains, lqr_gain)
+
+
+def metric_bands() -> Array:
+    """The settling bands per axis in ``AXES`` order: m for x, y, z; degrees for the swing angles."""
+    return np.array([THRESHOLDS[a] for a in AXES], dtype=np.float64)
+
+
+def _columns(summary: Array) -> dict[str, np.ndarray]:
+    cols: dict[str, np.ndarray] = {
+        name: np.ascontiguousarray(summary[:, j]) for j, name in enumerate(SUMMARY_COLUMNS)
+    }
+    cols["ok"] = summary[:, lay.R_OK] != 0.0
+    return cols
+
+
+def run_batch(specs: Sequence[FlightSpec], threads: int | None = None) -> BatchSummary:
+    """Fly every spec in compiled code over ``threads`` cores (default: all of numba's); one summary row per
+    flight, in the order of ``specs``. ``ParameterError`` if a spec is invalid (``validate``)."""
+    if threads is not None and threads < 1:
+        raise ParameterError(f"threads must be at least 1, got {threads}")
+    rec = flight_records(specs)
+    summary = np.zeros((len(specs), lay.N_SUMMARY))
+    if len(specs):
+        with thread_count(threads):
+            fly_batch(rec.setup, rec.plant, rec.gains, rec.lqr_gain, metric_bands(), summary)
+    return BatchSummary(columns=_columns(summary))
+
+
+def summary_row(summary: BatchSummary, i: int) -> dict[str, float | bool | None]:
+    """Row ``i`` as plain Python values: floats, ``None`` for NaN (not settled, no estimate), ``ok`` a bool."""
+    row: dict[str, float | bool | None] = {}
+    for name in SUMMARY_COLUMNS:
+        v = summary.columns[name][i]
+        if name == "ok":
+            row[name] = bool(v)
+        else:
+            f = float(v)
+            row[name] = f if math.isfinite(f) else None
+    return row
+
+
+def run_flight(spec: FlightSpec) -> FlightArrays:
+    """Fly one spec in compiled code and return every control tick (``ParameterError`` if invalid)."""
+    rec = flight_records([spec])
+    sc = spec.scenario
+    n = flight_ticks(sc.duration, sc.control_rate) + 1
+    ticks = np.zeros((n, lay.N_RECORD))
+    summary = np.zeros((1, lay.N_SUMMARY))
+    fly(rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], metric_bands(), summary[0], ticks)
+    return FlightArrays(
+        t=ticks[:, lay.C_T].copy(),
+        q=ticks[:, lay.C_Q : lay.C_Q + 5].copy(),
+        dq=ticks[:, lay.C_DQ : lay.C_DQ + 5].copy(),
+        target=ticks[:, lay.C_TARGET : lay.C_TARGET + 3].copy(),
+        force=ticks[:, lay.C_FORCE : lay.C_FORCE + 3].copy(),
+        estimates=ticks[:, lay.C_EST : lay.C_EST + 4].copy(),
+        tilt=ticks[:, lay.C_TILT].copy(),
+        at_limit=ticks[:, lay.C_AT_LIMIT] != 0.0,
+        mode="track",
+        gains=sc.gains,
+        summary=summary_row(BatchSummary(columns=_columns(summary)), 0),
+    )

@@ -1,0 +1,247 @@
+"""One simulated flight, compiled: the control tick loop of ``app.flight.fly_sim`` over the kernels.
+
+Per control tick (``1 / control_rate`` s): the disturbance (a step in the swing rates) once its time has
+come, the law on the true state, the vehicle limits when asked for, the metrics of the tick, then the plant
+over the tick (RK4 substeps at ``physics_rate``). The same order as the step-by-step simulator, so both fly
+the same trajectory. Optionally every tick is written to a record array (``core.engine.run_flight``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from core.kernels.attitude import attitude_from_force
+from core.kernels.integrate import attitude_lag_advance, payload_advance
+from core.kernels.jit import kernel, parallel_kernel, prange
+from core.kernels.laws import adaptive_step, lqr_force
+from core.kernels.layout import (
+    C_AT_LIMIT,
+    C_DQ,
+    C_EST,
+    C_FORCE,
+    C_Q,
+    C_T,
+    C_TARGET,
+    C_TILT,
+    CONTROLLER_ADAPTIVE,
+    N_RECORD,
+    PLANT_ATTITUDE,
+    R_LIMIT_FRACTION,
+    R_MAX_SWING_DEG,
+    R_MAX_TILT_DEG,
+    R_MP_HAT_FINAL,
+    R_OK,
+    S_ATTITUDE_TAU,
+    S_BARRIER_IN_Z,
+    S_CONTROL_RATE,
+    S_CONTROLLER,
+    S_DIST_DGX,
+    S_DIST_DGY,
+    S_DIST_ON,
+    S_DIST_T,
+    S_DQ0,
+    S_DURATION,
+    S_LAW_G,
+    S_LAW_M_Q,
+    S_LITERAL_BARRIER,
+    S_LQR_WEIGHT,
+    S_PHYSICS_RATE,
+    S_PLANT_MODEL,
+    S_PLANT_THRUST_MAX,
+    S_PLANT_TILT_MAX,
+    S_Q0,
+    S_T0,
+    S_TARGET,
+    S_THRUST_MAX,
+    S_TILT_MAX,
+    S_VEHICLE_LIMITS,
+    S_YAW,
+)
+from core.kernels.metrics import add_tick, finish, new_accumulators
+from core.kernels.quat import level_attitude
+from core.metrics import TAIL_SECONDS
+
+DEG = 180.0 / math.pi
+#: Swing angle (deg) beyond which a flight is not ``ok``: the model is singular at 90 deg.
+SWING_LIMIT_DEG = 89.0
+
+
+@kernel
+def flight_ticks(duration: float, control_rate: float) -> int:
+    """Index of the last control tick of a flight of ``duration`` s (ticks ``0..n`` at ``t = i / rate``)."""
+    return math.floor(duration * control_rate + 1e-9)
+
+
+@kernel
+def _tilt(fx: float, fy: float, fz: float) -> float:
+    """Angle (rad) of the force from world up; 0 for a zero force."""
+    t = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if t < 1e-9:
+        return 0.0
+    return math.acos(max(-1.0, min(1.0, fz / t)))
+
+
+@kernel
+def fly(
+    setup: np.ndarray,
+    plant: np.ndarray,
+    gains: np.ndarray,
+    lqr_gain: np.ndarray,
+    bands: np.ndarray,
+    summary: np.ndarray,
+    record: np.ndarray,
+) -> None:
+    """Fly one flight of the set-up record ``setup`` (``S_*``) on the plant record ``plant`` (``P_*``) with the
+    gain record ``gains`` (``G_*``) or the flattened LQR ``lqr_gain``; write its summary (``R_*``) into
+    ``summary``. ``bands``: the metric thresholds per axis (m, m, m, deg, deg). ``record``: one row per tick
+    (``C_*``) to fill, or an array with no rows to keep nothing."""
+    dt = 1.0 / setup[S_CONTROL_RATE]
+    physics_dt = 1.0 / setup[S_PHYSICS_RATE]
+    n_ticks = flight_ticks(setup[S_DURATION], setup[S_CONTROL_RATE])
+    keep = record.shape[0] > 0
+    t0 = setup[S_T0]
+    t_end = n_ticks * dt
+    tail_start = t_end - TAIL_SECONDS
+    adaptive = setup[S_CONTROLLER] == CONTROLLER_ADAPTIVE
+    literal = setup[S_LITERAL_BARRIER] != 0.0
+    in_z = setup[S_BARRIER_IN_Z] != 0.0
+    m_q, g, weight = setup[S_LAW_M_Q], setup[S_LAW_G], setup[S_LQR_WEIGHT]
+    vehicle = setup[S_VEHICLE_LIMITS] != 0.0
+    tilt_max, thrust_max = setup[S_TILT_MAX], setup[S_THRUST_MAX]
+    lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
+    tau, yaw = setup[S_ATTITUDE_TAU], setup[S_YAW]
+    plant_tilt, plant_thrust = setup[S_PLANT_TILT_MAX], setup[S_PLANT_THRUST_MAX]
+    target = (setup[S_TARGET], setup[S_TARGET + 1], setup[S_TARGET + 2])
+    x = (
+        setup[S_Q0],
+        setup[S_Q0 + 1],
+        setup[S_Q0 + 2],
+        setup[S_Q0 + 3],
+        setup[S_Q0 + 4],
+        setup[S_DQ0],
+        setup[S_DQ0 + 1],
+        setup[S_DQ0 + 2],
+        setup[S_DQ0 + 3],
+        setup[S_DQ0 + 4],
+    )
+    attitude = level_attitude(yaw)
+    nan = math.nan
+    est = (0.0, 0.0, 0.0, 0.0)
+    kicked = setup[S_DIST_ON] == 0.0
+    acc = new_accumulators()
+    ok = True
+    max_swing = 0.0
+    max_tilt = 0.0
+    at_limit_ticks = 0
+    mp_final = nan
+    for i in range(n_ticks + 1):
+        t = i * dt
+        if not kicked and t >= setup[S_DIST_T] - 1e-12:
+            x = (
+                x[0],
+                x[1],
+                x[2],
+                x[3],
+                x[4],
+                x[5],
+                x[6],
+                x[7],
+                x[8] + setup[S_DIST_DGX],
+                x[9] + setup[S_DIST_DGY],
+            )
+            kicked = True
+        q = (x[0], x[1], x[2], x[3], x[4])
+        dq = (x[5], x[6], x[7], x[8], x[9])
+        if adaptive:
+            force, new_est = adaptive_step(est, q, dq, target, gains, m_q, g, literal, in_z, dt)
+            shown = est
+            est = new_est
+        else:
+            force = lqr_force(q, dq, target, lqr_gain, weight)
+            shown = (nan, nan, nan, nan)
+        at_limit = False
+        tilt = _tilt(force[0], force[1], force[2])
+        if vehicle:
+            valid, _q_vehicle, _t_vehicle, limited, saturated, tilt = attitude_from_force(
+                force[0], force[1], force[2], yaw, tilt_max, 0.0, thrust_max
+            )
+            if valid:
+                force = limited
+                at_limit = saturated
+                f_norm = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
+                if tilt > tilt_max * (1.0 + 1e-12) or f_norm > thrust_max * (1.0 + 1e-12):
+                    ok = False
+            else:
+                ok = False
+        q_sp, thrust = attitude, 0.0
+        if lag:  # the attitude plant realises the force as T b3 within its own limits
+            valid, q_sp, thrust, _f_plant, saturated, tilt = attitude_from_force(
+                force[0], force[1], force[2], yaw, plant_tilt, 0.0, plant_thrust
+            )
+            at_limit = at_limit or saturated
+            if not valid:  # hold the attitude, no thrust
+                q_sp, thrust = attitude, 0.0
+        # Book-keeping of the tick.
+        if not (math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(force[2])):
+            ok = False
+        for v in x:
+            if not math.isfinite(v):
+                ok = False
+        swing = max(abs(x[3]), abs(x[4])) * DEG
+        max_swing = max(max_swing, swing)
+        max_tilt = max(max_tilt, tilt)
+        if at_limit:
+            at_limit_ticks += 1
+        if math.isfinite(shown[0]):
+            mp_final = shown[0]
+        if t >= t0:
+            in_tail = t >= tail_start
+            for axis in range(3):
+                add_tick(acc, axis, t, x[axis], x[axis] - target[axis], bands[axis], in_tail)
+            for axis in range(3, 5):
+                deg = x[axis] * DEG
+                add_tick(acc, axis, t, deg, deg, bands[axis], in_tail)
+        if keep:
+            row = record[i]
+            row[C_T] = t
+            for j in range(5):
+                row[C_Q + j] = x[j]
+                row[C_DQ + j] = x[5 + j]
+            for j in range(3):
+                row[C_TARGET + j] = target[j]
+                row[C_FORCE + j] = force[j]
+            for j in range(4):
+                row[C_EST + j] = shown[j]
+            row[C_TILT] = tilt
+            row[C_AT_LIMIT] = 1.0 if at_limit else 0.0
+        if i < n_ticks:
+            if lag:
+                x, attitude, _t_applied = attitude_lag_advance(
+                    x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
+                )
+            else:
+                x = payload_advance(x, force, plant, dt, physics_dt)
+    finish(acc, t0, t_end, summary)
+    summary[R_MP_HAT_FINAL] = mp_final
+    summary[R_MAX_SWING_DEG] = max_swing
+    summary[R_MAX_TILT_DEG] = max_tilt * DEG
+    summary[R_LIMIT_FRACTION] = at_limit_ticks / (n_ticks + 1)
+    summary[R_OK] = 1.0 if ok and max_swing < SWING_LIMIT_DEG else 0.0
+
+
+@parallel_kernel
+def fly_batch(
+    setup: np.ndarray,
+    plant: np.ndarray,
+    gains: np.ndarray,
+    lqr_gain: np.ndarray,
+    bands: np.ndarray,
+    summary: np.ndarray,
+) -> None:
+    """``fly`` every row of the 2-D records over the cores (``prange``); rows are independent, so the result
+    of a flight does not depend on the batch it is in or on the thread count."""
+    nothing = np.empty((0, N_RECORD))
+    for j in prange(setup.shape[0]):
+        fly(setup[j], plant[j], gains[j], lqr_gain[j], bands, summary[j], nothing)

@@ -1,0 +1,127 @@
+"""Classical RK4 of the payload plant and of the attitude-lag plant, compiled, on local floats.
+
+One RK4 step, ``rk4_step``, serves both plants: the force may change within the step (the attitude lag turns
+the thrust axis), so it takes the force at the start, the middle and the end of the step. The payload plant
+holds one force over the step; the attitude-lag plant evaluates ``T b3`` at the three stage times.
+State ``x = (x, y, z, gamma_x, gamma_y, dx, dy, dz, dgamma_x, dgamma_y)`` in m, rad, m/s, rad/s (world, z up).
+"""
+
+from __future__ import annotations
+
+import math
+
+from core.kernels.jit import kernel
+from core.kernels.layout import Record
+from core.kernels.model import accelerations
+from core.kernels.quat import (
+    matrix_from_quat,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_multiply,
+    quat_normalize,
+    quat_to_rotvec,
+)
+
+State10 = tuple[float, float, float, float, float, float, float, float, float, float]
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+@kernel
+def rk4_step(x: State10, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float) -> State10:
+    """One RK4 step of ``dt`` s with the world force ``fa`` (N) at the start, ``fb`` at the midpoint (stages 2
+    and 3) and ``fc`` at the end; ``p`` the plant record. Stage arithmetic of ``core.integrate.rk4_step``."""
+    h2, h6 = 0.5 * dt, dt / 6.0
+    x0, x1, x2, x3, x4, v0, v1, v2, v3, v4 = x
+    a1 = accelerations(x3, x4, v0, v1, v2, v3, v4, fa[0], fa[1], fa[2], p)
+    b0, b1, b2, b3, b4 = v0 + h2 * a1[0], v1 + h2 * a1[1], v2 + h2 * a1[2], v3 + h2 * a1[3], v4 + h2 * a1[4]
+    a2 = accelerations(x3 + h2 * v3, x4 + h2 * v4, b0, b1, b2, b3, b4, fb[0], fb[1], fb[2], p)
+    c0, c1, c2, c3, c4 = v0 + h2 * a2[0], v1 + h2 * a2[1], v2 + h2 * a2[2], v3 + h2 * a2[3], v4 + h2 * a2[4]
+    a3 = accelerations(x3 + h2 * b3, x4 + h2 * b4, c0, c1, c2, c3, c4, fb[0], fb[1], fb[2], p)
+    d0, d1, d2, d3, d4 = v0 + dt * a3[0], v1 + dt * a3[1], v2 + dt * a3[2], v3 + dt * a3[3], v4 + dt * a3[4]
+    a4 = accelerations(x3 + dt * c3, x4 + dt * c4, d0, d1, d2, d3, d4, fc[0], fc[1], fc[2], p)
+    return (
+        x0 + h6 * (v0 + 2.0 * (b0 + c0) + d0),
+        x1 + h6 * (v1 + 2.0 * (b1 + c1) + d1),
+        x2 + h6 * (v2 + 2.0 * (b2 + c2) + d2),
+        x3 + h6 * (v3 + 2.0 * (b3 + c3) + d3),
+        x4 + h6 * (v4 + 2.0 * (b4 + c4) + d4),
+        v0 + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0]),
+        v1 + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1]),
+        v2 + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]),
+        v3 + h6 * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3]),
+        v4 + h6 * (a1[4] + 2.0 * (a2[4] + a3[4]) + a4[4]),
+    )
+
+
+@kernel
+def substeps(duration: float, physics_dt: float) -> int:
+    """How many equal RK4 steps of at most ``physics_dt`` s cover ``duration`` s (at least one)."""
+    return max(1, math.ceil(duration / physics_dt - 1e-9))
+
+
+@kernel
+def payload_advance(x: State10, force: Vec3, p: Record, duration: float, physics_dt: float) -> State10:
+    """The payload plant over ``duration`` s with the world force ``force`` (N) held: equal RK4 substeps."""
+    n = substeps(duration, physics_dt)
+    h = duration / n
+    for _ in range(n):
+        x = rk4_step(x, force, force, force, p, h)
+    return x
+
+
+@kernel
+def _lag_force(s: float, t_cmd: float, angle: float, u: Vec3, r: tuple[Vec3, Vec3, Vec3], tau: float) -> Vec3:
+    """``T b3`` (N, world) ``s`` s into the step: the body z axis turned by ``angle (1 - exp(-s/tau))``
+    about the body axis ``u`` (Rodrigues), expressed in the world by the start attitude ``r``."""
+    frac = 1.0 if tau <= 0.0 else 1.0 - math.exp(-s / tau)
+    phi = angle * frac
+    c, sn = math.cos(phi), math.sin(phi)
+    ux, uy, uz = u
+    k = uz * (1.0 - c)
+    vx, vy, vz = uy * sn + ux * k, -ux * sn + uy * k, c + uz * k
+    return (
+        t_cmd * (r[0][0] * vx + r[0][1] * vy + r[0][2] * vz),
+        t_cmd * (r[1][0] * vx + r[1][1] * vy + r[1][2] * vz),
+        t_cmd * (r[2][0] * vx + r[2][1] * vy + r[2][2] * vz),
+    )
+
+
+@kernel
+def attitude_lag_advance(
+    x: State10,
+    q0: Quat,
+    q_sp: Quat,
+    thrust: float,
+    tau: float,
+    thrust_max: float,
+    p: Record,
+    duration: float,
+    physics_dt: float,
+) -> tuple[State10, Quat, float]:
+    """The attitude-lag plant over ``duration`` s from attitude ``q0`` toward the setpoint ``q_sp`` (body FLU to
+    world) with the thrust setpoint ``thrust`` (N, clipped to ``[0, thrust_max]``) held.
+
+    The attitude moves along the geodesic to ``q_sp``, the remaining angle decaying as ``exp(-t / tau)``;
+    the force on the model is ``T b3(t)``. Returns the state, the attitude at the end and the thrust applied.
+    """
+    t_cmd = min(thrust_max, max(0.0, thrust)) if math.isfinite(thrust) else 0.0
+    q_target = quat_normalize(q_sp)
+    # The geodesic from q0 to q_target, as a rotation vector in the body frame of q0.
+    rv = quat_to_rotvec(quat_multiply(quat_conjugate(q0), q_target))
+    angle = math.sqrt(rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2])
+    u = (rv[0] / angle, rv[1] / angle, rv[2] / angle) if angle > 1e-12 else (0.0, 0.0, 1.0)
+    r = matrix_from_quat(q0)
+    n = substeps(duration, physics_dt)
+    h = duration / n
+    h2, h6 = 0.5 * h, h / 6.0
+    s = 0.0  # time into the step, integrated like a state (ds/dt = 1) as the generic RK4 does
+    for _ in range(n):
+        fa = _lag_force(s, t_cmd, angle, u, r, tau)
+        fb = _lag_force(s + h2 * 1.0, t_cmd, angle, u, r, tau)
+        fc = _lag_force(s + h * 1.0, t_cmd, angle, u, r, tau)
+        x = rk4_step(x, fa, fb, fc, p, h)
+        s = s + h6 * (1.0 + 2.0 * (1.0 + 1.0) + 1.0)
+    frac = 1.0 if tau <= 0.0 else 1.0 - math.exp(-duration / tau)
+    q_end = quat_normalize(quat_multiply(q0, quat_from_axis_angle(u, angle * frac)))
+    return x, q_end, t_cmd

@@ -1,0 +1,144 @@
+"""Named indices of the flat float64 records the kernels take, and the packing of the dataclasses into them.
+
+A kernel receives the plant, the gains and a flight's set-up as flat records (a tuple from the readable API,
+a row of a 2-D array in a batch) indexed by the constants below, never by bare numbers. To add a field
+(wind, a slack cable), append a constant, bump the ``N_*`` count and fill it in the packing function.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from core.params import GAIN_NAMES, PLANT_NAMES, Gains, PlantParams
+
+#: A flat record: a tuple from the readable API, or a row of a 2-D float64 array in a batch.
+Record = Any
+
+# Plant parameters (``core.params.PlantParams``, same order): kg, kg, m, m/s^2, N s/m x3, N m s/rad x2.
+P_M_Q, P_M_P, P_L, P_G, P_C_X, P_C_Y, P_C_Z, P_C_GX, P_C_GY = range(9)
+N_PLANT = 9
+
+# Gains (``core.params.Gains``, same order).
+(
+    G_ALPHA,
+    G_K_PX,
+    G_K_PY,
+    G_K_PZ,
+    G_K_DX,
+    G_K_DY,
+    G_K_DZ,
+    G_K_DGX,
+    G_K_DGY,
+    G_KAPPA_X,
+    G_KAPPA_Y,
+    G_KAPPA_Z,
+    G_EPS_X,
+    G_EPS_Y,
+    G_EPS_Z,
+    G_MU_X,
+    G_MU_Y,
+    G_MU_MP,
+    G_MU_Z,
+) = range(19)
+N_GAINS = 19
+
+# Adaptive estimates: kg, N s/m x3.
+E_MP_HAT, E_CX_HAT, E_CY_HAT, E_CZ_HAT = range(4)
+N_ESTIMATES = 4
+
+# LQR gain K (3x10, row-major, LQR state order of ``core.controllers.lqr``).
+N_LQR_STATE = 10
+N_LQR_K = 3 * N_LQR_STATE
+
+assert PLANT_NAMES == ("m_q", "m_p", "l", "g", "c_x", "c_y", "c_z", "c_gx", "c_gy")
+assert len(GAIN_NAMES) == N_GAINS and GAIN_NAMES[G_MU_Z] == "mu_z" and GAIN_NAMES[G_EPS_X] == "eps_x"
+
+PlantRecord = tuple[float, float, float, float, float, float, float, float, float]
+GainRecord = tuple[float, ...]
+
+
+def plant_record(p: PlantParams) -> PlantRecord:
+    """``p`` as the flat record the kernels index with ``P_*``."""
+    return (p.m_q, p.m_p, p.l, p.g, p.c_x, p.c_y, p.c_z, p.c_gx, p.c_gy)
+
+
+def gain_record(k: Gains) -> GainRecord:
+    """``k`` as the flat record the kernels index with ``G_*`` (19 floats)."""
+    return (
+        k.alpha,
+        k.k_px,
+        k.k_py,
+        k.k_pz,
+        k.k_dx,
+        k.k_dy,
+        k.k_dz,
+        k.k_dgx,
+        k.k_dgy,
+        k.kappa_x,
+        k.kappa_y,
+        k.kappa_z,
+        k.eps_x,
+        k.eps_y,
+        k.eps_z,
+        k.mu_x,
+        k.mu_y,
+        k.mu_mp,
+        k.mu_z,
+    )
+
+
+# A flight's set-up record (one row per flight of a batch; ``core.engine.setup_record`` fills it).
+S_Q0 = 0  # 5 entries: x, y, z (m), gamma_x, gamma_y (rad) at t = 0
+S_DQ0 = 5  # 5 entries: their rates (m/s, rad/s)
+S_TARGET = 10  # 3 entries: x_d, y_d, z_d (m)
+(
+    S_DURATION,  # s
+    S_T0,  # s, where the metrics start
+    S_CONTROL_RATE,  # Hz
+    S_PHYSICS_RATE,  # Hz
+    S_CONTROLLER,  # CONTROLLER_ADAPTIVE or CONTROLLER_LQR
+    S_LITERAL_BARRIER,  # 1.0: the printed barrier; 0.0: the error barrier
+    S_BARRIER_IN_Z,  # 1.0: s_z in Delta_z
+    S_LAW_M_Q,  # kg, quadrotor mass known to the law
+    S_LAW_G,  # m/s^2, gravity known to the law
+    S_LQR_WEIGHT,  # N, the LQR's feed-forward weight (m_q + m_p_nominal) g
+    S_DIST_ON,  # 1.0 when a swing-rate disturbance happens
+    S_DIST_T,  # s
+    S_DIST_DGX,  # rad/s added to dgamma_x
+    S_DIST_DGY,  # rad/s added to dgamma_y
+    S_VEHICLE_LIMITS,  # 1.0: the commanded force goes through the vehicle's tilt and thrust limits
+    S_TILT_MAX,  # rad, the vehicle's tilt limit
+    S_THRUST_MAX,  # N, the vehicle's maximum thrust
+    S_PLANT_MODEL,  # PLANT_POINT or PLANT_ATTITUDE
+    S_ATTITUDE_TAU,  # s, attitude lag of the attitude plant
+    S_PLANT_TILT_MAX,  # rad, the attitude plant's own tilt limit
+    S_PLANT_THRUST_MAX,  # N, the attitude plant's own thrust limit
+    S_YAW,  # rad, the yaw setpoint
+) = range(13, 35)
+N_SETUP = 35
+
+CONTROLLER_ADAPTIVE, CONTROLLER_LQR = 0.0, 1.0
+PLANT_POINT, PLANT_ATTITUDE = 0.0, 1.0
+
+# A flight's summary record, in the order of ``core.engine.SUMMARY_COLUMNS`` (5 axes per block).
+N_AXES = 5
+R_T_A = 0
+R_SIGMA_D = 5
+R_M_R = 10
+R_MEAN = 15
+R_TAIL_SIGMA_D = 20
+R_TAIL_M_R = 25
+R_TAIL_MEAN = 30
+R_MP_HAT_FINAL, R_MAX_SWING_DEG, R_MAX_TILT_DEG, R_LIMIT_FRACTION, R_OK = range(35, 40)
+N_SUMMARY = 40
+
+# A recorded tick (one row per control tick of ``core.engine.run_flight``).
+C_T = 0  # s
+C_Q = 1  # 5: x, y, z (m), gamma_x, gamma_y (rad)
+C_DQ = 6  # 5: rates (m/s, rad/s)
+C_TARGET = 11  # 3: x_d, y_d, z_d (m)
+C_FORCE = 14  # 3: the force applied (N, world)
+C_EST = 17  # 4: mp_hat (kg), cx_hat, cy_hat, cz_hat (N s/m) in force (NaN for the LQR)
+C_TILT = 21  # rad, tilt of the thrust direction commanded
+C_AT_LIMIT = 22  # 1.0 when a tilt or thrust limit acted
+N_RECORD = 23

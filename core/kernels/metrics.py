@@ -1,0 +1,106 @@
+"""The metrics of docs/interfaces.md 3.2 in one pass over the ticks, compiled (no trajectory stored).
+
+Per axis: ``T_a``, and ``sigma_d`` (ddof 0), ``M_r``, ``mean`` over ``t >= t_s``, plus the same three over
+the last ``TAIL_SECONDS``. ``t_s`` is only known at the end (the tick after the last one outside the band),
+so the window statistics restart at every tick outside the band: what is left at the end is the window.
+Statistics by Welford's update. Only ticks with ``t >= t0`` are added. Swing angles in degrees.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from core.kernels.jit import kernel
+from core.kernels.layout import (
+    N_AXES,
+    R_M_R,
+    R_MEAN,
+    R_SIGMA_D,
+    R_T_A,
+    R_TAIL_M_R,
+    R_TAIL_MEAN,
+    R_TAIL_SIGMA_D,
+)
+from core.metrics import SETTLE_MARGIN
+
+# Accumulator columns (one row per axis).
+(
+    A_EVER_OUT,  # 1.0 once a tick was outside the band
+    A_N,  # ticks in the window since the last one outside the band
+    A_MEAN,
+    A_M2,  # sum of squared deviations from the mean (Welford)
+    A_MAX,  # largest |dev| in the window
+    A_T_S,  # time of the window's first tick, s
+    A_TAIL_N,
+    A_TAIL_MEAN,
+    A_TAIL_M2,
+    A_TAIL_MAX,
+) = range(10)
+N_ACCUMULATORS = 10
+
+
+@kernel
+def new_accumulators() -> np.ndarray:
+    """Zeroed accumulators for the five axes."""
+    return np.zeros((N_AXES, N_ACCUMULATORS))
+
+
+@kernel
+def add_tick(
+    acc: np.ndarray, axis: int, t: float, signal: float, dev: float, band: float, in_tail: bool
+) -> None:
+    """Add one tick (``t`` s, ``t >= t0``) of ``axis``: its ``signal`` and deviation ``dev`` from target."""
+    a = acc[axis]
+    mag = abs(dev)
+    if mag > band:
+        a[A_EVER_OUT] = 1.0
+        a[A_N] = 0.0
+        a[A_MEAN] = 0.0
+        a[A_M2] = 0.0
+        a[A_MAX] = 0.0
+    else:
+        if a[A_N] == 0.0:
+            a[A_T_S] = t
+        n = a[A_N] + 1.0
+        d = signal - a[A_MEAN]
+        a[A_MEAN] += d / n
+        a[A_M2] += d * (signal - a[A_MEAN])
+        a[A_N] = n
+        a[A_MAX] = max(a[A_MAX], mag)
+    if in_tail:
+        n = a[A_TAIL_N] + 1.0
+        d = signal - a[A_TAIL_MEAN]
+        a[A_TAIL_MEAN] += d / n
+        a[A_TAIL_M2] += d * (signal - a[A_TAIL_MEAN])
+        a[A_TAIL_N] = n
+        a[A_TAIL_MAX] = max(a[A_TAIL_MAX], mag)
+
+
+@kernel
+def finish(acc: np.ndarray, t0: float, t_end: float, out: np.ndarray) -> None:
+    """Write ``T_a`` (s), the window and the tail statistics of every axis into the summary record ``out``
+    (NaN where not settled; ``t_end`` the time of the last tick, s)."""
+    nan = math.nan
+    for axis in range(N_AXES):
+        a = acc[axis]
+        settled = a[A_N] > 0.0 and t_end - a[A_T_S] >= SETTLE_MARGIN
+        if settled:
+            out[R_T_A + axis] = a[A_T_S] - t0 if a[A_EVER_OUT] > 0.0 else 0.0
+            out[R_SIGMA_D + axis] = math.sqrt(a[A_M2] / a[A_N])
+            out[R_M_R + axis] = a[A_MAX]
+            out[R_MEAN + axis] = a[A_MEAN]
+        else:
+            out[R_T_A + axis] = nan
+            out[R_SIGMA_D + axis] = nan
+            out[R_M_R + axis] = nan
+            out[R_MEAN + axis] = nan
+        if a[A_TAIL_N] > 0.0:
+            out[R_TAIL_SIGMA_D + axis] = math.sqrt(a[A_TAIL_M2] / a[A_TAIL_N])
+            out[R_TAIL_M_R + axis] = a[A_TAIL_MAX]
+            out[R_TAIL_MEAN + axis] = a[A_TAIL_MEAN]
+        else:
+            out[R_TAIL_SIGMA_D + axis] = nan
+            out[R_TAIL_M_R + axis] = nan
+            out[R_TAIL_MEAN + axis] = nan
