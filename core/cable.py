@@ -1,0 +1,174 @@
+"""The richer simulated plant: the 5-DOF model in wind, with a rigid cable or one that can go slack.
+
+``CablePlant`` keeps the ``core.plant.Plant`` protocol over the kernels of ``core.kernels.slack`` (the physics,
+its switching rules and the drag model are described there) and ``core.kernels.wind``. Its state is a frozen
+``CableState``: the flat hybrid state (``x``), the flight time ``t`` (s, for the wind) and what the last
+``advance`` did to the cable (jerks, impulse N s, energy lost J). Positions in m, velocities in m/s, forces in
+N, world frame, z up.
+
+``plant.c_p`` (kg/m) defaults to a sphere of water (1000 kg/m^3) of the default payload's mass, 0.0761 kg,
+i.e. 5.26 cm across, with drag coefficient 0.47 in air of 1.225 kg/m^3: ``c_p = 1/2 rho C_d A``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.kernels import slack as ks
+from core.kernels.layout import plant_record
+from core.params import ParameterError, PlantParams
+from core.plant import PayloadState
+from core.wind import WIND_RATE
+
+Array = NDArray[np.float64]
+Vec3 = tuple[float, float, float]
+Vec5 = tuple[float, float, float, float, float]
+
+CABLE_MODELS: tuple[str, ...] = ("rigid", "hybrid")
+AIR_DENSITY = 1.225  # kg/m^3, sea level
+SPHERE_DRAG_COEFFICIENT = 0.47
+PAYLOAD_DENSITY = 1000.0  # kg/m^3
+#: A measured quad-payload distance shorter than ``l`` by more than this fraction counts as slack (live).
+LIVE_SLACK_FRACTION = 0.05
+_STILL_AIR = np.zeros((1, 3))
+
+
+def sphere_drag_coefficient(
+    mass: float, density: float = PAYLOAD_DENSITY, c_d: float = SPHERE_DRAG_COEFFICIENT
+) -> float:
+    """``c_p = 1/2 rho_air C_d A`` (kg/m) of a sphere of ``mass`` kg and ``density`` kg/m^3."""
+    diameter = (6.0 * mass / (math.pi * density)) ** (1.0 / 3.0)
+    return 0.5 * AIR_DENSITY * c_d * math.pi * diameter * diameter / 4.0
+
+
+DEFAULT_C_P = sphere_drag_coefficient(0.0761)
+
+
+@dataclass(frozen=True, slots=True)
+class CableState:
+    """The hybrid state ``x`` (``core.kernels.slack`` layout), flight time ``t`` (s) and the last step's jerks."""
+
+    x: tuple[float, ...]
+    t: float = 0.0
+    jerks: int = 0
+    impulse: float = 0.0
+    energy_lost: float = 0.0
+
+    @property
+    def slack(self) -> bool:
+        return self.x[ks.X_MODE] != ks.TAUT
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CablePlant:
+    """The 5-DOF model in the wind ``wind`` (m/s, world, sampled every ``wind_dt`` s from t = 0; None: still
+    air), with a ``rigid`` or ``hybrid`` cable, payload drag ``c_p`` (kg/m) and restitution ``restitution``."""
+
+    params: PlantParams = PlantParams()
+    cable: str = "hybrid"
+    wind: Array | None = field(default=None, repr=False)
+    wind_dt: float = 1.0 / WIND_RATE
+    c_p: float = DEFAULT_C_P
+    restitution: float = 0.0
+    physics_dt: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if self.cable not in CABLE_MODELS:
+            raise ParameterError(
+                f"scenario.cable must be one of {', '.join(CABLE_MODELS)}, got {self.cable!r}"
+            )
+        if not 0.0 <= self.restitution <= 1.0:
+            raise ParameterError(f"plant.cable_e must lie in [0, 1], got {self.restitution:g}")
+
+    def _record(self) -> Array:
+        return np.array(plant_record(self.params), dtype=np.float64)
+
+    def _series(self) -> Array:
+        return _STILL_AIR if self.wind is None else self.wind
+
+    def initial_state(self, q0: Vec5, dq0: Vec5) -> CableState:
+        return CableState(x=(*map(float, q0), *map(float, dq0), 0.0, 0.0, ks.TAUT))
+
+    def advance(self, state: CableState, force: Vec3, duration: float) -> CableState:
+        n = max(1, math.ceil(duration / self.physics_dt - 1e-9))
+        x, impulse, loss, jerks = ks.hybrid_advance(
+            np.array(state.x),
+            (float(force[0]), float(force[1]), float(force[2])),
+            self._series(),
+            self.wind_dt,
+            state.t,
+            self._record(),
+            self.c_p,
+            self.restitution,
+            self.cable == "hybrid",
+            duration / n,
+            n,
+        )
+        return CableState(tuple(x.tolist()), state.t + duration, jerks, impulse, loss)
+
+    def coordinates(self, state: CableState) -> PayloadState:
+        c = ks.hybrid_coordinates(np.array(state.x))
+        return PayloadState(q=c[:5], dq=c[5:])
+
+    def kick(self, state: CableState, dgamma_x: float, dgamma_y: float) -> CableState:
+        x = list(state.x)
+        if not state.slack:
+            x[8] += dgamma_x
+            x[9] += dgamma_y
+            return dataclasses.replace(state, x=tuple(x))
+        c = ks.free_coordinates(np.array(state.x))
+        gx, gy, d = c[3], c[4], c[10]
+        sx, cx, sy, cy = math.sin(gx), math.cos(gx), math.sin(gy), math.cos(gy)
+        # The payload's velocity changes across the cable direction as the swing rates would.
+        x[9] += d * (cx * cy * dgamma_x - sx * sy * dgamma_y)
+        x[10] += d * cy * dgamma_y
+        x[11] += d * (sx * cy * dgamma_x + cx * sy * dgamma_y)
+        return dataclasses.replace(state, x=tuple(x))
+
+    def with_params(self, params: PlantParams) -> CablePlant:
+        return dataclasses.replace(self, params=params)
+
+    def wind_at(self, t: float) -> Vec3:
+        """The wind (m/s, world) at flight time ``t`` s."""
+        from core.kernels.wind import wind_at
+
+        return wind_at(self._series(), self.wind_dt, t)
+
+    def tension(self, state: CableState, force: Vec3) -> float:
+        """The cable tension (N) under ``force`` (N) at ``state``: the model's when taut, 0 when slack."""
+        f = (float(force[0]), float(force[1]), float(force[2]))
+        return ks.cable_tension(np.array(state.x), f, self.wind_at(state.t), self._record(), self.c_p)
+
+    def bodies(self, state: CableState) -> tuple[Vec3, Vec3, Vec3, Vec3]:
+        """Quadrotor position and velocity, payload position and velocity (m, m/s, world)."""
+        x = np.array(state.x)
+        if state.slack:
+            return (tuple(x[0:3]), tuple(x[3:6]), tuple(x[6:9]), tuple(x[9:12]))  # type: ignore[return-value]
+        free = x.copy()
+        ks.taut_to_free(free, self.params.l)
+        return (tuple(free[0:3]), tuple(free[3:6]), tuple(free[6:9]), tuple(free[9:12]))  # type: ignore[return-value]
+
+
+def momentum(plant: CablePlant, state: CableState) -> Vec3:
+    """Linear momentum of quadrotor and payload, kg m/s (world)."""
+    _, vq, _, vp = plant.bodies(state)
+    m_q, m_p = plant.params.m_q, plant.params.m_p
+    return (m_q * vq[0] + m_p * vp[0], m_q * vq[1] + m_p * vp[1], m_q * vq[2] + m_p * vp[2])
+
+
+def mechanical_energy(plant: CablePlant, state: CableState) -> float:
+    """Kinetic plus gravitational potential energy of both bodies, J (potential zero at z = 0)."""
+    pq, vq, pp, vp = plant.bodies(state)
+    m_q, m_p, g = plant.params.m_q, plant.params.m_p, plant.params.g
+    kinetic = 0.5 * m_q * sum(v * v for v in vq) + 0.5 * m_p * sum(v * v for v in vp)
+    return kinetic + g * (m_q * pq[2] + m_p * pp[2])
+
+
+def measured_slack(distance: float, length: float) -> bool:
+    """The live path's reading: a measured quad-payload ``distance`` (m) shorter than ``l`` by > 5 %."""
+    return distance < (1.0 - LIVE_SLACK_FRACTION) * length
