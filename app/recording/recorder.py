@@ -236,6 +236,31 @@ class FlightRecorder:
         return write_parquet(path, lambda: self._batches, self.schema, meta, self.events, recovered=False)
 
 
+def save_columns(
+    path: Path,
+    columns: Mapping[str, np.ndarray],
+    mode: str,
+    metadata: Mapping[str, Any],
+    events: list[dict[str, Any]],
+    with_truth: bool = True,
+) -> WrittenLog:
+    """Write a whole flight given as arrays (``columns[name]`` for every numeric and, ``with_truth``, every
+    ``true_*`` column; ``mode`` the mode of every tick) as ``flight.parquet`` at ``path``: the same schema,
+    metadata (``events``, ``recovered: false``, ``rows``, ``t_end``) and row groups as ``FlightRecorder.save``,
+    without a journal (for flights computed in one go, e.g. by the compiled engine)."""
+    schema = log_schema(with_truth)
+    n = len(columns["t"])
+    arrays: list[pa.Array] = []
+    for name in schema.names:
+        if name == "mode":
+            arrays.append(pa.array([mode] * n, type=pa.string()))
+        else:
+            arrays.append(pa.array(np.ascontiguousarray(columns[name], dtype=np.float64)))
+    batch = pa.RecordBatch.from_arrays(arrays, schema=schema)
+    meta = _jsonable(dict(metadata))
+    return write_parquet(path, lambda: [batch], schema, meta, _jsonable(events), recovered=False)
+
+
 def write_log(path: Path, df: pd.DataFrame, metadata: dict[str, Any], events: list[dict[str, Any]]) -> None:
     """Write a DataFrame ``df`` as Parquet with the ``swingfree`` metadata object (events embedded in it)."""
     meta = _jsonable(dict(metadata))
@@ -249,4 +274,4 @@ def write_log(path: Path, df: pd.DataFrame, metadata: dict[str, Any], events: li
     tmp.replace(path)
 
 
-__all__ = ["GAIN_COLUMNS", "FlightRecorder", "write_log"]
+__all__ = ["GAIN_COLUMNS", "FlightRecorder", "save_columns", "write_log"]
