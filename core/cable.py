@@ -67,14 +67,13 @@ class CableState:
 @dataclass(frozen=True, slots=True, eq=False)
 class CablePlant:
     """The 5-DOF model in the wind ``wind`` (m/s, world, sampled every ``wind_dt`` s from t = 0; None: still
-    air), with a ``rigid`` or ``hybrid`` cable, payload drag ``c_p`` (kg/m) and restitution ``restitution``."""
+    air), with a ``rigid`` or ``hybrid`` cable; payload drag ``params.c_p`` (kg/m), restitution
+    ``params.cable_e``."""
 
     params: PlantParams = PlantParams()
     cable: str = "hybrid"
     wind: Array | None = field(default=None, repr=False)
     wind_dt: float = 1.0 / WIND_RATE
-    c_p: float = DEFAULT_C_P
-    restitution: float = 0.0
     physics_dt: float = 1e-3
 
     def __post_init__(self) -> None:
@@ -82,8 +81,6 @@ class CablePlant:
             raise ParameterError(
                 f"scenario.cable must be one of {', '.join(CABLE_MODELS)}, got {self.cable!r}"
             )
-        if not 0.0 <= self.restitution <= 1.0:
-            raise ParameterError(f"plant.cable_e must lie in [0, 1], got {self.restitution:g}")
 
     def _record(self) -> Array:
         return np.array(plant_record(self.params), dtype=np.float64)
@@ -103,8 +100,8 @@ class CablePlant:
             self.wind_dt,
             state.t,
             self._record(),
-            self.c_p,
-            self.restitution,
+            self.params.c_p,
+            self.params.cable_e,
             self.cable == "hybrid",
             duration / n,
             n,
@@ -142,7 +139,7 @@ class CablePlant:
     def tension(self, state: CableState, force: Vec3) -> float:
         """The cable tension (N) under ``force`` (N) at ``state``: the model's when taut, 0 when slack."""
         f = (float(force[0]), float(force[1]), float(force[2]))
-        return ks.cable_tension(np.array(state.x), f, self.wind_at(state.t), self._record(), self.c_p)
+        return ks.cable_tension(np.array(state.x), f, self.wind_at(state.t), self._record(), self.params.c_p)
 
     def bodies(self, state: CableState) -> tuple[Vec3, Vec3, Vec3, Vec3]:
         """Quadrotor position and velocity, payload position and velocity (m, m/s, world)."""

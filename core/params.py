@@ -43,6 +43,10 @@ class PlantParams:
     c_z: float = _spec(0.3, "N s/m", 0.0, 20.0, "drag", "translational drag along world z")
     c_gx: float = _spec(0.005, "N m s/rad", 0.0, 5.0, "drag", "swing drag on gamma_x")
     c_gy: float = _spec(0.005, "N m s/rad", 0.0, 5.0, "drag", "swing drag on gamma_y")
+    # Quadratic payload drag 1/2 rho C_d A on its air-relative velocity (core.kernels.slack); the default is a
+    # 0.0761 kg sphere of water (5.26 cm) with C_d = 0.47 in air of 1.225 kg/m^3 (core.cable).
+    c_p: float = _spec(6.25e-4, "kg/m", 0.0, 1.0, "drag", "payload quadratic drag (wind, slack cable)")
+    cable_e: float = _spec(0.0, "1", 0.0, 1.0, "geometry", "restitution of the cable's jerk when it goes taut")
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,7 +28,7 @@ from core.scenarios import case
 from core.wind import WindSpec, wind_series
 
 P = PlantParams()
-NO_DRAG = dataclasses.replace(P, c_x=0.0, c_y=0.0, c_z=0.0, c_gx=0.0, c_gy=0.0)
+NO_DRAG = dataclasses.replace(P, c_x=0.0, c_y=0.0, c_z=0.0, c_gx=0.0, c_gy=0.0, c_p=0.0)
 DT = 1e-3
 
 
@@ -92,7 +92,7 @@ def test_the_jerk_conserves_momentum_and_loses_what_restitution_predicts(e: floa
     v_rel = np.array([0.2, 0.5, -0.9])  # parting: v_rel . u = 0.84 m/s
     v_r = float(v_rel @ u)
     x = np.array(slack_state(tuple(1.002 * l * u), tuple(v_rel)).x)
-    plant = CablePlant(P, restitution=e)
+    plant = CablePlant(dataclasses.replace(P, cable_e=e))
     before = CableState(tuple(x))
     impulse, loss = ks.jerk(x, rec, e, DT)
     after = CableState(tuple(x.tolist()))
@@ -111,7 +111,7 @@ def test_the_jerk_conserves_momentum_and_loses_what_restitution_predicts(e: floa
 @pytest.mark.parametrize("e", [0.0, 0.3])
 def test_a_flight_through_a_jerk_conserves_momentum_and_energy_but_for_the_jerk(e: float) -> None:
     """In free fall without drag the only losses are the jerk's; momentum changes by gravity's impulse only."""
-    plant = CablePlant(NO_DRAG, restitution=e, c_p=0.0)
+    plant = CablePlant(dataclasses.replace(NO_DRAG, cable_e=e))
     # In the x-z plane: the taut rotor then never meets the model's singularity at gamma_y = 90 deg.
     state = slack_state((0.3, 0.0, -0.7), (0.4, 0.0, -0.6))
     zero = (0.0, 0.0, 0.0)
@@ -144,7 +144,7 @@ def test_a_flight_through_a_jerk_conserves_momentum_and_energy_but_for_the_jerk(
 
 
 def test_free_fall_goes_slack_at_once_and_stays_slack() -> None:
-    plant = CablePlant(NO_DRAG, c_p=0.0)
+    plant = CablePlant(NO_DRAG)
     z0 = 1.0
     state = plant.initial_state((0.0, 0.0, z0, 0.0, 0.0), (0.0,) * 5)
     state = plant.advance(state, (0.0, 0.0, 0.0), DT)
@@ -211,4 +211,5 @@ def test_sphere_default_and_live_slack_reading() -> None:
     assert sphere_drag_coefficient(0.0761) == pytest.approx(
         0.5 * 1.225 * 0.47 * math.pi / 4 * 0.05258**2, rel=1e-3
     )
+    assert PlantParams().c_p == pytest.approx(sphere_drag_coefficient(0.0761), rel=1e-4)
     assert measured_slack(0.94 * P.l, P.l) and not measured_slack(0.96 * P.l, P.l)

@@ -14,9 +14,10 @@ from core.params import GAIN_NAMES, PLANT_NAMES, Gains, PlantParams
 #: A flat record: a tuple from the readable API, or a row of a 2-D float64 array in a batch.
 Record = Any
 
-# Plant parameters (``core.params.PlantParams``, same order): kg, kg, m, m/s^2, N s/m x3, N m s/rad x2.
-P_M_Q, P_M_P, P_L, P_G, P_C_X, P_C_Y, P_C_Z, P_C_GX, P_C_GY = range(9)
-N_PLANT = 9
+# Plant parameters (``core.params.PlantParams``, same order): kg, kg, m, m/s^2, N s/m x3, N m s/rad x2,
+# kg/m (payload quadratic drag), 1 (the cable's restitution).
+P_M_Q, P_M_P, P_L, P_G, P_C_X, P_C_Y, P_C_Z, P_C_GX, P_C_GY, P_C_P, P_CABLE_E = range(11)
+N_PLANT = 11
 
 # Gains (``core.params.Gains``, same order).
 (
@@ -50,16 +51,16 @@ N_ESTIMATES = 4
 N_LQR_STATE = 10
 N_LQR_K = 3 * N_LQR_STATE
 
-assert PLANT_NAMES == ("m_q", "m_p", "l", "g", "c_x", "c_y", "c_z", "c_gx", "c_gy")
+assert PLANT_NAMES == ("m_q", "m_p", "l", "g", "c_x", "c_y", "c_z", "c_gx", "c_gy", "c_p", "cable_e")
 assert len(GAIN_NAMES) == N_GAINS and GAIN_NAMES[G_MU_Z] == "mu_z" and GAIN_NAMES[G_EPS_X] == "eps_x"
 
-PlantRecord = tuple[float, float, float, float, float, float, float, float, float]
+PlantRecord = tuple[float, ...]
 GainRecord = tuple[float, ...]
 
 
 def plant_record(p: PlantParams) -> PlantRecord:
     """``p`` as the flat record the kernels index with ``P_*``."""
-    return (p.m_q, p.m_p, p.l, p.g, p.c_x, p.c_y, p.c_z, p.c_gx, p.c_gy)
+    return (p.m_q, p.m_p, p.l, p.g, p.c_x, p.c_y, p.c_z, p.c_gx, p.c_gy, p.c_p, p.cable_e)
 
 
 def gain_record(k: Gains) -> GainRecord:
