@@ -8,39 +8,41 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from app.recording.recorder import FlightRecorder
-from core.controllers.adaptive import AdaptiveController
-from core.controllers.base import Controller, Measurement
-from core.controllers.lqr import LQRController
-from core.log_schema import LOG_VERSION
+from core.attitude import attitude_from_force
+from core.controllers.base import Controller, ControlOutput, Measurement
+from core.engine import CONTROLLERS, FlightArrays, FlightSpec, controller_for, run_flight, vehicle_limits
+from core.log_schema import ESTIMATE_COLUMNS, FORCE_COLUMNS, LOG_VERSION, STATE_COLUMNS, TARGET_COLUMNS
 from core.loop import LoopInput, initial_loop_state, loop_step
 from core.metrics import THRESHOLDS
-from core.params import ParameterError, as_dict
+from core.params import GAIN_NAMES, as_dict
 from core.plant import PayloadPlant, Plant
-from core.plant_attitude import AttitudeLagPlant
-from core.scenarios import Scenario, validate
+from core.plant_attitude import AttitudeLagPlant, default_limits
+from core.scenarios import Disturbance, Scenario, validate
 
-CONTROLLERS = ("adaptive", "lqr")
+__all__ = ["CONTROLLERS", "EngineFlight", "FlightResult", "flight_metadata", "fly_engine", "fly_sim"]
 
 
 def make_controller(name: str, sc: Scenario) -> Controller[Any]:
     """The controller called ``name`` for scenario ``sc`` (the quad mass and g are known to it)."""
-    if name == "adaptive":
-        return AdaptiveController(
-            m_q=sc.plant.m_q,
-            g=sc.plant.g,
-            barrier="literal" if sc.barrier == "literal" else "error",
-            barrier_in_z=sc.barrier_in_z,
-        )
-    if name == "lqr":
-        return LQRController(m_q=sc.plant.m_q, g=sc.plant.g)
-    raise ParameterError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+    return controller_for(sc, name)
 
 
 def make_plant(sc: Scenario) -> Plant[Any]:
-    """The simulated plant of ``sc`` (``sc.plant_model``: ``point`` or ``attitude``)."""
+    """The simulated plant of ``sc`` (``sc.plant_model``: ``point`` or ``attitude``).
+
+    The attitude plant tilts at most 35 deg, or ``sc.max_tilt_deg`` under ``scenario.limits=vehicle``.
+    """
     if sc.plant_model == "attitude":
-        return AttitudeLagPlant.for_params(sc.plant, tau=sc.attitude_tau, physics_dt=1.0 / sc.physics_rate)
+        tilt = vehicle_limits(sc).tilt_max if sc.limits == "vehicle" else None
+        return AttitudeLagPlant(
+            params=sc.plant,
+            tau=sc.attitude_tau,
+            limits=default_limits(sc.plant, tilt),
+            physics_dt=1.0 / sc.physics_rate,
+        )
     return PayloadPlant(params=sc.plant, physics_dt=1.0 / sc.physics_rate)
 
 
@@ -72,6 +74,8 @@ def flight_metadata(
         "physics_rate": sc.physics_rate,
         "plant_model": sc.plant_model,
         "attitude_tau": sc.attitude_tau if sc.plant_model == "attitude" else None,
+        "limits": sc.limits,
+        "max_tilt_deg": sc.max_tilt_deg if sc.limits == "vehicle" else None,
         "duration": sc.duration,
         "disturbance": None
         if sc.disturbance is None
@@ -89,14 +93,18 @@ def fly_sim(
     recorder: FlightRecorder | None = None,
     pace: Callable[[float], None] | None = None,
 ) -> FlightResult:
-    """Fly ``sc`` on the simulated plant and record every control tick.
+    """Fly ``sc`` on the simulated plant step by step through the public API and record every control tick.
 
-    As fast as the machine allows, unless ``pace(t)`` is given: it is called before the tick at flight time
-    ``t`` (s) and may wait (``swingfree fly --realtime`` paces to the wall clock).
+    As fast as Python allows, unless ``pace(t)`` is given: it is called before the tick at flight time
+    ``t`` (s) and may wait (``swingfree fly --realtime`` paces to the wall clock). Under
+    ``scenario.limits=vehicle`` the law's force goes through the vehicle's tilt and thrust limits
+    (``core.attitude.attitude_from_force``, as on the live command path) and the limited force is recorded.
+    ``fly_engine`` flies the same flight in compiled code.
     """
     validate(sc)
     controller = make_controller(controller_name, sc)
     plant = make_plant(sc)
+    limits = vehicle_limits(sc) if sc.limits == "vehicle" else None
     rec = recorder if recorder is not None else FlightRecorder(with_truth=True)
     dt_ctrl = 1.0 / sc.control_rate
     n_ticks = math.floor(sc.duration * sc.control_rate + 1e-9)
@@ -110,14 +118,65 @@ def fly_sim(
             pace(t)
         if not kicked and sc.disturbance is not None and t >= sc.disturbance.t - 1e-12:
             state = plant.kick(state, sc.disturbance.dgamma_x, sc.disturbance.dgamma_y)
-            rec.event(
-                t, "disturbance", {"dgamma_x": sc.disturbance.dgamma_x, "dgamma_y": sc.disturbance.dgamma_y}
-            )
+            rec.event(t, "disturbance", _disturbance_details(sc.disturbance))
             kicked = True
         coords = plant.coordinates(state)
         meas = Measurement(coords.q, coords.dq)
         out, loop = loop_step(controller, loop, LoopInput(t, meas), dt_ctrl)
-        rec.append(t, meas, loop.target, out.control, out.mode, loop.gains, None, m_p)
+        control, force = out.control, out.force
+        if limits is not None:
+            sp = attitude_from_force(force, 0.0, limits)
+            if sp.valid:
+                force = sp.force
+                control = ControlOutput(force=force, estimates=control.estimates)
+        rec.append(t, meas, loop.target, control, out.mode, loop.gains, None, m_p)
         if i < n_ticks:
-            state = plant.advance(state, out.force, dt_ctrl)
+            state = plant.advance(state, force, dt_ctrl)
     return FlightResult(recorder=rec, metadata=flight_metadata(sc, controller_name, "sim"))
+
+
+def _disturbance_details(d: Disturbance) -> dict[str, float]:
+    return {"dgamma_x": d.dgamma_x, "dgamma_y": d.dgamma_y}
+
+
+@dataclass(frozen=True, slots=True)
+class EngineFlight:
+    """A flight computed by the compiled engine: its ticks, its log metadata and its events."""
+
+    arrays: FlightArrays
+    metadata: dict[str, Any]
+    events: list[dict[str, Any]]
+    true_m_p: float
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The numeric and ``true_*`` columns of ``flight.parquet`` (docs/interfaces.md 3.1), by name."""
+        a = self.arrays
+        n = a.t.size
+        state = np.hstack([a.q, a.dq])
+        cols: dict[str, np.ndarray] = {"t": a.t}
+        cols.update({name: state[:, j] for j, name in enumerate(STATE_COLUMNS)})
+        cols.update({name: a.target[:, j] for j, name in enumerate(TARGET_COLUMNS)})
+        cols.update({name: a.force[:, j] for j, name in enumerate(FORCE_COLUMNS)})
+        cols.update({name: a.estimates[:, j] for j, name in enumerate(ESTIMATE_COLUMNS)})
+        gains = as_dict(a.gains)
+        cols.update({f"gain_{name}": np.full(n, gains[name]) for name in GAIN_NAMES})
+        cols.update({f"true_{name}": state[:, j] for j, name in enumerate(STATE_COLUMNS)})
+        cols["true_m_p"] = np.full(n, self.true_m_p)
+        return cols
+
+
+def fly_engine(sc: Scenario, controller_name: str, started_at: str | None = None) -> EngineFlight:
+    """Fly ``sc`` in compiled code (``core.engine.run_flight``): the same ticks ``fly_sim`` records, with the
+    true state, the log metadata (``started_at`` when given) and the disturbance event."""
+    validate(sc)
+    arrays = run_flight(FlightSpec(scenario=sc, controller=controller_name))
+    events: list[dict[str, Any]] = []
+    d = sc.disturbance
+    if d is not None:
+        at = np.flatnonzero(arrays.t >= d.t - 1e-12)
+        if at.size:
+            events.append(
+                {"t": float(arrays.t[at[0]]), "kind": "disturbance", "details": _disturbance_details(d)}
+            )
+    metadata = flight_metadata(sc, controller_name, "sim", started_at)
+    return EngineFlight(arrays=arrays, metadata=metadata, events=events, true_m_p=sc.plant.m_p)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from core.attitude import AttitudeLimits
 from core.controllers.adaptive import AdaptiveController
 from core.controllers.lqr import LQRController
 from core.kernels import layout as lay
@@ -123,9 +124,11 @@ def controller_for(sc: Scenario, name: str) -> AdaptiveController | LQRControlle
     raise ParameterError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
 
 
-def vehicle_thrust_max(sc: Scenario) -> float:
-    """The largest thrust in N of the vehicle of ``sc``: one that hovers at half throttle, ``2 (m_q + m_p) g``."""
-    return default_limits(sc.plant).thrust_max
+def vehicle_limits(sc: Scenario) -> AttitudeLimits:
+    """The limits of ``scenario.limits=vehicle``: tilt at most ``sc.max_tilt_deg``, thrust at most that of a
+    vehicle hovering at half throttle, ``2 (m_q + m_p) g`` N (the live loop's defaults).
+    ``ParameterError`` for a tilt outside (0, 89) deg."""
+    return default_limits(sc.plant, math.radians(sc.max_tilt_deg))
 
 
 def setup_record(sc: Scenario, controller: str) -> Array:
@@ -153,14 +156,14 @@ def setup_record(sc: Scenario, controller: str) -> Array:
         s[lay.S_DIST_T] = sc.disturbance.t
         s[lay.S_DIST_DGX] = sc.disturbance.dgamma_x
         s[lay.S_DIST_DGY] = sc.disturbance.dgamma_y
-    vehicle = sc.limits == "vehicle"
-    tilt_max = math.radians(sc.max_tilt_deg)
-    s[lay.S_VEHICLE_LIMITS] = 1.0 if vehicle else 0.0
-    s[lay.S_TILT_MAX] = tilt_max
-    s[lay.S_THRUST_MAX] = vehicle_thrust_max(sc)
+    vehicle = vehicle_limits(sc)
+    on = sc.limits == "vehicle"
+    s[lay.S_VEHICLE_LIMITS] = 1.0 if on else 0.0
+    s[lay.S_TILT_MAX] = vehicle.tilt_max
+    s[lay.S_THRUST_MAX] = vehicle.thrust_max
     s[lay.S_PLANT_MODEL] = lay.PLANT_ATTITUDE if sc.plant_model == "attitude" else lay.PLANT_POINT
     s[lay.S_ATTITUDE_TAU] = sc.attitude_tau
-    plant_limits = default_limits(sc.plant, tilt_max if vehicle else None)
+    plant_limits = vehicle if on else default_limits(sc.plant)
     s[lay.S_PLANT_TILT_MAX] = plant_limits.tilt_max
     s[lay.S_PLANT_THRUST_MAX] = plant_limits.thrust_max
     s[lay.S_YAW] = 0.0
