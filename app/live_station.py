@@ -1,11 +1,11 @@
-"""The dashboard's operator port on a live vehicle: ``LiveStation`` drives ``app.live.LiveLoop``.
+"""The dashboard's operator port on a live vehicle: ``LiveStation`` drives ``app.station.station.Station``.
 
-``swingfree serve --mocap zenoh`` and ``serve --mavlink URL`` fly the same ``LiveLoop`` as ``fly --mocap
+``swingfree serve --mocap zenoh`` and ``serve --mavlink URL`` fly the same ``Station`` as ``fly --mocap
 zenoh`` / ``fly --mavlink`` (estimator, failsafes, recorder, events), run in a thread of its own. This module
 is only the adapter between that loop and ``web.ports.Operator``: every operator command becomes one of the
 loop's thread-safe requests (``begin_flight``, ``end_flight``, ``set_gains``, ``configure``, ``kill``,
 ``confirm``: each only posts to the loop's mailbox), and ``snapshot()`` builds the dashboard's view from the
-loop's latest immutable ``LiveTick``. ``on_tick`` (the loop's thread) only appends decimated plot samples,
+loop's latest immutable ``StationTick``. ``on_tick`` (the loop's thread) only appends decimated plot samples,
 counts, and turns mode transitions into operator notices; it never blocks.
 
 Flights: Start opens the mocap gate (zenoh: before it the loop sees no mocap, stays ``idle`` and commands
@@ -33,9 +33,11 @@ from pathlib import Path
 from typing import Any
 
 from app.flight import CONTROLLERS, FlightResult, flight_metadata
-from app.live import GatedMailbox, LiveLoop, LiveSettings, LiveTick
 from app.recording.recorder import FlightRecorder
 from app.session import FlightSummary, FlightWriter, FolderChooser, PlotSamples, Sample, Snapshot, TickStats
+from app.station.mailbox import GatedMailbox
+from app.station.settings import LiveSettings
+from app.station.station import Station, StationTick
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
 from core.estimation import swing_angles
@@ -63,7 +65,7 @@ class AutopilotHooks:
 
 
 class LiveStation:
-    """``web.ports.Operator`` over a running ``LiveLoop`` (see the module docstring).
+    """``web.ports.Operator`` over a running ``Station`` (see the module docstring).
 
     ``mailbox`` is the loop's gated mailbox; ``open_gate`` says whether Start opens it (zenoh) or someone
     else does (the MAVLink bridge). ``source`` is the logs' ``source``; ``metadata`` is merged into every
@@ -73,7 +75,7 @@ class LiveStation:
 
     def __init__(
         self,
-        loop: LiveLoop,
+        loop: Station,
         mailbox: GatedMailbox,
         *,
         settings: LiveSettings,
@@ -164,7 +166,7 @@ class LiveStation:
 
     # ------------------------------------------------------------------------------- loop callback
 
-    def on_tick(self, tick: LiveTick) -> None:
+    def on_tick(self, tick: StationTick) -> None:
         """The loop's thread, after every tick: stats, plot samples, notices, end of the flight's time."""
         now = tick.cmd.t
         self._stats.add(tick.compute_s)
@@ -189,7 +191,7 @@ class LiveStation:
         if due:
             self._end("complete")
 
-    def _sample(self, tick: LiveTick) -> None:
+    def _sample(self, tick: StationTick) -> None:
         # The true payload mass is unknown on a live vehicle.
         self._samples.add(
             self._flight_number, tick.t, tick.meas.q, tick.target, tick.cmd.force, tick.estimates.m_p_hat,

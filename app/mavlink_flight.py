@@ -1,4 +1,4 @@
-"""``--mavlink URL``: the live loop (``app.live.LiveLoop``) flying a real autopilot, or the test emulator.
+"""``--mavlink URL``: the live loop (``app.station.station.Station``) flying a real autopilot, or the test emulator.
 
 Wiring (the loop is the live mode's, unchanged: its failsafes, estimator, recorder and events):
 
@@ -44,17 +44,11 @@ import numpy as np
 from app.config import load_config
 from app.errors import ConfigError
 from app.flight import FlightResult, flight_metadata
-from app.live import (
-    GatedMailbox,
-    LiveLoop,
-    LiveSettings,
-    LiveTick,
-    Mailbox,
-    NoMocapError,
-    ensure_log_handler,
-    live_settings_from_config,
-)
+from app.live import ensure_log_handler
 from app.recording.recorder import FlightRecorder
+from app.station.mailbox import GatedMailbox, Mailbox
+from app.station.settings import LiveSettings, live_settings_from_config
+from app.station.station import NoMocapError, Station, StationTick
 from core.attitude import AttitudeError, ThrustModel, estimate_hover_throttle, level_attitude, thrust_axis
 from core.autopilot import AutopilotStatus, Paired
 from core.controllers.base import Measurement
@@ -304,7 +298,7 @@ class MavlinkBridge:
         kind = "quadratic" if settings.thrust_model == "quadratic" else "linear"
         self.model = ThrustModel(kind, live.hover_thrust, weight)
         self.yaw = live.yaw
-        self.loop: LiveLoop | None = None
+        self.loop: Station | None = None
         self.events: list[tuple[float, str, dict[str, Any]]] = []
         self.hover_samples = HoverSamples()
         self.started_stream: float | None = None
@@ -332,7 +326,7 @@ class MavlinkBridge:
             return loop_thrust
         return self.model.throttle(loop_thrust / self.hover * self.weight)
 
-    def on_tick(self, tick: LiveTick) -> None:
+    def on_tick(self, tick: StationTick) -> None:
         now = self.clock()
         status = self.link.status()
         self._watch(status, tick)
@@ -382,7 +376,7 @@ class MavlinkBridge:
             log.info("requesting arming")
             self.link.arm()
 
-    def _watch(self, status: AutopilotStatus, tick: LiveTick) -> None:
+    def _watch(self, status: AutopilotStatus, tick: StationTick) -> None:
         if status.link_ok != self._link_ok:
             if self._link_ok is not None:
                 if status.link_ok:
@@ -397,13 +391,13 @@ class MavlinkBridge:
             self._event(tick, "autopilot", {"armed": status.armed, "mode": status.mode})
             self._armed, self._mode = status.armed, status.mode
 
-    def _event(self, tick: LiveTick, kind: str, details: dict[str, Any]) -> None:
+    def _event(self, tick: StationTick, kind: str, details: dict[str, Any]) -> None:
         self.events.append((tick.t, kind, details))
         loop = self.loop
         if loop is not None and loop.recorder is not None and tick.recorded and math.isfinite(tick.t):
             loop.recorder.event(max(tick.t, 0.0), kind, details)
 
-    def _hover_sample(self, tick: LiveTick, status: AutopilotStatus, u: float) -> None:
+    def _hover_sample(self, tick: StationTick, status: AutopilotStatus, u: float) -> None:
         q_att = status.attitude if status.attitude is not None else tick.output.attitude
         if q_att is None:
             return
@@ -491,7 +485,7 @@ def open_link(url: str, settings: MavlinkSettings, on_sample: Callable[[Paired],
 class MavlinkFlight:
     """What ``fly_mavlink`` returns: the loop, the bridge, the recorder (None if the loop never started)."""
 
-    loop: LiveLoop
+    loop: Station
     bridge: MavlinkBridge
     recorder: FlightRecorder | None
     link_counters: dict[str, int]
@@ -512,7 +506,7 @@ class MavlinkLive:
         link: MavlinkLink,
         mailbox: GatedMailbox,
         bridge: MavlinkBridge,
-        loop: LiveLoop,
+        loop: Station,
         closers: list[Callable[[], None]],
     ) -> None:
         self.link = link
@@ -558,7 +552,7 @@ def open_mavlink_live(
     *,
     make_recorder: Callable[[Measurement], FlightRecorder] | None = None,
     zenoh: dict[str, Any] | None = None,
-    on_tick: Callable[[LiveTick], None] | None = None,
+    on_tick: Callable[[StationTick], None] | None = None,
 ) -> MavlinkLive:
     """Open the link (after the autopilot's first heartbeat), and zenoh if asked, and wire the loop.
 
@@ -578,7 +572,7 @@ def open_mavlink_live(
         bridge = MavlinkBridge(link, mailbox, settings, sc, live)
         publish_cmd: Callable[[bytes], None] = lambda _payload: None  # noqa: E731
         publish_state: Callable[[bytes], None] | None = None
-        holder: list[LiveLoop] = []
+        holder: list[Station] = []
         if zenoh is not None:
             from transports.zenoh_link import GroundLink, check_vehicle_name, open_session
 
@@ -598,12 +592,12 @@ def open_mavlink_live(
             if settings.forward_mocap:
                 closers.append(MocapForwarder(mailbox, link).start().stop)
 
-        def tick(t: LiveTick) -> None:
+        def tick(t: StationTick) -> None:
             bridge.on_tick(t)
             if on_tick is not None:
                 on_tick(t)
 
-        loop = LiveLoop(
+        loop = Station(
             sc,
             controller_name,
             live,

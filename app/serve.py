@@ -1,7 +1,7 @@
 """The ground station: a control loop wired to the browser dashboard (``web.dashboard``).
 
 This is the composition root of ``swingfree serve``: it picks the loop (``app.session.Session`` on the
-simulated plant; ``app.live.LiveLoop`` behind ``app.live_station.LiveStation`` for a live vehicle, with mocap
+simulated plant; ``app.station.station.Station`` behind ``app.live_station.LiveStation`` for a live vehicle, with mocap
 over zenoh and/or an autopilot over MAVLink), the flight library, the scenario (``--case``, ``--set``,
 config: target, gains, plant), and the viser server.
 """
@@ -24,10 +24,14 @@ import viser
 from app.commands.fly import write_flight
 from app.config import load_config, overrides_from
 from app.flight import CONTROLLERS, make_plant
-from app.recording.library import flight_folder, flights_root
-from app.live import GatedMailbox, LiveSettings, LiveTick, live_settings_from_config, open_live
 from app.live_station import AutopilotHooks, LiveStation
+from app.recording.library import flight_folder, flights_root
+from app.recording.library_port import FlightLibrary
 from app.session import SPEEDS, Session, SimPort
+from app.station.mailbox import GatedMailbox
+from app.station.settings import LiveSettings, live_settings_from_config
+from app.station.station import StationTick
+from app.station.zenoh_port import open_live
 from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, validate
 from web.dashboard import Dashboard
@@ -78,7 +82,9 @@ def start_ground_station(
     session = Session(SimPort(make_plant), flights, write_flight, flight_folder, scenario=sc, speed=speed)
     server = viser.ViserServer(host=host, port=port, label="swingfree", verbose=False)
     try:
-        dashboard = Dashboard(server, session, CONTROLLERS, tuple(SPEEDS), initial=sc, gate=gate)
+        dashboard = Dashboard(
+            server, session, CONTROLLERS, tuple(SPEEDS), initial=sc, gate=gate, library=FlightLibrary(flights)
+        )
     except BaseException:
         server.stop()
         raise
@@ -88,12 +94,17 @@ def start_ground_station(
 
 
 def _dashboard(
-    server: viser.ViserServer, station: LiveStation, sc: Scenario, autopilot: bool, gate: OperatorGate | None
+    server: viser.ViserServer,
+    station: LiveStation,
+    sc: Scenario,
+    autopilot: bool,
+    gate: OperatorGate | None,
+    flights: Path,
 ) -> Dashboard:
     try:
         return Dashboard(
             server, station, CONTROLLERS, ("real time",), initial=sc, simulated=False, autopilot=autopilot,
-            gate=gate,
+            gate=gate, library=FlightLibrary(flights),
         )  # fmt: skip
     except BaseException:
         server.stop()
@@ -120,7 +131,7 @@ def start_live_station(
     validate(scenario)
     holder: list[LiveStation] = []
 
-    def on_tick(tick: LiveTick) -> None:
+    def on_tick(tick: StationTick) -> None:
         if holder:
             holder[0].on_tick(tick)
 
@@ -176,7 +187,9 @@ def start_live_station(
         station.close()
         raise
     try:
-        dashboard = _dashboard(server, station, scenario, autopilot=mavlink is not None, gate=gate)
+        dashboard = _dashboard(
+            server, station, scenario, autopilot=mavlink is not None, gate=gate, flights=flights
+        )
     except BaseException:
         station.close()
         raise

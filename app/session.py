@@ -8,7 +8,7 @@ and a queue of decimated ``Sample`` rows for the plots and trails. The loop thre
 browser cannot stretch a control tick, only compete for the interpreter.
 
 The plant is ``SimPort`` (the simulated plant), paced here against the wall clock at the chosen speed (real
-time, 2x, as fast as possible). A live vehicle is not flown by this loop: ``app.live.LiveLoop`` (driven by
+time, 2x, as fast as possible). A live vehicle is not flown by this loop: ``app.station.station.Station`` (driven by
 mocap arrival) is, and ``app.live_station.LiveStation`` puts it behind the same operator port and snapshot.
 
 Units: SI, world frame z up (INTERFACES.md 1); times in s (flight time from the start of the flight, wall

@@ -44,7 +44,7 @@ class Scenario:
     physics_rate: float = 1000.0
     plant_model: str = "point"
     attitude_tau: float = 0.05
-    limits: str = "paper"
+    limits: str = "vehicle"
     max_tilt_deg: float = 35.0
     faults: Faults = Faults()
     notes: str = field(default="", compare=False)

@@ -35,6 +35,8 @@ from core.scenarios import CASES, Scenario, apply_overrides, case
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "docs" / "reproduction.md"
+#: Every flight of the report flies the paper's unlimited model (``scenario.limits``).
+PAPER_LIMITS = "paper"
 
 Vec5 = tuple[float, float, float, float, float]
 
@@ -146,7 +148,9 @@ class Runs:
     def _fly(self, number: int, controller: str, overrides: dict[str, object], label: str) -> Outcome:
         if self.durations is not None and number in self.durations:
             overrides = {**overrides, "scenario.duration": self.durations[number]}
-        sc = apply_overrides(case(number), overrides)
+        # The paper's model: the force applied unlimited and unsupervised (swingfree's default is
+        # scenario.limits = vehicle, which the paper did not fly).
+        sc = apply_overrides(case(number), {"scenario.limits": PAPER_LIMITS, **overrides})
         start = time.perf_counter()
         result = fly_sim(sc, controller)
         wall = time.perf_counter() - start
@@ -340,6 +344,8 @@ def section_settings(runs: Runs) -> str:
         f"{dist.dgamma_y if dist else 0:g}) rad/s; metrics from t0 = {sc4.t0:g} s |",
         f"| LQR baseline | linearised at hover, zero drag, nominal m_p = {NOMINAL_M_P:g} kg; Q = diag({', '.join(f'{v:g}' for v in DEFAULT_Q)}), R = diag({', '.join(f'{v:g}' for v in DEFAULT_R)}) |",
         f"| integration | fixed-step RK4, physics {c1.physics_rate:g} Hz, controller {c1.control_rate:g} Hz |",
+        f"| command limits | `scenario.limits = {PAPER_LIMITS}`: the paper's model, the controller's force applied "
+        "unlimited, no failsafes (swingfree flies `vehicle` by default: tilt and thrust limits, failsafes) |",
         "| durations | "
         + ", ".join(f"case {n}: {runs.adaptive(n).scenario.duration:g} s" for n in sorted(CASES))
         + " |",

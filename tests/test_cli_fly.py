@@ -5,12 +5,27 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from cli_process import run_cli
 
 from app.cli import main
+from app.flight import fly_sim
 from core.log_schema import REQUIRED_COLUMNS, TRUE_COLUMNS
+from core.scenarios import apply_overrides, case
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _frame(folder: Path) -> pd.DataFrame:
+    return pq.read_table(folder / "flight.parquet").to_pandas()
+
+
+def _tilt_deg(df: pd.DataFrame) -> np.ndarray:
+    """The tilt of the commanded force from the vertical, deg."""
+    return np.degrees(np.arctan2(np.hypot(df["f_x"], df["f_y"]), df["f_z"]))
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +61,10 @@ def test_fly_writes_the_log_of_interfaces_3_1(flight: Path) -> None:
     # The disturbance at 19.5 s shows in the true swing rate and in the event list.
     jump = df.loc[df["t"].between(19.499, 19.5011), "true_dgamma_x"].diff().abs().max()
     assert jump > 1.5
-    assert [e["kind"] for e in meta["events"]] == ["disturbance"]
+    # Supervised (scenario.limits = vehicle, the default): the station records the start and its mode
+    # leaving idle at t = 0, then the disturbance.
+    assert [e["kind"] for e in meta["events"]] == ["start", "failsafe", "disturbance"]
+    assert meta["live"]["faults"]["mocap_loss"] is None
 
 
 def test_metrics_json_equals_recomputation_from_the_log(
@@ -93,3 +111,59 @@ def test_not_a_parquet_file_is_refused(tmp_path: Path) -> None:
     bogus.write_bytes(b"PAR1 this is not parquet")
     res = run_cli("metrics", str(bogus), cwd=tmp_path)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_every_flight_is_supervised_unless_the_paper_model_is_asked_for(tmp_path: Path) -> None:
+    # Case 1 starts with f_y = -16 N against 10.6 N of weight: a 56 deg tilt that only the paper's model flies.
+    assert main(["fly", "--duration", "2", "--no-report", "--out", str(tmp_path / "v")]) == 0
+    paper = ["--set", "scenario.limits=paper"]
+    assert main(["fly", "--duration", "2", "--no-report", *paper, "--out", str(tmp_path / "p")]) == 0
+    vehicle, unlimited = _frame(tmp_path / "v"), _frame(tmp_path / "p")
+    assert _tilt_deg(vehicle).max() <= 35.0 + 1e-6
+    assert _tilt_deg(unlimited)[0] > 50.0
+    assert set(vehicle["mode"]) == {"track"}
+    # The paper model flies exactly as fly_sim always did: same rows, bit for bit.
+    sc = apply_overrides(case(1), {"scenario.duration": 2.0, "scenario.limits": "paper"})
+    today = fly_sim(sc, "adaptive").recorder.frame()
+    numeric = [c for c in today.columns if c != "mode"]
+    assert np.array_equal(unlimited[numeric].to_numpy(), today[numeric].to_numpy(), equal_nan=True)
+
+
+def test_mocap_loss_on_the_simulated_plant_holds_then_lands_as_live(tmp_path: Path) -> None:
+    out = tmp_path / "loss"
+    res = run_cli(
+        "fly", "--duration", "13", "--no-report", "--out", str(out), "--set", "scenario.mocap_loss=10:2", cwd=ROOT
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "mode track -> hold" in res.stderr and "mode hold -> land" in res.stderr
+    df = _frame(out)
+    t_hold = df.loc[df["mode"] == "hold", "t"].min()
+    t_land = df.loc[df["mode"] == "land", "t"].min()
+    assert 10.0 < t_hold <= 10.15 and 10.0 < t_land <= 11.2
+    assert (df.loc[df["t"] < 10.0, "mode"] == "track").all()
+    assert df["mode"].iloc[-1] == "track"  # mocap back at 12 s: the station resumes
+    meta = json.loads(pq.read_schema(out / "flight.parquet").metadata[b"swingfree"])
+    assert meta["live"]["faults"]["mocap_loss"] == [10.0, 2.0]
+    kinds = [
+        (e["details"].get("from"), e["details"].get("to")) for e in meta["events"] if e["kind"] == "failsafe"
+    ]
+    assert ("track", "hold") in kinds and ("hold", "land") in kinds
+
+
+@pytest.mark.parametrize(
+    "assignment",
+    [
+        "scenario.mocap_loss=10",
+        "scenario.payload_loss=3:0",
+        "scenario.mocap_noise=-1",
+        "scenario.mocap_latency=x",
+    ],
+)
+def test_bad_faults_give_one_line_and_status_2(assignment: str) -> None:
+    res = run_cli("fly", "--duration", "1", "--set", assignment, cwd=ROOT)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_faults_need_the_supervised_model() -> None:
+    res = run_cli("fly", "--set", "scenario.limits=paper", "--set", "scenario.mocap_loss=1:1", cwd=ROOT)
+    assert res.returncode == 2 and "scenario.limits=vehicle" in res.stderr

@@ -9,7 +9,7 @@ from cli_process import run_cli
 
 from app.config import load_config, overrides_from
 from app.errors import ConfigError
-from app.live import LiveSettings
+from app.station.settings import LiveSettings
 
 
 def test_set_live_lands_in_the_live_table_over_the_file(tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ import math
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from app.live import command_of
+from app.station.station import command_of
 from core.controllers.adaptive import AdaptiveController, AdaptiveState
 from core.controllers.base import Controller, Measurement
 from core.controllers.lqr import LQRController

@@ -72,6 +72,9 @@ def test_report_from_short_flights_has_every_section_and_a_verdict_per_claim(
     assert {c.verdict for c in claims} <= {"Supported", "Partly supported", "Not supported"}
     assert re.search(r"\bnan\b", report, re.IGNORECASE) is None
     assert "git revision" in report
+    # Every flight of the report is the paper's unlimited model, and the report says so.
+    assert {outcome.scenario.limits for outcome in short_runs.cache.values()} == {"paper"}
+    assert "`scenario.limits = paper`" in report
 
 
 def test_claim_verdicts_follow_the_flights(short_runs: object) -> None:

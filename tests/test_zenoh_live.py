@@ -438,8 +438,10 @@ def _is_sim_sample(raw: bytes) -> bool:
 
 def test_live_loop_in_process_flights_gains_and_operator() -> None:
     """The driver without zenoh: flights begun and ended from another thread, gains, kill, confirm."""
-    from app.live import LiveLoop, LiveSettings, Mailbox
     from app.recording.recorder import FlightRecorder
+    from app.station.mailbox import Mailbox
+    from app.station.settings import LiveSettings
+    from app.station.station import Station
     from core.estimation import MocapSample
     from core.scenarios import case
     from transports.codec import encode_mocap
@@ -448,7 +450,7 @@ def test_live_loop_in_process_flights_gains_and_operator() -> None:
     states: list[bytes] = []
     ticks = []
     mailbox = Mailbox()
-    loop = LiveLoop(
+    loop = Station(
         case(1),
         "adaptive",
         LiveSettings(),

@@ -98,6 +98,10 @@ def run(args: argparse.Namespace) -> int:
         return run_fly_mavlink(args)
     sc = scenario_from_args(args)
     validate(sc)
+    if sc.faults.any and (sc.limits != "vehicle" or args.mocap != "sim"):
+        raise ParameterError(
+            "scenario.mocap_* and payload_loss faults need the simulated plant with scenario.limits=vehicle"
+        )
     if args.mocap == "zenoh":
         from app.live import run_fly  # live mode: mocap in, cmd out over zenoh
 
@@ -105,8 +109,16 @@ def run(args: argparse.Namespace) -> int:
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
     rec = start_recorder(folder, flight_metadata(sc, args.controller, "sim", started_at))
+    pace = wall_clock_pacer() if args.realtime else None
     try:
-        result = fly_sim(sc, args.controller, rec, pace=wall_clock_pacer() if args.realtime else None)
+        if sc.limits == "vehicle":  # supervised: the station's limits, modes, failsafes and command
+            from app.station.settings import live_settings_from_config
+            from app.station.sim_port import fly_supervised
+
+            settings = live_settings_from_config(load_config(args.config, args.assignments))
+            result = fly_supervised(sc, args.controller, settings, rec, pace)
+        else:
+            result = fly_sim(sc, args.controller, rec, pace=pace)
     except KeyboardInterrupt:
         rec.abort()
         print(f"swingfree fly: {recover_folder(folder)}", file=sys.stderr)  # keep what was flown

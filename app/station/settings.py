@@ -1,0 +1,192 @@
+"""Live-mode supervision settings: the ``[live]`` table of the config file, for every flight the station flies.
+
+The failsafe thresholds (``core.safety``), the command limits (``core.command``), the estimator and the gate
+(``core.estimation``), the closed-loop hold and land of ``core.loop``; read once per flight, frozen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from app.errors import ConfigError
+from core.estimation import EstimatorConfig, GateConfig
+from core.loop import LoopConfig
+from core.safety import SafetyConfig
+from core.scenarios import Scenario
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class LiveSettings:
+    """Live-mode settings: the ``[live]`` table of the config file (keys as the field names, except the
+    degree-valued ``swing_limit_deg``, ``max_tilt_deg``, ``yaw_deg`` and the ``state_rate_hz``).
+
+    ``watchdog_s``: longest time between two commands (s); ``state_period_s``: shortest time between two
+    ``state`` messages (s); ``wait_for_mocap_s``: how long ``fly`` waits for the first sample (s);
+    ``realtime_priority``: 1-99 runs ``fly`` under the Linux real-time scheduler (``SCHED_FIFO``) at that
+    priority, so a busy machine cannot delay a command by tens of ms (0, the default: the normal scheduler).
+    """
+
+    watchdog_s: float = 0.04
+    state_period_s: float = 0.02
+    wait_for_mocap_s: float = 10.0
+    realtime_priority: int = 0
+    hover_thrust: float = 0.5
+    max_tilt_rad: float = math.radians(35.0)
+    land_fraction: float = 0.9
+    yaw: float = 0.0
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    gate: GateConfig = field(default_factory=GateConfig)
+
+    @staticmethod
+    def from_table(table: Mapping[str, Any]) -> LiveSettings:
+        """Settings from a ``[live]`` config table; ``ConfigError`` (one line) on an unknown key or bad value."""
+        if not isinstance(table, Mapping):
+            raise ConfigError("[live] in the config file must be a table")
+        top: dict[str, Any] = {}
+        safety: dict[str, Any] = {}
+        est: dict[str, Any] = {}
+        gate: dict[str, Any] = {}
+        for key, value in table.items():
+            if key in _POSITIVE_TOP:
+                top[key] = _positive(key, value)
+            elif key == "hover_thrust":
+                v = _positive(key, value)
+                if v >= 1.0:
+                    raise ConfigError("[live] hover_thrust must lie in (0, 1)")
+                top[key] = v
+            elif key == "land_fraction":
+                v = _positive(key, value)
+                if v >= 1.0:
+                    raise ConfigError(
+                        "[live] land_fraction must lie in (0, 1): the land thrust is below hover"
+                    )
+                top[key] = v
+            elif key == "max_tilt_deg":
+                v = _positive(key, value)
+                if v >= 80.0:
+                    raise ConfigError("[live] max_tilt_deg must be below 80")
+                top["max_tilt_rad"] = math.radians(v)
+            elif key == "realtime_priority":
+                if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 99:
+                    raise ConfigError("[live] realtime_priority must be an integer in [0, 99]")
+                top[key] = value
+            elif key == "yaw_deg":
+                top["yaw"] = math.radians(_finite(key, value))
+            elif key == "state_rate_hz":
+                top["state_period_s"] = 1.0 / _positive(key, value)
+            elif key in _SAFETY_SECONDS:
+                safety[key] = _positive(key, value)
+            elif key == "swing_limit_deg":
+                v = _positive(key, value)
+                if v >= 89.0:
+                    raise ConfigError("[live] swing_limit_deg must be below 89")
+                safety["swing_limit_rad"] = math.radians(v)
+                safety["swing_clear_rad"] = math.radians(max(v - 5.0, 0.5 * v))
+            elif key in ("geofence_min", "geofence_max"):
+                safety[key] = _vec3(key, value)
+            elif key == "resume":
+                if value not in ("auto", "confirm"):
+                    raise ConfigError("[live] resume must be 'auto' or 'confirm'")
+                safety[key] = value
+            elif key in ("mocap_noise_m", "pos_accel_psd", "swing_accel_psd"):
+                est["pos_noise_m" if key == "mocap_noise_m" else key] = _positive(key, value)
+            elif key == "max_jump_m":
+                gate[key] = _positive(key, value)
+            else:
+                raise ConfigError(f"unknown key {key!r} in [live] (known: {', '.join(_LIVE_KEYS)})")
+        s = SafetyConfig(**safety)
+        if s.stale_land_s <= s.stale_hold_s:
+            raise ConfigError("[live] stale_land_s must exceed stale_hold_s")
+        if any(lo >= hi for lo, hi in zip(s.geofence_min, s.geofence_max, strict=True)):
+            raise ConfigError("[live] geofence_min must lie below geofence_max on every axis")
+        return LiveSettings(safety=s, estimator=EstimatorConfig(**est), gate=GateConfig(**gate), **top)
+
+    def loop_config(self, sc: Scenario) -> LoopConfig:
+        """The supervision of ``core.loop`` for scenario ``sc`` (its plant is what the controller knows)."""
+        p = sc.plant
+        return LoopConfig.for_plant(
+            p.m_q,
+            p.m_p,
+            p.g,
+            safety=self.safety,
+            hover_thrust=self.hover_thrust,
+            max_tilt_rad=self.max_tilt_rad,
+            land_fraction=self.land_fraction,
+            yaw=self.yaw,
+            m_p_max=max(5.0 * p.m_p, 0.5),
+        )
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-friendly description for the flight metadata."""
+        return _plain(dataclasses.asdict(self))
+
+
+_POSITIVE_TOP = ("watchdog_s", "state_period_s", "wait_for_mocap_s")
+_SAFETY_SECONDS = (
+    "stale_hold_s",
+    "stale_land_s",
+    "payload_stale_s",
+    "violation_land_s",
+    "resume_after_s",
+    "link_land_s",
+)
+_LIVE_KEYS = (
+    *_POSITIVE_TOP,
+    "state_rate_hz",
+    "realtime_priority",
+    "hover_thrust",
+    "max_tilt_deg",
+    "land_fraction",
+    "yaw_deg",
+    *_SAFETY_SECONDS,
+    "swing_limit_deg",
+    "geofence_min",
+    "geofence_max",
+    "resume",
+    "mocap_noise_m",
+    "pos_accel_psd",
+    "swing_accel_psd",
+    "max_jump_m",
+)
+
+
+def _finite(key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"[live] {key} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _positive(key: str, value: object) -> float:
+    v = _finite(key, value)
+    if v <= 0.0:
+        raise ConfigError(f"[live] {key} must be positive, got {v:g}")
+    return v
+
+
+def _vec3(key: str, value: object) -> Vec3:
+    if not isinstance(value, list) or len(value) != 3:
+        raise ConfigError(f"[live] {key} must be a list of 3 numbers (m)")
+    x, y, z = (_finite(key, v) for v in value)
+    return (x, y, z)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def live_settings_from_config(config: Mapping[str, Any]) -> LiveSettings:
+    """The ``[live]`` table of a loaded config file as ``LiveSettings``."""
+    return LiveSettings.from_table(config.get("live", {}))

@@ -1,0 +1,571 @@
+"""The station: the one supervised loop driver, whatever the vehicle port (simulated plant, zenoh, MAVLink).
+
+``Station`` is the driver, independent of where it runs (``fly`` in the main thread, the dashboard's
+``serve`` in a thread of its own, or driven tick by tick in simulated time by ``app.station.sim_port``). Its only inputs are its ``Mailbox``, fed by the
+zenoh handlers (or by in-process callers: ``kill()``, ``confirm()``, ``set_gains()``, ``set_target()``), and
+its clock; its outputs are the ``publish_cmd`` / ``publish_state`` callables, the ``FlightRecorder``, the
+``on_tick`` callback and the ``latest`` tick. Only the loop's thread writes loop state.
+
+Tick order: every accepted mocap sample is decoded, gated, folded into the estimator and answered at once by
+one ``cmd`` carrying its ``seq``; when nothing arrives a watchdog tick runs at least every ``watchdog_s``
+(and exactly when a failsafe threshold falls due), so ``cmd`` never stops. Each tick is the pure
+``core.loop.loop_step`` shared with the simulator. Bad messages are dropped, counted, logged (rate-limited)
+and recorded as events; every mode transition is logged and recorded.
+
+Times: ``now`` is the receiver's monotonic clock (s); loop time ``t`` counts from ``run()``; flight time
+(the log's ``t``) counts from the first accepted mocap sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any
+
+from app.flight import make_controller
+from app.recording.recorder import FlightRecorder
+from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed
+from app.station.mailbox import Item, Mailbox
+from app.station.settings import LiveSettings
+from core.controllers.base import Estimates, Measurement
+from core.estimation import MocapSample
+from core.loop import LoopOutput, LoopState, initial_loop_state, loop_step
+from core.params import Gains, ParameterError, as_dict, with_values
+from core.safety import Transition
+from core.scenarios import Scenario
+from transports.codec import (
+    Command,
+    DecodeError,
+    decode_gains_set,
+    decode_operator,
+    encode_cmd,
+    encode_gains,
+    encode_state,
+)
+
+log = logging.getLogger("swingfree.live")
+
+Vec3 = tuple[float, float, float]
+
+
+class NoMocapError(ConnectionError):
+    """No valid mocap arrived in time (a user's problem: wrong endpoint, vehicle name or bridge down)."""
+
+
+# ---------------------------------------------------------------------------------------------- ticks
+
+
+@dataclass(frozen=True, slots=True)
+class StationTick:
+    """One tick as the outside sees it (the dashboard draws these; ``fly`` records them).
+
+    ``t``: flight time (s, from the start of the recorded flight; ``-inf`` when none is recorded);
+    ``meas``: the estimate the controller used (m, rad; world frame); ``output``: the loop's output (force
+    in N, attitude, thrust, mode, transition); ``cmd``: the message sent; ``gains`` and ``target`` (m) in
+    force; ``estimates``: the controller's adaptive estimates; ``mocap_age``: s since the last sample with
+    the quadrotor tracked; ``recorded``: the tick went into a flight record; ``compute_s``: wall time the
+    tick took up to this point (estimate, law, command sent, record), s.
+    """
+
+    t: float
+    meas: Measurement
+    output: LoopOutput
+    cmd: Command
+    gains: Gains
+    target: Vec3
+    estimates: Estimates
+    mocap_age: float
+    cable_length: float
+    cable_length_ok: bool
+    recorded: bool
+    compute_s: float = 0.0
+
+
+def command_of(out: LoopOutput, t: float, seq: int, mocap_seq: int | None) -> Command:
+    """The ``cmd`` message of a supervised tick's output."""
+    attitude = out.attitude if out.attitude is not None else (1.0, 0.0, 0.0, 0.0)
+    thrust = out.thrust if out.thrust is not None else 0.0
+    return Command(t, seq, mocap_seq, out.mode, out.force, attitude, thrust)
+
+
+RecorderFactory = Callable[[Measurement], FlightRecorder]
+
+
+class Station:
+    """The supervised control loop of one vehicle (see the module docstring).
+
+    A recorded flight starts at the first accepted mocap sample if ``make_recorder`` is given (``fly``), or
+    when ``begin_flight()`` asks for one (a dashboard): the factory is called with the measured start state
+    at the flight's ``t = 0`` and returns its ``FlightRecorder``; ``end_flight()`` hands it back. The loop
+    itself (and the commands) runs from ``run()`` to its end whether or not a flight is recorded.
+    ``on_tick`` is called in the loop's thread after every tick; keep it short (decimate inside it).
+    ``latest`` is the last ``StationTick`` (an immutable value, safe to read from any thread).
+    ``autopilot_ok`` (optional) is asked at every tick whether the autopilot link is up (the MAVLink link's
+    ``link_ok``); a lost link is a failsafe input (``core.safety``: hold, then land).
+    """
+
+    def __init__(
+        self,
+        sc: Scenario,
+        controller_name: str,
+        settings: LiveSettings,
+        *,
+        mailbox: Mailbox,
+        publish_cmd: Callable[[bytes], None] | None,
+        publish_state: Callable[[bytes], None] | None = None,
+        make_recorder: RecorderFactory | None = None,
+        on_tick: Callable[[StationTick], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        autopilot_ok: Callable[[], bool] | None = None,
+        feed: Feed | None = None,
+        truth: Callable[[], tuple[Measurement, float]] | None = None,
+    ) -> None:
+        self.scenario = sc
+        self._autopilot_ok = autopilot_ok
+        self.controller_name = controller_name
+        self.settings = settings
+        self.mailbox = mailbox
+        self.recorder: FlightRecorder | None = None
+        self.on_tick = on_tick
+        self._make_recorder = make_recorder
+        self._publish_cmd = publish_cmd
+        self._publish_state = publish_state
+        self._clock = clock
+        self._controller = make_controller(controller_name, sc)
+        self._loop: LoopState = initial_loop_state(
+            self._controller, sc.gains, sc.target, config=settings.loop_config(sc)
+        )
+        self.feed: Feed = feed if feed is not None else MocapFeed(sc.plant.l, settings)
+        self._truth = truth
+        self._origin = clock()
+        self._flight_t0: float | None = None  # loop time of t = 0 of the flight being recorded
+        self._last_tick = -math.inf
+        self._last_state = -math.inf
+        self._cmd_seq = 0
+        self._kill = False
+        self._confirm = False
+        self._drops = DropCounter()
+        self.counters: dict[str, int] = {
+            "mocap_received": 0,
+            "mocap_accepted": 0,
+            "mocap_rejected": 0,
+            "cmd_sent": 0,
+            "watchdog_ticks": 0,
+            "gains_changes": 0,
+            "gains_rejected": 0,
+            "operator_rejected": 0,
+            "sanitized": 0,
+        }
+        self._pending_seq: int | None = None
+        self.first_sample: Measurement | None = None
+        self.latest: StationTick | None = None
+        self.gains_payload: bytes = encode_gains(sc.gains)
+
+    # -- requests from other threads (all go through the mailbox) -------------------------------------
+
+    def kill(self) -> None:
+        """Operator kill: zero thrust at once, latched until ``confirm()``."""
+        self.mailbox.put_local(("kill", None))
+
+    def confirm(self) -> None:
+        """Operator confirmation: leave hold/land/kill once the conditions are clear."""
+        self.mailbox.put_local(("confirm", None))
+
+    def set_gains(self, changes: Mapping[str, object]) -> None:
+        """Change some gains (validated by ``core.params.with_values`` in the loop, like ``gains/set``)."""
+        self.mailbox.put_local(("gains", dict(changes)))
+
+    def set_target(self, target: Vec3) -> None:
+        """Move the target (m, world frame)."""
+        self.mailbox.put_local(("target", tuple(float(v) for v in target)))
+
+    def configure(self, sc: Scenario, controller_name: str) -> Future[str | None]:
+        """Fly ``sc`` (its target, gains and the plant the controller knows) with ``controller_name`` from
+        the next tick: a fresh controller state, the loop back in ``idle`` until the next mocap sample.
+
+        Refused while a flight is being recorded; the future gives None, or why it was refused.
+        """
+        done: Future[str | None] = Future()
+        self.mailbox.put_local(("configure", (sc, controller_name, done)))
+        return done
+
+    def begin_flight(self, make_recorder: RecorderFactory) -> None:
+        """Start recording a flight now (or at the first mocap sample if none has arrived yet).
+
+        Ignored, with a warning, while a flight is being recorded: ``end_flight()`` first.
+        """
+        self.mailbox.put_local(("begin", make_recorder))
+
+    def end_flight(self) -> Future[FlightRecorder | None]:
+        """Stop recording; the future gives the flight's recorder (None if none was recorded)."""
+        done: Future[FlightRecorder | None] = Future()
+        self.mailbox.put_local(("end", done))
+        return done
+
+    # -- read-only views ---------------------------------------------------------------------------------
+
+    @property
+    def loop_state(self) -> LoopState:
+        """The loop state after the last tick (immutable)."""
+        return self._loop
+
+    def snapshot_counters(self) -> dict[str, Any]:
+        """The counters, with the drops by reason and the mocap payloads the full mailbox dropped."""
+        return {
+            **self.counters,
+            "rejected": dict(self._drops.counts),
+            "mailbox_dropped": self.mailbox.dropped,
+        }
+
+    # -- the loop ----------------------------------------------------------------------------------------
+
+    def run(
+        self,
+        stop: threading.Event | None = None,
+        duration: float | None = None,
+        wait_for_mocap: float | None = None,
+    ) -> None:
+        """Run until ``stop`` is set, ``duration`` s of flight time have passed, or (``NoMocapError``) no
+        valid mocap arrived within ``wait_for_mocap`` s."""
+        self._origin = self._clock()
+        watchdog = self.settings.watchdog_s
+        self._tick(self._clock(), None)
+        while stop is None or not stop.is_set():
+            now = self._clock()
+            if self.first_sample is None:
+                if wait_for_mocap is not None and now - self._origin > wait_for_mocap:
+                    raise NoMocapError(f"no valid mocap arrived within {wait_for_mocap:g} s")
+            elif (
+                duration is not None
+                and self._flight_t0 is not None
+                and now - self._origin - self._flight_t0 >= duration
+            ):
+                return
+            item = self.mailbox.get(self._deadline() - now)
+            now = self._clock()
+            if item is not None:
+                self._handle(item, now)
+            if now - self._last_tick >= watchdog - 1e-4 or now >= self._deadline():
+                self.counters["watchdog_ticks"] += 1
+                self._tick(now, None)
+
+    def _deadline(self) -> float:
+        """Receiver time of the next watchdog tick: the watchdog period or a failsafe threshold due sooner."""
+        deadline = self._last_tick + self.settings.watchdog_s
+        s = self.settings.safety
+        candidates = self.feed.thresholds()
+        safety = self._loop.safety
+        if safety is not None:
+            if safety.violation_since is not None:
+                candidates.append(self._origin + safety.violation_since + s.violation_land_s)
+            if safety.clear_since is not None and safety.mode in ("hold", "land"):
+                candidates.append(self._origin + safety.clear_since + s.resume_after_s)
+            if safety.link_lost_since is not None:
+                candidates.append(self._origin + safety.link_lost_since + s.link_land_s)
+        for c in candidates:
+            c += 5e-4
+            if self._last_tick < c < deadline:
+                deadline = c
+        return deadline
+
+    def _handle(self, item: Item, now: float) -> None:
+        kind, arrival, payload = item
+        if kind == "mocap":
+            self._on_mocap(arrival, payload, now)
+        elif kind == "gains":
+            try:
+                changes = decode_gains_set(payload)
+            except DecodeError as exc:
+                self._reject_gains(str(exc))
+                return
+            self._apply_gains(changes, "zenoh")
+        elif kind == "operator":
+            try:
+                action = decode_operator(payload)
+            except DecodeError as exc:
+                self.counters["operator_rejected"] += 1
+                log.warning("operator message dropped: %s", exc)
+                return
+            self._operator(action, "zenoh", now)
+        else:
+            request, value = payload
+            if request in ("kill", "confirm"):
+                self._operator(request, "local", now)
+            elif request == "gains":
+                self._apply_gains(value, "local")
+            elif request == "begin":
+                if self.recorder is not None:
+                    log.warning("begin_flight ignored: a flight is being recorded (end_flight first)")
+                else:
+                    self._make_recorder = value
+                    if self.feed.tracking:
+                        self._start_flight(now)
+            elif request == "end":
+                rec, self.recorder, self._make_recorder, self._flight_t0 = self.recorder, None, None, None
+                value.set_result(rec)
+            elif request == "configure":
+                self._configure(*value)
+            elif request == "target":
+                self._loop = dataclasses.replace(self._loop, target=value)
+                log.info("target moved to (%.3f, %.3f, %.3f) m", *value)
+                self._event("target", {"target": list(value)})
+
+    def _configure(self, sc: Scenario, controller_name: str, done: Future[str | None]) -> None:
+        if self.recorder is not None or self._make_recorder is not None:
+            done.set_result("a flight is being recorded: end it first")
+            return
+        try:
+            controller = make_controller(controller_name, sc)
+            config = self.settings.loop_config(sc)
+        except ParameterError as exc:
+            done.set_result(str(exc))
+            return
+        self.scenario, self.controller_name, self._controller = sc, controller_name, controller
+        self._loop = initial_loop_state(controller, sc.gains, sc.target, config=config)
+        self.feed.cable_length = sc.plant.l
+        self.gains_payload = encode_gains(sc.gains)
+        log.info("flying %s with the %s controller from the next mocap sample", sc.name, controller_name)
+        done.set_result(None)
+
+    def _operator(self, action: str, source: str, now: float) -> None:
+        log.warning("operator %s (%s)", action, source)
+        self._event("operator", {"action": action, "source": source})
+        if action == "kill":
+            self._kill = True
+        else:
+            self._confirm = True
+        self._tick(now, None)
+
+    def _apply_gains(self, changes: Mapping[str, object], source: str) -> None:
+        try:
+            gains = with_values(self._loop.gains, dict(changes))
+        except ParameterError as exc:
+            self._reject_gains(str(exc))
+            return
+        self._loop = dataclasses.replace(self._loop, gains=gains)
+        self.gains_payload = encode_gains(gains)
+        self.counters["gains_changes"] += 1
+        log.info("gains changed (%s): %s", source, ", ".join(f"{k}={getattr(gains, k):g}" for k in changes))
+
+    def _reject_gains(self, why: str) -> None:
+        self.counters["gains_rejected"] += 1
+        log.warning("gains/set rejected: %s", why)
+        self._event("gains_rejected", {"error": why})
+
+    def offer_sample(self, arrival: float, sample: MocapSample, now: float) -> None:
+        """Simulated-time drive (``app.station.sim_port``): take one decoded mocap sample that arrived at
+        ``arrival`` (s), without a tick of its own (the port ticks with ``step``). Loop thread only."""
+        self._on_mocap(arrival, sample, now, tick=False)
+
+    def step(self, now: float) -> None:
+        """Simulated-time drive: handle what waits in the mailbox, then run one tick at ``now`` (s)."""
+        while (item := self.mailbox.get(0.0)) is not None:
+            self._handle(item, now)
+        self._tick(now, self._pending_seq)
+        self._pending_seq = None
+
+    def _on_mocap(self, arrival: float, payload: bytes | MocapSample, now: float, tick: bool = True) -> None:
+        self.counters["mocap_received"] += 1
+        feed = self.feed
+        if isinstance(payload, MocapSample) and isinstance(feed, MocapFeed):
+            offer = feed.offer_sample(arrival, payload)
+        else:
+            offer = feed.offer(arrival, payload) if isinstance(payload, bytes) else Offer("source")
+        if offer.reason is not None:
+            self.counters["mocap_rejected"] += 1
+            n, report = self._drops.add(offer.reason, now)
+            if report:
+                more = f" [{n} in the last second]" if n > 1 else ""
+                log.warning("mocap dropped (%s): %s%s", offer.reason, offer.detail, more)
+                self._event(
+                    "mocap_rejected", {"reason": offer.reason, "count": n, "example": offer.detail[:120]}
+                )
+            return
+        self.counters["mocap_accepted"] += 1
+        for note in offer.notes:
+            self.counters[note] = self.counters.get(note, 0) + 1
+            if note != "payload_jump" or self.counters[note] == 1:
+                log.warning("mocap: %s at seq %s", note, offer.seq)
+                self._event("mocap_" + note, {"seq": offer.seq})
+        if offer.cable_changed:
+            self._cable_warning()
+        self._accepted(arrival)
+        if tick:
+            self._tick(now, offer.seq)
+        else:
+            self._pending_seq = offer.seq
+
+    def offer_truth(self, now: float, meas: Measurement) -> None:
+        """Simulated-time drive without mocap faults: the plant's true state at ``now`` (s) is the
+        measurement (the feed is a ``TruthFeed``). Loop thread only."""
+        feed = self.feed
+        if not isinstance(feed, TruthFeed):
+            raise TypeError("offer_truth needs a station built with a TruthFeed")
+        feed.set(now, meas)
+        self._accepted(now)
+
+    def _accepted(self, arrival: float) -> None:
+        """After a sample with the quadrotor was taken: note the first one, start a pending record."""
+        if self.first_sample is None and self.feed.tracking:
+            self._first_sample(arrival)
+        if self._make_recorder is not None and self.recorder is None and self.feed.tracking:
+            self._start_flight(arrival)
+
+    def _cable_warning(self) -> None:
+        l_conf = self.scenario.plant.l
+        est = self.feed.estimate
+        if not est.length_ok:
+            log.warning(
+                "measured cable length %.3f m differs from the configured l = %.3f m by more than %.0f %%",
+                est.length,
+                l_conf,
+                100 * self.settings.estimator.length_tolerance,
+            )
+        else:
+            log.warning("measured cable length %.3f m agrees with l = %.3f m again", est.length, l_conf)
+        self._event("cable_length", {"measured": est.length, "configured": l_conf, "ok": est.length_ok})
+
+    def _start_flight(self, now: float) -> None:
+        meas = self.feed.measurement(now)
+        if meas is None or self._make_recorder is None:
+            return
+        self._flight_t0 = now - self._origin
+        self.recorder = self._make_recorder(meas)
+        self._make_recorder = None
+        self._event("start", {"q0": list(meas.q), "target": list(self._loop.target)})
+        est = self.feed.estimate
+        if not est.length_ok:  # flagged before the flight began: put it in this flight's record too
+            self._event(
+                "cable_length", {"measured": est.length, "configured": self.scenario.plant.l, "ok": False}
+            )
+
+    def _first_sample(self, arrival: float) -> None:
+        meas = self.feed.measurement(arrival)
+        if meas is None:
+            return
+        self.first_sample = meas
+        target = self._loop.target
+        log.info(
+            "first mocap: quadrotor at (%.3f, %.3f, %.3f) m; target (%.3f, %.3f, %.3f) m",
+            *meas.q[:3],
+            *target,
+        )
+        g = self._loop.gains
+        for i, (axis, eps) in enumerate(zip("xyz", (g.eps_x, g.eps_y, g.eps_z), strict=True)):
+            err = abs(meas.q[i] - target[i])
+            if err >= eps and self.scenario.barrier == "error":
+                log.warning(
+                    "start outside the barrier: |e_%s(0)| = %.3f m >= eps_%s = %g m (eq 17)",
+                    axis,
+                    err,
+                    axis,
+                    eps,
+                )
+
+    def _tick(self, now: float, mocap_seq: int | None) -> None:
+        t_start = time.perf_counter()
+        t_loop = now - self._origin
+        link_ok = self._autopilot_ok() if self._autopilot_ok is not None else True
+        inp = self.feed.loop_input(now, t_loop, kill=self._kill, confirm=self._confirm, autopilot_ok=link_ok)
+        self._kill = self._confirm = False
+        dt = now - self._last_tick if math.isfinite(self._last_tick) else 0.0
+        out, self._loop = loop_step(self._controller, self._loop, inp, min(max(dt, 0.0), 0.1))
+        self._last_tick = now
+        cmd = command_of(out, t_loop, self._cmd_seq, mocap_seq)
+        if self._publish_cmd is not None:  # None: the port takes the command from ``latest``
+            self._publish_cmd(encode_cmd(cmd))
+        self._cmd_seq += 1
+        self.counters["cmd_sent"] += 1
+        t_flight = t_loop - self._flight_t0 if self._flight_t0 is not None else -math.inf
+        rec = self.recorder
+        if rec is not None:
+            truth, true_m_p = self._truth() if self._truth is not None else (None, math.nan)
+            rec.append(
+                t_flight,
+                inp.meas,
+                self._loop.target,
+                out.control,
+                out.mode,
+                self._loop.gains,
+                truth,
+                true_m_p,
+            )
+        if out.sanitized:
+            self.counters["sanitized"] += 1
+            log.error("the controller's force was not finite; the hold force was sent instead")
+        if out.transition is not None:
+            self._transition(out.transition)
+        est = self.feed.estimate
+        tick = StationTick(
+            t=t_flight,
+            meas=inp.meas,
+            output=out,
+            cmd=cmd,
+            gains=self._loop.gains,
+            target=self._loop.target,
+            estimates=out.control.estimates,
+            mocap_age=inp.mocap_age,
+            cable_length=est.length,
+            cable_length_ok=est.length_ok,
+            recorded=rec is not None,
+            compute_s=time.perf_counter() - t_start,
+        )
+        self.latest = tick
+        if self._publish_state is not None and now - self._last_state >= self.settings.state_period_s:
+            self._last_state = now
+            self._publish_state(encode_state(self.state_message(tick)))
+        if self.on_tick is not None:
+            self.on_tick(tick)
+
+    def state_message(self, tick: StationTick) -> dict[str, Any]:
+        """The ``state`` message of ``tick`` (INTERFACES.md section 4; non-finite numbers become null)."""
+        est = tick.estimates
+        return {
+            "t": tick.cmd.t,
+            "t_flight": tick.t,
+            "mode": tick.output.mode,
+            "reason": tick.output.reason,
+            "mocap_seq": tick.cmd.mocap_seq,
+            "cmd_seq": tick.cmd.seq,
+            "q": list(tick.meas.q),
+            "dq": list(tick.meas.dq),
+            "target": list(tick.target),
+            "force": list(tick.cmd.force),
+            "attitude": list(tick.cmd.q),
+            "thrust": tick.cmd.thrust,
+            "estimates": {
+                "mp_hat": est.m_p_hat,
+                "cx_hat": est.c_x_hat,
+                "cy_hat": est.c_y_hat,
+                "cz_hat": est.c_z_hat,
+            },
+            "gains": as_dict(tick.gains),
+            "mocap_age": tick.mocap_age,
+            "cable_length": tick.cable_length,
+            "cable_length_ok": tick.cable_length_ok,
+            "controller": self.controller_name,
+            "counters": self.snapshot_counters(),
+        }
+
+    def _transition(self, tr: Transition) -> None:
+        calm = tr.to_mode in ("track", "degraded") and tr.from_mode != "kill"
+        log.log(
+            logging.INFO if calm else logging.WARNING,
+            "mode %s -> %s: %s",
+            tr.from_mode,
+            tr.to_mode,
+            tr.reason,
+        )
+        self._event("failsafe", {"from": tr.from_mode, "to": tr.to_mode, "reason": tr.reason}, t_loop=tr.t)
+
+    def _event(self, kind: str, details: dict[str, Any], t_loop: float | None = None) -> None:
+        if self.recorder is None or self._flight_t0 is None:
+            return
+        t = (t_loop if t_loop is not None else self._clock() - self._origin) - self._flight_t0
+        self.recorder.event(max(t, 0.0), kind, details)

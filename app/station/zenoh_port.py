@@ -1,0 +1,82 @@
+"""The zenoh vehicle port: mocap in, ``cmd`` and ``state`` out, gains and operator messages, over zenoh."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from app.flight import make_controller
+from app.station.mailbox import Mailbox
+from app.station.settings import LiveSettings
+from app.station.station import RecorderFactory, Station, StationTick
+from core.scenarios import Scenario
+
+# ------------------------------------------------------------------------------------------ the wiring
+
+
+@dataclass
+class LiveSession:
+    """A zenoh session, the ground link and the loop wired together (``with open_live(...) as live:``)."""
+
+    session: Any
+    link: Any
+    loop: Station
+
+    def close(self) -> None:
+        self.link.close()
+        self.session.close()
+
+    def __enter__(self) -> LiveSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_live(
+    sc: Scenario,
+    controller_name: str,
+    settings: LiveSettings,
+    *,
+    vehicle: str,
+    connect: list[str],
+    listen: list[str],
+    make_recorder: RecorderFactory | None = None,
+    on_tick: Callable[[StationTick], None] | None = None,
+    mailbox: Mailbox | None = None,
+) -> LiveSession:
+    """Open a zenoh session and wire a ``Station`` to the keys of ``vehicle``; run it with
+    ``live.loop.run(...)`` in the thread of your choice, then ``close()``. ``mailbox``: the loop's mailbox
+    (a ``GatedMailbox`` to hold mocap back until take-off; default a plain one)."""
+    from transports.zenoh_link import GroundLink, check_vehicle_name, open_session
+
+    check_vehicle_name(vehicle)
+    make_controller(controller_name, sc)  # a bad controller name fails before any socket is opened
+    session = open_session(connect, listen)
+    mailbox = mailbox if mailbox is not None else Mailbox()
+    holder: list[Station] = []
+    try:
+        link = GroundLink(
+            session,
+            vehicle,
+            on_mocap=mailbox.put_mocap,
+            on_gains_set=mailbox.put_gains,
+            on_operator=mailbox.put_operator,
+            gains_reply=lambda: holder[0].gains_payload,
+        )
+    except BaseException:
+        session.close()
+        raise
+    loop = Station(
+        sc,
+        controller_name,
+        settings,
+        mailbox=mailbox,
+        publish_cmd=link.publish_cmd,
+        publish_state=link.publish_state,
+        make_recorder=make_recorder,
+        on_tick=on_tick,
+    )
+    holder.append(loop)
+    return LiveSession(session=session, link=link, loop=loop)
