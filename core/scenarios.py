@@ -6,9 +6,10 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from core.faults import Faults, parse_amount, parse_window
+from core.faults import Faults, Window, parse_amount, parse_window
 from core.model import Vec5
 from core.params import GAIN_NAMES, PLANT_NAMES, Gains, ParameterError, PlantParams, with_values
+from core.wind import Gust, parse_gusts, parse_mean, parse_turbulence
 
 Vec3 = tuple[float, float, float]
 
@@ -47,6 +48,14 @@ class Scenario:
     limits: str = "vehicle"
     max_tilt_deg: float = 35.0
     faults: Faults = Faults()
+    # The richer plant (core.cable, core.wind): mean wind (m/s, world), Dryden turbulence (a level or sigma
+    # in m/s), gusts, the wind's seed, the cable model and a window (T:D, s) in which the thrust is cut.
+    wind: Vec3 = (0.0, 0.0, 0.0)
+    turbulence: str | float = "none"
+    gusts: tuple[Gust, ...] = ()
+    seed: int = 0
+    cable: str = "rigid"
+    thrust_cut: Window | None = None
     notes: str = field(default="", compare=False)
 
     def initial_error(self) -> Vec3:
@@ -91,6 +100,24 @@ CASES: dict[int, Scenario] = {
     ),
 }
 
+#: A vertical climb of 1 m whose thrust is cut for 0.3 s at 0.3 s, at 0.87 m/s: the quadrotor's drag slows
+#: it more than the payload's slows the payload, the cable goes slack and snaps taut when the thrust returns.
+NAMED_CASES: dict[str, Scenario] = {
+    "slack": Scenario(
+        name="slack",
+        q0=(TARGET[0], TARGET[1], TARGET[2] - 1.0, 0.0, 0.0),
+        target=TARGET,
+        duration=10.0,
+        gains=Gains(eps_z=1.5),
+        cable="hybrid",
+        thrust_cut=(0.3, 0.3),
+        notes="thrust cut for 0.3 s in a climb: the cable goes slack and snaps back",
+    )
+}
+CABLE_MODELS: tuple[str, ...] = ("rigid", "hybrid")
+#: Keys of the richer plant; ``wind_x/_y/_z`` set one component of ``wind`` (for sweeps).
+RICHER_KEYS = ("wind", "wind_x", "wind_y", "wind_z", "turbulence", "seed", "gust", "cable", "thrust_cut")
+
 #: Faults on the simulated plant's mocap (``core.faults``): windows ``T:D`` in s, noise in m, latency in s.
 FAULT_KEYS = ("mocap_loss", "payload_loss", "mocap_noise", "mocap_latency")
 
@@ -113,14 +140,18 @@ SCENARIO_KEYS = (
     "y_d",
     "z_d",
     *FAULT_KEYS,
+    *RICHER_KEYS,
 )
 
 
-def case(number: int) -> Scenario:
-    """Case ``number`` (1-4); ``ParameterError`` for any other."""
-    if number not in CASES:
-        raise ParameterError(f"unknown case {number} (known: 1, 2, 3, 4)")
-    return CASES[number]
+def case(number: int | str) -> Scenario:
+    """Case ``number`` (1-4, as a number or its digits) or a named case (``slack``); ``ParameterError`` else."""
+    key = int(number) if isinstance(number, str) and number.strip().isdigit() else number
+    if isinstance(key, int) and key in CASES:
+        return CASES[key]
+    if isinstance(key, str) and key.strip() in NAMED_CASES:
+        return NAMED_CASES[key.strip()]
+    raise ParameterError(f"unknown case {number} (known: 1, 2, 3, 4, {', '.join(NAMED_CASES)})")
 
 
 def parse_assignment(text: str) -> tuple[str, str]:
@@ -177,8 +208,9 @@ def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
     faults = _faults(sc.faults, {k: v for k, v in top.items() if k in FAULT_KEYS})
     if faults != sc.faults:
         changes["faults"] = faults
+    changes.update(_richer(sc, {k: v for k, v in top.items() if k in RICHER_KEYS}))
     for name, raw in top.items():
-        if name in FAULT_KEYS:
+        if name in FAULT_KEYS or name in RICHER_KEYS:
             continue
         if name == "barrier":
             if raw not in ("error", "literal"):
@@ -218,6 +250,35 @@ def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
             else:
                 changes[name] = v
     return dataclasses.replace(sc, q0=tuple(q0), target=tuple(target), **changes)  # type: ignore[arg-type]
+
+
+def _richer(sc: Scenario, raw: dict[str, object]) -> dict[str, object]:
+    """The changes the richer plant's keys ask for (``wind`` first, then its components)."""
+    changes: dict[str, object] = {}
+    wind = list(parse_mean(str(raw["wind"]))) if "wind" in raw else list(sc.wind)
+    for i, axis in enumerate("xyz"):
+        if f"wind_{axis}" in raw:
+            wind[i] = parse_mean(",".join(str(raw[f"wind_{axis}"]) if j == i else "0" for j in range(3)))[i]
+    if tuple(wind) != sc.wind:
+        changes["wind"] = tuple(wind)
+    if "turbulence" in raw:
+        changes["turbulence"] = parse_turbulence(raw["turbulence"])  # type: ignore[arg-type]
+    if "gust" in raw:
+        changes["gusts"] = parse_gusts(str(raw["gust"]))
+    if "seed" in raw:
+        seed = _number("scenario.seed", raw["seed"])
+        if not (math.isfinite(seed) and seed == int(seed) and 0 <= seed < 2**32):
+            raise ParameterError(f"scenario.seed must be an integer in [0, 2^32), got {raw['seed']!r}")
+        changes["seed"] = int(seed)
+    if "cable" in raw:
+        if raw["cable"] not in CABLE_MODELS:
+            raise ParameterError(
+                f"scenario.cable must be one of {', '.join(CABLE_MODELS)}, got {raw['cable']!r}"
+            )
+        changes["cable"] = raw["cable"]
+    if "thrust_cut" in raw:
+        changes["thrust_cut"] = parse_window("scenario.thrust_cut", raw["thrust_cut"])
+    return changes
 
 
 def _faults(faults: Faults, raw: dict[str, object]) -> Faults:

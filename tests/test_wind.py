@@ -146,3 +146,35 @@ def test_parsing_and_bad_input() -> None:
         with pytest.raises(ParameterError):
             parse_turbulence(bad)
     assert math.isfinite(wind_record(WindSpec(turbulence=dryden_low_altitude("severe"))).sum())
+
+
+def test_scenario_keys_for_the_wind_and_the_cable() -> None:
+    from core.scenarios import apply_overrides, case
+
+    sc = apply_overrides(
+        case(1),
+        {
+            "scenario.wind": "1,2,0",
+            "scenario.wind_x": "-1.5",
+            "scenario.turbulence": "light",
+            "scenario.gust": "3:1:0,1,0",
+            "scenario.seed": "7",
+            "scenario.cable": "hybrid",
+        },
+    )
+    assert sc.wind == (-1.5, 2.0, 0.0) and sc.turbulence == "light" and sc.seed == 7
+    assert sc.gusts == (Gust(3.0, 1.0, (0.0, 1.0, 0.0)),) and sc.cable == "hybrid"
+    assert apply_overrides(case(1), {"scenario.wind_z": 0.5}).wind == (0.0, 0.0, 0.5)
+    slack = case("slack")
+    assert slack.cable == "hybrid" and slack.thrust_cut == (0.3, 0.3) and case("2") is case(2)
+    for key, bad in (
+        ("cable", "elastic"),
+        ("seed", "-1"),
+        ("seed", "nan"),
+        ("wind_y", "x"),
+        ("turbulence", "gale"),
+    ):
+        with pytest.raises(ParameterError):
+            apply_overrides(case(1), {f"scenario.{key}": bad})
+    with pytest.raises(ParameterError):
+        case("storm")
