@@ -8,11 +8,13 @@ control is an operator action, registered through ``gate.guard`` (``web.operator
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Callable
+from pathlib import Path
 
 import viser
 
-from core.params import Gains, PlantParams
+from core.params import Gains, ParameterError, PlantParams, check_value
 from web.conditions_view import ConditionsView
 from web.operator_gate import OperatorGate
 from web.ports import Operator, SessionView
@@ -54,6 +56,18 @@ def gains_note(lqr: bool) -> str:
     return text
 
 
+def gains_from_file(path: str) -> dict[str, float]:
+    """The ``[gains]`` table of the TOML file at ``path`` (``swingfree tune``'s ``tuned.toml``), every value
+    checked against its safe range; ``ParameterError`` (one line) when the file or a value is not usable."""
+    try:
+        table = tomllib.loads(Path(path).expanduser().read_text()).get("gains")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ParameterError(f"cannot read gains file {path}: {exc}") from None
+    if not isinstance(table, dict) or not table:
+        raise ParameterError(f"{path} has no [gains] table")
+    return {name: check_value(Gains, name, value) for name, value in table.items()}
+
+
 class GainsPanel:
     """Gain sliders by group, "Revert to last good", "Paper defaults"; the gain conditions (shown in their
     own ``ConditionsView``, beside the sliders) are asked for whenever the gains change."""
@@ -82,6 +96,24 @@ class GainsPanel:
         self.sliders = ParameterSliders(
             server, Gains, GAIN_GROUPS, operator.set_gains, on_refused, gate=gate, action="gain"
         )
+        self.gains_path = gui.add_text(
+            "Gains file", initial_value="", hint="a TOML file with a [gains] table"
+        )
+        self.load = gui.add_button("Load gains file", icon=viser.Icon.FILE_IMPORT, color="gray")
+        self.load.on_click(
+            gate.guard("load gains file", lambda e: self._load(operator, on_refused, e.client))
+        )
+
+    def _load(
+        self,
+        operator: Operator,
+        on_refused: Callable[[str, viser.ClientHandle | None], None],
+        client: viser.ClientHandle | None,
+    ) -> None:
+        try:
+            operator.set_gains(gains_from_file(self.gains_path.value.strip()))
+        except ParameterError as exc:
+            on_refused(f"refused: {exc}", client)
 
     def render(self, v: SessionView) -> None:
         lqr = v.controller == "lqr"
