@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -86,12 +87,14 @@ def session_config(
 ) -> zenoh.Config:
     """A peer configuration with multicast scouting off and the given endpoints.
 
-    ``config_file``: zenoh's own JSON5 configuration (TLS certificates, user/password authentication,
+    ``config_file`` (default: the file named by zenoh's ``ZENOH_CONFIG`` variable, which the CLI's
+    ``--zenoh-config`` sets): zenoh's own JSON5 configuration (TLS certificates, user/password authentication,
     access control, its own endpoints); ``connect`` and ``listen`` are added to its endpoints, and what it
     leaves unset gets the defaults below. With a file and endpoints to connect to, a session that cannot
     connect (a refused password or certificate) fails after ``connect/timeout_ms`` (default 10 s) instead of
     retrying silently in the background.
     """
+    config_file = config_file or os.environ.get("ZENOH_CONFIG") or None
     if config_file is None:
         cfg = zenoh.Config()
     else:
@@ -133,7 +136,8 @@ def open_session(
         return zenoh.open(cfg)
     except zenoh.ZError as exc:
         first = str(exc).splitlines()[0].split(" at /")[0]
-        hint = " (refused user/password or certificate, or nobody listening?)" if config_file else ""
+        secured = config_file or os.environ.get("ZENOH_CONFIG")
+        hint = " (refused user/password or certificate, or nobody listening?)" if secured else ""
         raise ConnectionError(f"cannot open a zenoh session: {first}{hint}") from None
 
 
