@@ -171,11 +171,17 @@ class RecordingOperator:
 
     def __init__(self) -> None:
         self.calls: list[str] = []
+        self.args: list[tuple[Any, ...]] = []
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
             raise AttributeError(name)
-        return lambda *args, **kwargs: self.calls.append(name)
+
+        def command(*args: Any, **kwargs: Any) -> None:
+            self.calls.append(name)
+            self.args.append(args)
+
+        return command
 
 
 def _free_port() -> int:
@@ -315,3 +321,28 @@ def test_serve_with_a_missing_or_empty_token_file_exits_2_with_one_line(tmp_path
     (tmp_path / "empty").write_text("\n")
     empty = run_cli("serve", "--port", "0", "--operator-token", str(tmp_path / "empty"), cwd=tmp_path)
     assert empty.returncode == 2 and empty.stderr.strip().count("\n") == 0 and "empty" in empty.stderr
+
+
+def type_into(handle: Any, value: Any, client: FakeClient) -> None:
+    """What viser does when a browser edits a shared field: the value changes, then the callbacks run."""
+    handle._impl.value = value
+    for cb in handle._impl.update_cb:
+        cb(viser.GuiEvent(client=client, client_id=client.client_id, target=handle))  # type: ignore[arg-type]
+
+
+def test_a_viewer_cannot_choose_the_gains_file_an_operator_loads(
+    dashboard: tuple[Dashboard, RecordingOperator, OperatorGate], tmp_path: Path
+) -> None:
+    dash, op, gate = dashboard
+    good, evil = tmp_path / "good.toml", tmp_path / "evil.toml"
+    good.write_text("[gains]\nk_px = 2.5\n")
+    evil.write_text("[gains]\nk_px = 0.01\n")
+    operator, viewer = FakeClient(client_id=50), FakeClient(client_id=51)
+    assert gate.authenticate(50, TOKEN)
+    field = dash.gains.gains_path
+    type_into(field, str(good), operator)
+    type_into(field, str(evil), viewer)
+    assert field.value == str(good) and gate.refused == 1  # put back at once
+    for cb in dash.gains.load._impl.update_cb:
+        cb(viser.GuiEvent(client=operator, client_id=50, target=dash.gains.load))  # type: ignore[arg-type]
+    assert op.calls == ["set_gains"] and op.args == [({"k_px": 2.5},)]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import viser
 
@@ -100,6 +101,10 @@ class GainsPanel:
             "Gains file", initial_value="", hint="a TOML file with a [gains] table"
         )
         self.load = gui.add_button("Load gains file", icon=viser.Icon.FILE_IMPORT, color="gray")
+        # The field is shared by every browser: Load reads the path an operator typed, and a viewer's edit
+        # is put back, so that a viewer cannot choose the file an operator loads.
+        self._gains_path = ""
+        self.gains_path.on_update(gate.guard("gains file path", self._path_typed, undo=self._path_back))
         self.load.on_click(
             gate.guard("load gains file", lambda e: self._load(operator, on_refused, e.client))
         )
@@ -111,9 +116,15 @@ class GainsPanel:
         client: viser.ClientHandle | None,
     ) -> None:
         try:
-            operator.set_gains(gains_from_file(self.gains_path.value.strip()))
+            operator.set_gains(gains_from_file(self._gains_path.strip()))
         except ParameterError as exc:
             on_refused(f"refused: {exc}", client)
+
+    def _path_typed(self, _event: viser.GuiEvent[Any]) -> None:
+        self._gains_path = self.gains_path.value
+
+    def _path_back(self) -> None:
+        self.gains_path.value = self._gains_path
 
     def render(self, v: SessionView) -> None:
         lqr = v.controller == "lqr"
