@@ -12,6 +12,7 @@ import numpy as np
 
 from app.recording.recorder import FlightRecorder
 from core.attitude import attitude_from_force
+from core.cable import cable_plant, is_richer
 from core.controllers.base import Controller, ControlOutput, Measurement
 from core.engine import CONTROLLERS, FlightArrays, FlightSpec, controller_for, run_flight, vehicle_limits
 from core.log_schema import ESTIMATE_COLUMNS, FORCE_COLUMNS, LOG_VERSION, STATE_COLUMNS, TARGET_COLUMNS
@@ -34,7 +35,10 @@ def make_plant(sc: Scenario) -> Plant[Any]:
     """The simulated plant of ``sc`` (``sc.plant_model``: ``point`` or ``attitude``).
 
     The attitude plant tilts at most 35 deg, or ``sc.max_tilt_deg`` under ``scenario.limits=vehicle``.
+    Wind, ``scenario.cable=hybrid`` or a thrust cut give the richer plant (``core.cable.cable_plant``).
     """
+    if is_richer(sc):
+        return cable_plant(sc)
     if sc.plant_model == "attitude":
         tilt = vehicle_limits(sc).tilt_max if sc.limits == "vehicle" else None
         return AttitudeLagPlant(

@@ -23,13 +23,13 @@ from core.kernels import slack as ks
 from core.kernels.layout import plant_record
 from core.params import ParameterError, PlantParams
 from core.plant import PayloadState
-from core.wind import WIND_RATE
+from core.scenarios import CABLE_MODELS, Scenario
+from core.wind import WIND_RATE, WindSpec, dryden_low_altitude, wind_series
 
 Array = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
 Vec5 = tuple[float, float, float, float, float]
 
-CABLE_MODELS: tuple[str, ...] = ("rigid", "hybrid")
 AIR_DENSITY = 1.225  # kg/m^3, sea level
 SPHERE_DRAG_COEFFICIENT = 0.47
 PAYLOAD_DENSITY = 1000.0  # kg/m^3
@@ -75,6 +75,8 @@ class CablePlant:
     wind: Array | None = field(default=None, repr=False)
     wind_dt: float = 1.0 / WIND_RATE
     physics_dt: float = 1e-3
+    #: ``(start, duration)`` s in which the plant loses its thrust (whatever the command), or None.
+    thrust_cut: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.cable not in CABLE_MODELS:
@@ -93,9 +95,12 @@ class CablePlant:
 
     def advance(self, state: CableState, force: Vec3, duration: float) -> CableState:
         n = max(1, math.ceil(duration / self.physics_dt - 1e-9))
+        f = (float(force[0]), float(force[1]), float(force[2]))
+        if self.thrust_cut is not None and ks.thrust_cut(state.t, *self.thrust_cut):
+            f = (0.0, 0.0, 0.0)
         x, impulse, loss, jerks = ks.hybrid_advance(
             np.array(state.x),
-            (float(force[0]), float(force[1]), float(force[2])),
+            f,
             self._series(),
             self.wind_dt,
             state.t,
@@ -113,19 +118,9 @@ class CablePlant:
         return PayloadState(q=c[:5], dq=c[5:])
 
     def kick(self, state: CableState, dgamma_x: float, dgamma_y: float) -> CableState:
-        x = list(state.x)
-        if not state.slack:
-            x[8] += dgamma_x
-            x[9] += dgamma_y
-            return dataclasses.replace(state, x=tuple(x))
-        c = ks.free_coordinates(np.array(state.x))
-        gx, gy, d = c[3], c[4], c[10]
-        sx, cx, sy, cy = math.sin(gx), math.cos(gx), math.sin(gy), math.cos(gy)
-        # The payload's velocity changes across the cable direction as the swing rates would.
-        x[9] += d * (cx * cy * dgamma_x - sx * sy * dgamma_y)
-        x[10] += d * cy * dgamma_y
-        x[11] += d * (sx * cy * dgamma_x + cx * sy * dgamma_y)
-        return dataclasses.replace(state, x=tuple(x))
+        x = np.array(state.x)
+        ks.hybrid_kick(x, dgamma_x, dgamma_y)
+        return dataclasses.replace(state, x=tuple(x.tolist()))
 
     def with_params(self, params: PlantParams) -> CablePlant:
         return dataclasses.replace(self, params=params)
@@ -169,3 +164,28 @@ def mechanical_energy(plant: CablePlant, state: CableState) -> float:
 def measured_slack(distance: float, length: float) -> bool:
     """The live path's reading: a measured quad-payload ``distance`` (m) shorter than ``l`` by > 5 %."""
     return distance < (1.0 - LIVE_SLACK_FRACTION) * length
+
+
+def scenario_wind(sc: Scenario) -> WindSpec:
+    """The air of scenario ``sc``: its mean wind, Dryden turbulence and gusts."""
+    return WindSpec(mean=sc.wind, turbulence=dryden_low_altitude(sc.turbulence), gusts=sc.gusts)
+
+
+def is_richer(sc: Scenario) -> bool:
+    """True when ``sc`` needs the richer plant: any wind, a cable that can go slack, or a thrust cut."""
+    return sc.cable == "hybrid" or sc.thrust_cut is not None or not scenario_wind(sc).still
+
+
+def wind_seed(scenario_seed: int, flight_seed: int = 0) -> int:
+    """The wind's seed (below 2^32) of a flight: ``scenario.seed`` mixed with the batch's per-flight seed."""
+    return int(np.random.SeedSequence([int(scenario_seed), int(flight_seed)]).generate_state(1)[0])
+
+
+def cable_plant(sc: Scenario, flight_seed: int = 0) -> CablePlant:
+    """The richer plant of ``sc`` (``ParameterError`` with the attitude-lag plant, which it does not model)."""
+    if sc.plant_model != "point":
+        raise ParameterError("wind and scenario.cable=hybrid need scenario.plant_model=point for now")
+    series = wind_series(scenario_wind(sc), wind_seed(sc.seed, flight_seed), sc.duration)
+    return CablePlant(
+        sc.plant, cable=sc.cable, wind=series, physics_dt=1.0 / sc.physics_rate, thrust_cut=sc.thrust_cut
+    )

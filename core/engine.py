@@ -23,15 +23,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.attitude import AttitudeLimits
+from core.cable import is_richer, scenario_wind, wind_seed
 from core.controllers.adaptive import AdaptiveController
 from core.controllers.lqr import LQRController
 from core.kernels import layout as lay
 from core.kernels.flight import flight_ticks, fly, fly_batch
 from core.kernels.jit import thread_count
+from core.kernels.wind import N_WIND
 from core.metrics import AXES, THRESHOLDS
 from core.params import Gains, ParameterError
 from core.plant_attitude import default_limits
 from core.scenarios import Scenario, validate
+from core.wind import wind_record
 
 Array = NDArray[np.float64]
 CONTROLLERS: tuple[str, ...] = ("adaptive", "lqr")
@@ -61,13 +64,16 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "max_tilt_deg",
     "limit_fraction",
     "ok",
+    "slack_fraction",
 )
 """Summary columns, in order. ``T_a`` in s; ``sigma_d``, ``M_r``, ``mean`` over ``t >= t_s`` in m (x, y, z)
 or degrees (swing), NaN when the axis did not settle; ``tail.*`` the same over the last 10 s;
 ``mp_hat_final`` the last payload-mass estimate in kg (NaN for the LQR); ``max_swing_deg`` the largest
 ``max(|gamma_x|, |gamma_y|)``; ``max_tilt_deg`` the largest tilt of the commanded thrust direction;
 ``limit_fraction`` the fraction of ticks at which a tilt or thrust limit acted; ``ok`` (bool) finite
-throughout, swing below 89 deg and, with vehicle limits, the force within them."""
+throughout, swing below 89 deg and, with vehicle limits, the force within them; ``slack_fraction`` the
+fraction of ticks with the cable slack (``scenario.cable=hybrid``) or, rigid, with a negative tension (a
+real cable would have gone slack)."""
 
 assert len(SUMMARY_COLUMNS) == lay.N_SUMMARY and SUMMARY_COLUMNS[lay.R_OK] == "ok"
 assert (
@@ -95,7 +101,8 @@ class FlightArrays:
     (N, 3) in m; ``force`` (N, 3) the force applied (N, world, z up); ``estimates`` (N, 4): ``mp_hat`` (kg),
     ``cx_hat, cy_hat, cz_hat`` (N s/m) in force at each tick (NaN for the LQR); ``tilt`` (N,) of the
     commanded thrust direction (rad); ``at_limit`` (N,) bool; ``mode`` the mode of every tick; ``gains`` the
-    gains in force throughout; ``summary`` the summary row of the flight (``summary_row``)."""
+    gains in force throughout; ``summary`` the summary row of the flight (``summary_row``); ``tension`` (N,)
+    the cable tension (N) and ``slack`` (N,) bool whether the cable is (hybrid) or would be (rigid) slack."""
 
     t: Array
     q: Array
@@ -108,6 +115,8 @@ class FlightArrays:
     mode: str
     gains: Gains
     summary: dict[str, float | bool | None]
+    tension: Array
+    slack: NDArray[np.bool_]
 
 
 def controller_for(sc: Scenario, name: str) -> AdaptiveController | LQRController:
@@ -167,6 +176,15 @@ def setup_record(sc: Scenario, controller: str) -> Array:
     s[lay.S_PLANT_TILT_MAX] = plant_limits.tilt_max
     s[lay.S_PLANT_THRUST_MAX] = plant_limits.thrust_max
     s[lay.S_YAW] = 0.0
+    if is_richer(sc):
+        if sc.plant_model != "point":
+            raise ParameterError("wind and scenario.cable=hybrid need scenario.plant_model=point for now")
+        s[lay.S_RICH] = 1.0
+        s[lay.S_HYBRID] = 1.0 if sc.cable == "hybrid" else 0.0
+        s[lay.S_WIND : lay.S_WIND + N_WIND] = wind_record(scenario_wind(sc))
+    s[lay.S_SEED] = wind_seed(sc.seed)
+    if sc.thrust_cut is not None:
+        s[lay.S_CUT_ON], s[lay.S_CUT_T], s[lay.S_CUT_D] = 1.0, *sc.thrust_cut
     return s
 
 
@@ -192,6 +210,7 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
         sc = spec.scenario
         validate(sc)
         setup[i] = setup_record(sc, spec.controller)
+        setup[i, lay.S_SEED] = wind_seed(sc.seed, spec.seed)
         plant[i] = lay.plant_record(sc.plant)
         gains[i] = lay.gain_record(sc.gains)
         if spec.controller == "lqr":
@@ -260,4 +279,6 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
         mode="track",
         gains=sc.gains,
         summary=summary_row(BatchSummary(columns=_columns(summary)), 0),
+        tension=ticks[:, lay.C_TENSION].copy(),
+        slack=ticks[:, lay.C_SLACK] != 0.0,
     )

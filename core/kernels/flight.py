@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from core.kernels.attitude import attitude_from_force
-from core.kernels.integrate import attitude_lag_advance, payload_advance
+from core.kernels.integrate import attitude_lag_advance, payload_advance, substeps
 from core.kernels.jit import kernel, parallel_kernel, prange
 from core.kernels.laws import adaptive_step, lqr_force
 from core.kernels.layout import (
@@ -22,27 +22,36 @@ from core.kernels.layout import (
     C_EST,
     C_FORCE,
     C_Q,
+    C_SLACK,
     C_T,
     C_TARGET,
+    C_TENSION,
     C_TILT,
     CONTROLLER_ADAPTIVE,
     N_RECORD,
+    P_C_P,
+    P_CABLE_E,
     PLANT_ATTITUDE,
     R_LIMIT_FRACTION,
     R_MAX_SWING_DEG,
     R_MAX_TILT_DEG,
     R_MP_HAT_FINAL,
     R_OK,
+    R_SLACK_FRACTION,
     S_ATTITUDE_TAU,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
     S_CONTROLLER,
+    S_CUT_D,
+    S_CUT_ON,
+    S_CUT_T,
     S_DIST_DGX,
     S_DIST_DGY,
     S_DIST_ON,
     S_DIST_T,
     S_DQ0,
     S_DURATION,
+    S_HYBRID,
     S_LAW_G,
     S_LAW_M_Q,
     S_LITERAL_BARRIER,
@@ -52,18 +61,34 @@ from core.kernels.layout import (
     S_PLANT_THRUST_MAX,
     S_PLANT_TILT_MAX,
     S_Q0,
+    S_RICH,
+    S_SEED,
     S_T0,
     S_TARGET,
     S_THRUST_MAX,
     S_TILT_MAX,
     S_VEHICLE_LIMITS,
+    S_WIND,
     S_YAW,
 )
 from core.kernels.metrics import add_tick, finish, new_accumulators
 from core.kernels.quat import level_attitude
+from core.kernels.slack import (
+    N_HYBRID,
+    X_MODE,
+    cable_tension,
+    hybrid_advance,
+    hybrid_coordinates,
+    hybrid_kick,
+    taut_rates,
+    thrust_cut,
+)
+from core.kernels.wind import N_WIND, wind_at, wind_series
 from core.metrics import TAIL_SECONDS
 
 DEG = 180.0 / math.pi
+#: The rate the wind is drawn at (Hz), as ``core.wind.WIND_RATE``.
+WIND_RATE = 100.0
 #: Swing angle (deg) beyond which a flight is not ``ok``: the model is singular at 90 deg.
 SWING_LIMIT_DEG = 89.0
 
@@ -136,8 +161,25 @@ def fly(
     max_tilt = 0.0
     at_limit_ticks = 0
     mp_final = nan
+    # The richer plant (wind, a cable that can go slack): its own state, the wind drawn for the whole flight.
+    rich, hybrid = setup[S_RICH] != 0.0, setup[S_HYBRID] != 0.0
+    wind_dt = 1.0 / WIND_RATE
+    if rich:
+        n_wind = int(setup[S_DURATION] / wind_dt) + 2
+        series = wind_series(setup[S_WIND : S_WIND + N_WIND], int(setup[S_SEED]), n_wind, wind_dt)
+    else:
+        series = np.zeros((1, 3))
+    xh = np.zeros(N_HYBRID)
+    for j in range(10):
+        xh[j] = x[j]
+    n_sub = substeps(dt, physics_dt)
+    slack_ticks = 0
     for i in range(n_ticks + 1):
         t = i * dt
+        if rich and not kicked and t >= setup[S_DIST_T] - 1e-12:
+            hybrid_kick(xh, setup[S_DIST_DGX], setup[S_DIST_DGY])
+            x = hybrid_coordinates(xh)
+            kicked = True
         if not kicked and t >= setup[S_DIST_T] - 1e-12:
             x = (
                 x[0],
@@ -175,6 +217,19 @@ def fly(
                     ok = False
             else:
                 ok = False
+        applied = force
+        if rich and setup[S_CUT_ON] != 0.0 and thrust_cut(t, setup[S_CUT_T], setup[S_CUT_D]):
+            applied = (0.0, 0.0, 0.0)  # the plant loses its thrust; the log keeps the command
+        if rich:
+            tension = cable_tension(xh, applied, wind_at(series, wind_dt, t), plant, plant[P_C_P])
+            if hybrid and tension <= 0.0:  # the cable goes slack in this tick's first step
+                tension = 0.0
+            slack = xh[X_MODE] != 0.0 or tension == 0.0 if hybrid else tension < 0.0
+        else:
+            tension = taut_rates(x, force, (0.0, 0.0, 0.0), plant, 0.0)[1]
+            slack = tension < 0.0
+        if slack:
+            slack_ticks += 1
         q_sp, thrust = attitude, 0.0
         if lag:  # the attitude plant realises the force as T b3 within its own limits
             valid, q_sp, thrust, _f_plant, saturated, tilt = attitude_from_force(
@@ -216,8 +271,25 @@ def fly(
                 row[C_EST + j] = shown[j]
             row[C_TILT] = tilt
             row[C_AT_LIMIT] = 1.0 if at_limit else 0.0
+            row[C_TENSION] = tension
+            row[C_SLACK] = 1.0 if slack else 0.0
         if i < n_ticks:
-            if lag:
+            if rich:
+                xh, _impulse, _loss, _jerks = hybrid_advance(
+                    xh,
+                    applied,
+                    series,
+                    wind_dt,
+                    t,
+                    plant,
+                    plant[P_C_P],
+                    plant[P_CABLE_E],
+                    hybrid,
+                    dt / n_sub,
+                    n_sub,
+                )
+                x = hybrid_coordinates(xh)
+            elif lag:
                 x, attitude, _t_applied = attitude_lag_advance(
                     x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
                 )
@@ -229,6 +301,7 @@ def fly(
     summary[R_MAX_TILT_DEG] = max_tilt * DEG
     summary[R_LIMIT_FRACTION] = at_limit_ticks / (n_ticks + 1)
     summary[R_OK] = 1.0 if ok and max_swing < SWING_LIMIT_DEG else 0.0
+    summary[R_SLACK_FRACTION] = slack_ticks / (n_ticks + 1)
 
 
 @parallel_kernel

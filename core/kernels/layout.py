@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from core.kernels.wind import N_WIND
 from core.params import GAIN_NAMES, PLANT_NAMES, Gains, PlantParams
 
 #: A flat record: a tuple from the readable API, or a row of a 2-D float64 array in a batch.
@@ -115,8 +116,15 @@ S_TARGET = 10  # 3 entries: x_d, y_d, z_d (m)
     S_PLANT_TILT_MAX,  # rad, the attitude plant's own tilt limit
     S_PLANT_THRUST_MAX,  # N, the attitude plant's own thrust limit
     S_YAW,  # rad, the yaw setpoint
-) = range(13, 35)
-N_SETUP = 35
+    S_RICH,  # 1.0: the richer plant of core.kernels.slack (wind or a hybrid cable); 0.0: the paper's model
+    S_HYBRID,  # 1.0: the cable can go slack; 0.0: rigid
+    S_SEED,  # the wind's seed (an integer below 2^32)
+    S_CUT_ON,  # 1.0 when the thrust is cut for a while
+    S_CUT_T,  # s, when the thrust cut starts
+    S_CUT_D,  # s, how long it lasts
+) = range(13, 41)
+S_WIND = 41  # N_WIND entries: the wind record of core.kernels.wind
+N_SETUP = S_WIND + N_WIND
 
 CONTROLLER_ADAPTIVE, CONTROLLER_LQR = 0.0, 1.0
 PLANT_POINT, PLANT_ATTITUDE = 0.0, 1.0
@@ -130,8 +138,8 @@ R_MEAN = 15
 R_TAIL_SIGMA_D = 20
 R_TAIL_M_R = 25
 R_TAIL_MEAN = 30
-R_MP_HAT_FINAL, R_MAX_SWING_DEG, R_MAX_TILT_DEG, R_LIMIT_FRACTION, R_OK = range(35, 40)
-N_SUMMARY = 40
+R_MP_HAT_FINAL, R_MAX_SWING_DEG, R_MAX_TILT_DEG, R_LIMIT_FRACTION, R_OK, R_SLACK_FRACTION = range(35, 41)
+N_SUMMARY = 41
 
 # A recorded tick (one row per control tick of ``core.engine.run_flight``).
 C_T = 0  # s
@@ -142,4 +150,6 @@ C_FORCE = 14  # 3: the force applied (N, world)
 C_EST = 17  # 4: mp_hat (kg), cx_hat, cy_hat, cz_hat (N s/m) in force (NaN for the LQR)
 C_TILT = 21  # rad, tilt of the thrust direction commanded
 C_AT_LIMIT = 22  # 1.0 when a tilt or thrust limit acted
-N_RECORD = 23
+C_TENSION = 23  # N, the cable tension the model needs (negative: a rigid cable pushes)
+C_SLACK = 24  # 1.0 when the cable is slack (hybrid) or would be (rigid: tension below zero)
+N_RECORD = 25

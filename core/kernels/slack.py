@@ -355,3 +355,27 @@ def hybrid_coordinates(
         return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9])
     c = free_coordinates(x)
     return (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9])
+
+
+@kernel
+def hybrid_kick(x: Array, dgamma_x: float, dgamma_y: float) -> None:
+    """Add ``(dgamma_x, dgamma_y)`` rad/s to the swing rates of ``x`` in place; slack, change the payload's
+    velocity across the quad-payload direction as those rates would."""
+    if x[X_MODE] == TAUT:
+        x[8] += dgamma_x
+        x[9] += dgamma_y
+        return
+    c = free_coordinates(x)
+    gx, gy, d = c[3], c[4], c[10]
+    sx, cx = math.sin(gx), math.cos(gx)
+    sy, cy = math.sin(gy), math.cos(gy)
+    x[9] += d * (cx * cy * dgamma_x - sx * sy * dgamma_y)
+    x[10] += d * cy * dgamma_y
+    x[11] += d * (sx * cy * dgamma_x + cx * sy * dgamma_y)
+
+
+@kernel
+def thrust_cut(t: float, start: float, duration: float) -> bool:
+    """Whether the tick at ``t`` s falls in the thrust cut ``[start, start + duration)`` s (1 ns of slack for
+    a clock that sums its steps)."""
+    return start - 1e-9 <= t < start + duration - 1e-9
