@@ -1,0 +1,81 @@
+"""The richer plant in the compiled engine: the slack case, wind in batches, and agreement with the
+step-by-step simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.flight import fly_sim
+from core.engine import FlightSpec, run_batch, run_flight
+from core.params import ParameterError
+from core.scenarios import apply_overrides, case
+
+
+def test_the_slack_case_goes_slack_when_the_thrust_is_cut_and_snaps_back() -> None:
+    sc = case("slack")
+    a = run_flight(FlightSpec(sc, "adaptive"))
+    slack_t = a.t[a.slack]
+    cut_start, cut_len = sc.thrust_cut or (0.0, 0.0)
+    assert slack_t[0] == pytest.approx(cut_start)
+    # Slack through the cut, taut again within 0.5 s of the thrust's return, and never again.
+    assert cut_start + cut_len <= slack_t[-1] < cut_start + cut_len + 0.5
+    assert np.all(np.diff(np.flatnonzero(a.slack)) == 1)
+    assert np.all(a.tension[a.slack] == 0.0)
+    weight = sc.plant.m_p * sc.plant.g
+    after = a.t > slack_t[-1]
+    assert a.tension[after].max() > 1.5 * weight  # the snap
+    # At t = 0 the climb starts at the vehicle's full thrust 2 (m_q + m_p) g straight up: both accelerate
+    # at g, so the cable holds twice the payload's weight.
+    assert a.force[0, 2] == pytest.approx(2.0 * (sc.plant.m_q + sc.plant.m_p) * sc.plant.g)
+    assert a.tension[0] == pytest.approx(2.0 * weight, rel=1e-9)
+    assert a.summary["slack_fraction"] == pytest.approx(a.slack.mean())
+    assert a.summary["ok"]
+
+
+def test_the_engine_flies_the_step_by_step_simulators_richer_plant() -> None:
+    sc = apply_overrides(
+        case("slack"),
+        {
+            "scenario.wind": "0.8,-0.4,0",
+            "scenario.turbulence": "0.3",
+            "scenario.seed": "5",
+            "scenario.duration": 3,
+        },
+    )
+    a = run_flight(FlightSpec(sc, "adaptive"))
+    frame = fly_sim(sc, "adaptive").recorder.frame()
+    q = frame[["x", "y", "z", "gamma_x", "gamma_y"]].to_numpy()
+    np.testing.assert_allclose(q, a.q, rtol=0.0, atol=1e-9)
+    assert a.slack.any()
+
+
+def test_a_taut_hybrid_flight_in_the_engine_is_the_rigid_one() -> None:
+    rigid = run_flight(FlightSpec(case(4), "adaptive"))
+    hybrid = run_flight(FlightSpec(apply_overrides(case(4), {"scenario.cable": "hybrid"}), "adaptive"))
+    assert not hybrid.slack.any()
+    np.testing.assert_allclose(hybrid.q, rigid.q, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(hybrid.dq, rigid.dq, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(hybrid.tension, rigid.tension, rtol=0.0, atol=1e-9)
+
+
+def test_wind_in_a_batch_is_seeded_per_flight_and_pushes_downwind() -> None:
+    base = apply_overrides(case(1), {"scenario.duration": 8, "scenario.turbulence": "light"})
+    specs = [
+        FlightSpec(apply_overrides(base, {"scenario.wind_x": w}), "adaptive", seed=s)
+        for w, s in ((-2.0, 1), (0.0, 1), (2.0, 1), (2.0, 2))
+    ]
+    batch = run_batch(specs)
+    again = run_batch(specs[::-1])
+    mean_x = batch.columns["mean.x"]
+    np.testing.assert_array_equal(mean_x, again.columns["mean.x"][::-1])  # not the batch's order
+    # The adaptive law's drag estimate takes up the wind slowly: the mean x error sits downwind.
+    assert mean_x[0] < mean_x[1] < mean_x[2]
+    assert mean_x[2] != mean_x[3]  # another seed, other turbulence
+    assert run_flight(specs[2]).summary["mean.x"] == pytest.approx(mean_x[2], rel=0, abs=1e-12)
+
+
+def test_the_richer_plant_refuses_the_attitude_lag_for_now() -> None:
+    sc = apply_overrides(case(1), {"scenario.cable": "hybrid", "scenario.plant_model": "attitude"})
+    with pytest.raises(ParameterError):
+        run_flight(FlightSpec(sc, "adaptive"))
