@@ -19,8 +19,9 @@ NAME = "mocap-bridge"
 HELP = "bridge a mocap system (vicon, optitrack, qualisys, vrpn, mock) or ROS 2 mocap topics to zenoh"
 
 
-def add_ros2_arguments(p: argparse.ArgumentParser) -> None:
-    """The ``--ros2-*`` options of ``--mocap ros2`` (shared by ``fly`` and ``serve``)."""
+def add_ros2_arguments(p: argparse.ArgumentParser, body_names: bool = True) -> None:
+    """The ``--ros2-*`` options of ``--mocap ros2``, shared by ``fly`` and ``serve`` (with ``body_names``, also
+    ``--quad-body``/``--payload-body``, the names of the bodies in a ``--ros2-rigid-bodies`` topic)."""
     p.add_argument("--ros2-quad", metavar="TOPIC", help="geometry_msgs/msg/PoseStamped of the quadrotor")
     p.add_argument("--ros2-payload", metavar="TOPIC", help="geometry_msgs/msg/PoseStamped of the payload")
     p.add_argument(
@@ -39,6 +40,9 @@ def add_ros2_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--ros2-namespace", default="", help="the bridge's --namespace (bridge keys)")
     p.add_argument("--ros2-domain", type=int, default=0, help="ROS_DOMAIN_ID (rmw keys, default 0)")
+    if body_names:
+        p.add_argument("--quad-body", metavar="NAME", help="the quadrotor's body in --ros2-rigid-bodies")
+        p.add_argument("--payload-body", metavar="NAME", help="the payload's body in --ros2-rigid-bodies")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -62,32 +66,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--stats-every", type=float, default=5.0, help="statistics line every S s (default 5)")
     p.add_argument("--duration", type=float, default=None, help="exit after S s (default: until Ctrl-C)")
-    add_ros2_arguments(p)
+    add_ros2_arguments(p, body_names=False)
     p.add_argument(
         "--ros2-publish",
         action="store_true",
         help="also publish the target (PoseStamped) and force (Vector3Stamped) as ROS 2 messages",
     )
-
-
-def ros2_topics(args: argparse.Namespace) -> Any:
-    """The ``Ros2Topics`` of the ``--ros2-*`` options; ``ParameterError`` when they do not fit together."""
-    from app.lab.ros2_in import Ros2Topics
-
-    try:
-        return Ros2Topics(
-            quad=args.ros2_quad,
-            payload=args.ros2_payload,
-            rigid_bodies=args.ros2_rigid_bodies,
-            rigid_bodies_type=args.ros2_rigid_bodies_type,
-            quad_body=getattr(args, "quad_body", None),
-            payload_body=getattr(args, "payload_body", None),
-            keys=args.ros2_keys,
-            namespace=args.ros2_namespace,
-            domain=args.ros2_domain,
-        )
-    except ValueError as exc:
-        raise ParameterError(str(exc)) from None
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -106,6 +90,7 @@ def _check(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.lab.mocap_bridge import BodyMap, run_bridge
+    from app.lab.ros2_in import topics_from_args
     from transports.zenoh_link import VehicleLink, check_vehicle_name, open_session
 
     _check(args)
@@ -119,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         system = open_system(args.system, cfg, args.connect_timeout)  # before zenoh: it forks a probe
         topics = None
     else:
-        topics = ros2_topics(args)
+        topics = topics_from_args(args)
     session = open_session(args.zenoh_connect, args.zenoh_listen, getattr(args, "zenoh_config", None))
     stop = threading.Event()
     # SIGTERM ends the bridge like Ctrl-C: the last statistics line is still printed

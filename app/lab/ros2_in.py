@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from core.params import ParameterError
 from transports.ros2_cdr import NAMED_POSE_ARRAY, POSE_STAMPED, RIGID_BODIES, CdrError, Pose, PoseSet, decode
 from transports.ros2_keys import dds_type, topic_key
 from transports.zenoh_link import Sink, rmw_sequence_number, subscribe_keyed
@@ -191,3 +192,34 @@ class Ros2MocapIn:
             sub = self._subs.pop()
             with contextlib.suppress(Exception):  # the session may already be closed
                 sub.undeclare()
+
+
+def topics_from_args(args: Any) -> Ros2Topics:
+    """The ``Ros2Topics`` of the ``--ros2-*`` options; ``ParameterError`` when they do not fit together."""
+    try:
+        return Ros2Topics(
+            quad=args.ros2_quad,
+            payload=args.ros2_payload,
+            rigid_bodies=args.ros2_rigid_bodies,
+            rigid_bodies_type=args.ros2_rigid_bodies_type,
+            quad_body=getattr(args, "quad_body", None),
+            payload_body=getattr(args, "payload_body", None),
+            keys=args.ros2_keys,
+            namespace=args.ros2_namespace,
+            domain=args.ros2_domain,
+        )
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+
+
+MocapSource = Callable[[Any, Sink], Ros2MocapIn]
+
+
+def mocap_source_from_args(args: Any) -> MocapSource | None:
+    """For ``fly``/``serve``: None unless ``--mocap ros2``; else ``start(session, sink)`` that subscribes to
+    the ROS 2 topics on the ground station's session and feeds its mocap sink (``put_mocap``). The topics
+    are checked here, before any session opens."""
+    if getattr(args, "mocap", None) != "ros2":
+        return None
+    topics = topics_from_args(args)
+    return lambda session, sink: Ros2MocapIn(session, topics, sink)
