@@ -33,6 +33,8 @@ from transports.ros2_cdr import (
 
 def per_call_us(fn: object, n: int) -> float:
     call = fn  # type: ignore[assignment]
+    for _ in range(200):  # warm up (the quaternion algebra may compile on first use)
+        call()  # type: ignore[operator]
     t0 = time.perf_counter()
     for _ in range(n):
         call()  # type: ignore[operator]
