@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Any
 
 from app.config import load_config, overrides_from
-from app.flight import CONTROLLERS, FlightResult, flight_metadata, fly_sim
+from app.flight import CONTROLLERS, FlightResult, flight_metadata, fly_engine, fly_sim
 from app.recording.library import finish_flight, flight_folder, flights_root, recover_folder
-from app.recording.recorder import FlightRecorder
+from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
 from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, validate
@@ -108,6 +108,10 @@ def run(args: argparse.Namespace) -> int:
         return run_fly(args, sc)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
+    if sc.limits == "paper" and not args.realtime:  # the paper's model, unpaced: one compiled run
+        return _report(
+            args, sc, folder, fly_in_engine(folder, sc, args.controller, started_at, not args.no_report)
+        )
     rec = start_recorder(folder, flight_metadata(sc, args.controller, "sim", started_at))
     pace = wall_clock_pacer() if args.realtime else None
     try:
@@ -126,7 +130,23 @@ def run(args: argparse.Namespace) -> int:
     except BaseException:
         rec.abort()  # everything flown so far stays in the journal for 'swingfree recover'
         raise
-    metrics = write_flight(folder, result, args.controller, report=not args.no_report)
+    return _report(args, sc, folder, write_flight(folder, result, args.controller, report=not args.no_report))
+
+
+def fly_in_engine(
+    folder: Path, sc: Scenario, controller: str, started_at: str, report: bool
+) -> dict[str, Any]:
+    """Fly ``sc`` in compiled code (``app.flight.fly_engine``), then write ``flight.parquet`` from its arrays
+    (no journal: nothing is in the air while it computes), ``metrics.json`` and ``report.html``."""
+    flight = fly_engine(sc, controller, started_at)
+    folder.mkdir(parents=True, exist_ok=True)
+    save_columns(
+        folder / "flight.parquet", flight.columns(), flight.arrays.mode, flight.metadata, flight.events
+    )
+    return finish_flight(folder, flight.metadata, report=report)
+
+
+def _report(args: argparse.Namespace, sc: Scenario, folder: Path, metrics: dict[str, Any]) -> int:
     print(metrics_table(metrics, f"{sc.name} / {args.controller}: {sc.duration:g} s simulated"))
     print(f"log: {folder / 'flight.parquet'}")
     if (folder / "report.html").exists():
