@@ -12,7 +12,7 @@ import numpy as np
 
 from app.recording.recorder import FlightRecorder
 from core.attitude import attitude_from_force
-from core.cable import cable_plant, is_richer
+from core.cable import cable_plant, cable_reading, is_richer
 from core.controllers.base import Controller, ControlOutput, Measurement
 from core.engine import CONTROLLERS, FlightArrays, FlightSpec, controller_for, run_flight, vehicle_limits
 from core.log_schema import ESTIMATE_COLUMNS, FORCE_COLUMNS, LOG_VERSION, STATE_COLUMNS, TARGET_COLUMNS
@@ -133,7 +133,9 @@ def fly_sim(
             if sp.valid:
                 force = sp.force
                 control = ControlOutput(force=force, estimates=control.estimates)
-        rec.append(t, meas, loop.target, control, out.mode, loop.gains, None, m_p)
+        rec.append(
+            t, meas, loop.target, control, out.mode, loop.gains, None, m_p, cable_reading(plant, state, force)
+        )
         if i < n_ticks:
             state = plant.advance(state, force, dt_ctrl)
     return FlightResult(recorder=rec, metadata=flight_metadata(sc, controller_name, "sim"))
@@ -166,6 +168,8 @@ class EngineFlight:
         cols.update({f"gain_{name}": np.full(n, gains[name]) for name in GAIN_NAMES})
         cols.update({f"true_{name}": state[:, j] for j, name in enumerate(STATE_COLUMNS)})
         cols["true_m_p"] = np.full(n, self.true_m_p)
+        cols["tension"] = a.tension
+        cols["slack"] = a.slack
         return cols
 
 

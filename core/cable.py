@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,7 +23,7 @@ from numpy.typing import NDArray
 from core.kernels import slack as ks
 from core.kernels.layout import plant_record
 from core.params import ParameterError, PlantParams
-from core.plant import PayloadState
+from core.plant import PayloadState, Plant
 from core.scenarios import CABLE_MODELS, Scenario
 from core.wind import WIND_RATE, WindSpec, dryden_low_altitude, wind_series
 
@@ -95,9 +96,7 @@ class CablePlant:
 
     def advance(self, state: CableState, force: Vec3, duration: float) -> CableState:
         n = max(1, math.ceil(duration / self.physics_dt - 1e-9))
-        f = (float(force[0]), float(force[1]), float(force[2]))
-        if self.thrust_cut is not None and ks.thrust_cut(state.t, *self.thrust_cut):
-            f = (0.0, 0.0, 0.0)
+        f = self.applied_force(state, force)
         x, impulse, loss, jerks = ks.hybrid_advance(
             np.array(state.x),
             f,
@@ -112,6 +111,12 @@ class CablePlant:
             n,
         )
         return CableState(tuple(x.tolist()), state.t + duration, jerks, impulse, loss)
+
+    def applied_force(self, state: CableState, force: Vec3) -> Vec3:
+        """The force (N) the plant applies at ``state`` for the command ``force``: none in the thrust cut."""
+        if self.thrust_cut is not None and ks.thrust_cut(state.t, *self.thrust_cut):
+            return (0.0, 0.0, 0.0)
+        return (float(force[0]), float(force[1]), float(force[2]))
 
     def coordinates(self, state: CableState) -> PayloadState:
         c = ks.hybrid_coordinates(np.array(state.x))
@@ -133,7 +138,7 @@ class CablePlant:
 
     def tension(self, state: CableState, force: Vec3) -> float:
         """The cable tension (N) under ``force`` (N) at ``state``: the model's when taut, 0 when slack."""
-        f = (float(force[0]), float(force[1]), float(force[2]))
+        f = self.applied_force(state, force)
         return ks.cable_tension(np.array(state.x), f, self.wind_at(state.t), self._record(), self.params.c_p)
 
     def bodies(self, state: CableState) -> tuple[Vec3, Vec3, Vec3, Vec3]:
@@ -189,3 +194,22 @@ def cable_plant(sc: Scenario, flight_seed: int = 0) -> CablePlant:
     return CablePlant(
         sc.plant, cable=sc.cable, wind=series, physics_dt=1.0 / sc.physics_rate, thrust_cut=sc.thrust_cut
     )
+
+
+def cable_reading(plant: Plant[Any], state: Any, force: Vec3) -> tuple[float, bool]:
+    """The log's ``tension`` (N) and ``slack`` of any simulated plant at ``state`` under the command ``force``.
+
+    ``CablePlant``: its tension (hybrid: 0 and slack when the cable is or goes slack in this tick). Any other
+    plant is the paper's rigid model in still air: the tension it needs, slack when that is negative.
+    """
+    if isinstance(plant, CablePlant):
+        tension = plant.tension(state, force)
+        if plant.cable == "hybrid":
+            if tension <= 0.0:
+                tension = 0.0
+            return tension, state.slack or tension == 0.0
+        return tension, tension < 0.0
+    c = plant.coordinates(state)
+    f = (float(force[0]), float(force[1]), float(force[2]))
+    tension = ks.taut_rates(c.q + c.dq, f, (0.0, 0.0, 0.0), np.array(plant_record(plant.params)), 0.0)[1]
+    return tension, tension < 0.0

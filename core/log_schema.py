@@ -21,6 +21,9 @@ FORCE_COLUMNS: tuple[str, ...] = ("f_x", "f_y", "f_z")
 ESTIMATE_COLUMNS: tuple[str, ...] = ("mp_hat", "cx_hat", "cy_hat", "cz_hat")
 GAIN_COLUMNS: tuple[str, ...] = tuple(f"gain_{n}" for n in GAIN_NAMES)
 TRUE_COLUMNS: tuple[str, ...] = (*(f"true_{c}" for c in STATE_COLUMNS), "true_m_p")
+#: After the ``true_*`` columns of a simulated flight: the cable tension the model needs (N, float64; the
+#: rigid cable's may be negative) and whether the cable is slack (bool; rigid: the tension is negative).
+CABLE_COLUMNS: tuple[str, ...] = ("tension", "slack")
 
 #: Numeric columns of every log, in order; ``mode`` (a string) follows them.
 NUMERIC_COLUMNS: tuple[str, ...] = (

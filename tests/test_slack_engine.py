@@ -79,3 +79,16 @@ def test_the_richer_plant_refuses_the_attitude_lag_for_now() -> None:
     sc = apply_overrides(case(1), {"scenario.cable": "hybrid", "scenario.plant_model": "attitude"})
     with pytest.raises(ParameterError):
         run_flight(FlightSpec(sc, "adaptive"))
+
+
+def test_the_log_columns_tension_and_slack_agree_between_the_engine_and_the_simulator() -> None:
+    from app.flight import fly_engine
+    from core.log_schema import CABLE_COLUMNS
+
+    for sc in (case("slack"), apply_overrides(case(1), {"scenario.duration": 2})):
+        ref = fly_sim(sc, "adaptive").recorder.frame()
+        got = fly_engine(sc, "adaptive").columns()
+        for name in CABLE_COLUMNS:
+            np.testing.assert_allclose(got[name], ref[name].to_numpy(), rtol=0.0, atol=1e-9, err_msg=name)
+        assert ref["slack"].dtype == bool
+    assert ref["tension"].iloc[-1] > 0.0

@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from app.errors import LogError
-from core.log_schema import METADATA_KEY, NUMERIC_COLUMNS, TRUE_COLUMNS
+from core.log_schema import CABLE_COLUMNS, METADATA_KEY, NUMERIC_COLUMNS, TRUE_COLUMNS
 
 JOURNAL_FILE = "journal.arrows"
 EVENTS_FILE = "journal.events.jsonl"
@@ -55,6 +55,7 @@ def log_schema(with_truth: bool, metadata: Mapping[str, Any] | None = None) -> p
     fields.append(pa.field("mode", pa.string()))
     if with_truth:
         fields += [pa.field(name, pa.float64()) for name in TRUE_COLUMNS]
+        fields += [pa.field(CABLE_COLUMNS[0], pa.float64()), pa.field(CABLE_COLUMNS[1], pa.bool_())]
     schema = pa.schema(fields)
     if metadata is not None:
         schema = schema.with_metadata({METADATA_KEY: json.dumps(dict(metadata))})

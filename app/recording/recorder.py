@@ -107,8 +107,12 @@ class FlightRecorder:
         gains: Gains,
         truth: Measurement | None = None,
         true_m_p: float = math.nan,
+        cable: tuple[float, bool] = (math.nan, False),
     ) -> None:
-        """Record one tick: time in s, the measurement the controller used, its output and the gains in force."""
+        """Record one tick: time in s, the measurement the controller used, its output and the gains in force.
+
+        With the truth, also ``cable``: the tension (N) and whether the cable is slack (``core.cable``).
+        """
         if gains is not self._gains:
             self._gains_changed(t, gains)
         if mode != self._mode:
@@ -128,7 +132,7 @@ class FlightRecorder:
         )
         if self.with_truth:
             tr = truth if truth is not None else meas
-            row = (*row, *tr.q, *tr.dq, true_m_p)
+            row = (*row, *tr.q, *tr.dq, true_m_p, cable[0], 1.0 if cable[1] else 0.0)
         self._rows.append(row)
         self._modes.append(mode)
         self.t_last = t
@@ -177,7 +181,9 @@ class FlightRecorder:
         n_num = len(NUMERIC_COLUMNS)
         arrays: list[pa.Array] = [pa.array(cols[i]) for i in range(n_num)]
         arrays.append(pa.array(self._modes, type=pa.string()))
-        arrays += [pa.array(cols[i]) for i in range(n_num, cols.shape[0])]
+        for i in range(n_num, cols.shape[0]):
+            boolean = self.schema.field(i + 1).type == pa.bool_()
+            arrays.append(pa.array(cols[i] != 0.0) if boolean else pa.array(cols[i]))
         batch = pa.RecordBatch.from_arrays(arrays, schema=self.schema)
         if self._journal is not None and not self._closed:
             self._journal.write(batch)
@@ -254,6 +260,8 @@ def save_columns(
     for name in schema.names:
         if name == "mode":
             arrays.append(pa.array([mode] * n, type=pa.string()))
+        elif schema.field(name).type == pa.bool_():
+            arrays.append(pa.array(np.asarray(columns[name], dtype=bool)))
         else:
             arrays.append(pa.array(np.ascontiguousarray(columns[name], dtype=np.float64)))
     batch = pa.RecordBatch.from_arrays(arrays, schema=schema)
