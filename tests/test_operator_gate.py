@@ -346,3 +346,32 @@ def test_a_viewer_cannot_choose_the_gains_file_an_operator_loads(
     for cb in dash.gains.load._impl.update_cb:
         cb(viser.GuiEvent(client=operator, client_id=50, target=dash.gains.load))  # type: ignore[arg-type]
     assert op.calls == ["set_gains"] and op.args == [({"k_px": 2.5},)]
+
+
+def test_the_arm_confirmation_is_checked_again_when_it_is_clicked() -> None:
+    from web.autopilot_panel import AutopilotPanel
+
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    gate = OperatorGate(required=True, token=TOKEN)
+    calls: list[str] = []
+    try:
+        panel = AutopilotPanel(
+            server,
+            on_arm=lambda: calls.append("arm"),
+            on_disarm=lambda: calls.append("disarm"),
+            on_kill=lambda: calls.append("kill"),
+            gate=gate,
+        )
+        client = FakeClient(client_id=60)
+        assert gate.authenticate(60, TOKEN)
+        for cb in panel.arm_button._impl.update_cb:  # Arm: the dialog opens (in that browser only)
+            cb(viser.GuiEvent(client=client, client_id=60, target=panel.arm_button))  # type: ignore[arg-type]
+        yes = client.gui.add_button.return_value.on_click.call_args_list[0].args[0]  # its "Arm" button
+        gate.forget(60)  # the browser left (or another one clicks it): no longer an operator
+        yes(viser.GuiEvent(client=client, client_id=60, target=None))  # type: ignore[arg-type]
+        assert calls == [] and gate.refused == 1
+        assert gate.authenticate(60, TOKEN)
+        yes(viser.GuiEvent(client=client, client_id=60, target=None))  # type: ignore[arg-type]
+        assert calls == ["arm"]
+    finally:
+        server.stop()
