@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -112,9 +113,15 @@ class Ros2MocapIn:
     """
 
     def __init__(
-        self, session: Any, topics: Ros2Topics, on_mocap: Sink, clock: Callable[[], float] = time.monotonic
+        self,
+        session: Any,
+        topics: Ros2Topics,
+        on_mocap: Sink,
+        clock: Callable[[], float] = time.monotonic,
+        on_close: Callable[[str], None] | None = None,
     ) -> None:
         self.topics = topics
+        self._on_close = on_close
         self.counters = Ros2Counters()
         self._on_mocap = on_mocap
         self._lock = threading.Lock()
@@ -188,6 +195,9 @@ class Ros2MocapIn:
         self._on_mocap(arrival, _message(t, stamp_kind, self._seq, quad, load))
 
     def close(self) -> None:
+        """Undeclare the subscriptions; ``on_close`` gets the counters line once."""
+        if self._subs and self._on_close is not None:
+            self._on_close(self.counters.line())
         while self._subs:
             sub = self._subs.pop()
             with contextlib.suppress(Exception):  # the session may already be closed
@@ -222,4 +232,8 @@ def mocap_source_from_args(args: Any) -> MocapSource | None:
     if getattr(args, "mocap", None) != "ros2":
         return None
     topics = topics_from_args(args)
-    return lambda session, sink: Ros2MocapIn(session, topics, sink)
+
+    def report(line: str) -> None:
+        print(f"swingfree {getattr(args, 'command', '')}: {line}", file=sys.stderr, flush=True)
+
+    return lambda session, sink: Ros2MocapIn(session, topics, sink, on_close=report)
