@@ -100,8 +100,9 @@ CASES: dict[int, Scenario] = {
     ),
 }
 
-#: A vertical climb of 1 m whose thrust is cut for 0.3 s at 0.3 s, at 0.87 m/s: the quadrotor's drag slows
-#: it more than the payload's slows the payload, the cable goes slack and snaps taut when the thrust returns.
+#: A vertical climb of 1 m whose thrust is cut for 0.3 s at 0.3 s, climbing at about 1 m/s: the quadrotor's
+#: drag slows it more than the payload's slows the payload, the cable goes slack and snaps taut when the thrust
+#: returns. On the paper's force model (no vehicle limits), so that ``fly`` computes it in the engine.
 NAMED_CASES: dict[str, Scenario] = {
     "slack": Scenario(
         name="slack",
@@ -109,6 +110,7 @@ NAMED_CASES: dict[str, Scenario] = {
         target=TARGET,
         duration=10.0,
         gains=Gains(eps_z=1.5),
+        limits="paper",
         cable="hybrid",
         thrust_cut=(0.3, 0.3),
         notes="thrust cut for 0.3 s in a climb: the cable goes slack and snaps back",

@@ -25,10 +25,12 @@ def test_the_slack_case_goes_slack_when_the_thrust_is_cut_and_snaps_back() -> No
     weight = sc.plant.m_p * sc.plant.g
     after = a.t > slack_t[-1]
     assert a.tension[after].max() > 1.5 * weight  # the snap
-    # At t = 0 the climb starts at the vehicle's full thrust 2 (m_q + m_p) g straight up: both accelerate
-    # at g, so the cable holds twice the payload's weight.
-    assert a.force[0, 2] == pytest.approx(2.0 * (sc.plant.m_q + sc.plant.m_p) * sc.plant.g)
-    assert a.tension[0] == pytest.approx(2.0 * weight, rel=1e-9)
+    # At t = 0 the climb starts from rest with a vertical force: both accelerate at f_z / (m_q + m_p) - g,
+    # so the cable holds m_p f_z / (m_q + m_p).
+    assert a.force[0, 0] == a.force[0, 1] == 0.0
+    assert a.tension[0] == pytest.approx(
+        sc.plant.m_p * a.force[0, 2] / (sc.plant.m_q + sc.plant.m_p), rel=1e-9
+    )
     assert a.summary["slack_fraction"] == pytest.approx(a.slack.mean())
     assert a.summary["ok"]
 
