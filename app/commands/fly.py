@@ -25,7 +25,7 @@ __all__ = ["flight_folder", "flights_root", "run", "write_flight"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--case", type=int, default=1, help="paper case 1-4 (default 1)")
+    p.add_argument("--case", default="1", help="paper case 1-4, or slack (thrust cut, slack cable; default 1)")
     p.add_argument("--controller", default="adaptive", help="adaptive or lqr (default adaptive)")
     p.add_argument("--duration", type=float, default=None, help="flight length in s (default: the case's)")
     p.add_argument("--out", default=None, help="flight folder (default: a new folder in the flight library)")
