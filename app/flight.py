@@ -21,6 +21,7 @@ from core.metrics import THRESHOLDS
 from core.params import GAIN_NAMES, as_dict
 from core.plant import PayloadPlant, Plant
 from core.plant_attitude import AttitudeLagPlant, default_limits
+from core.scenario_record import scenario_record
 from core.scenarios import Disturbance, Scenario, validate
 
 __all__ = ["CONTROLLERS", "EngineFlight", "FlightResult", "flight_metadata", "fly_engine", "fly_sim"]
@@ -81,6 +82,8 @@ def flight_metadata(
         "limits": sc.limits,
         "max_tilt_deg": sc.max_tilt_deg if sc.limits == "vehicle" else None,
         "duration": sc.duration,
+        # Every field of the scenario (faults, wind, seeds, dq0 ...): what `swingfree replay` re-flies.
+        "scenario_record": scenario_record(sc),
         "disturbance": None
         if sc.disturbance is None
         else {
