@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
-from core.kernels.attitude import attitude_from_force
-from core.kernels.integrate import attitude_lag_advance, payload_advance, substeps
+from core.kernels.attitude import attitude_from_force, limit_force
+from core.kernels.integrate import attitude_lag_advance, payload_advance_from, state_accelerations, substeps
 from core.kernels.jit import kernel, parallel_kernel, prange
 from core.kernels.laws import adaptive_step, lqr_force
 from core.kernels.layout import (
@@ -72,6 +72,7 @@ from core.kernels.layout import (
     S_YAW,
 )
 from core.kernels.metrics import add_tick, finish, new_accumulators
+from core.kernels.model import rigid_tension
 from core.kernels.quat import level_attitude
 from core.kernels.slack import (
     N_HYBRID,
@@ -80,7 +81,6 @@ from core.kernels.slack import (
     hybrid_advance,
     hybrid_coordinates,
     hybrid_kick,
-    taut_rates,
     thrust_cut,
 )
 from core.kernels.wind import N_WIND, wind_at, wind_series
@@ -205,14 +205,12 @@ def fly(
             shown = (nan, nan, nan, nan)
         at_limit = False
         tilt = _tilt(force[0], force[1], force[2])
-        if vehicle:
-            valid, _q_vehicle, _t_vehicle, limited, saturated, tilt = attitude_from_force(
-                force[0], force[1], force[2], yaw, tilt_max, 0.0, thrust_max
-            )
-            if valid:
-                force = limited
-                at_limit = saturated
-                f_norm = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
+        if vehicle:  # the live command path's limit (what attitude_from_force realises), vertical first
+            if math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(force[2]):
+                lx, ly, lz, at_limit = limit_force(force[0], force[1], force[2], tilt_max, 0.0, thrust_max)
+                force = (lx, ly, lz)
+                tilt = _tilt(lx, ly, lz)
+                f_norm = math.sqrt(lx * lx + ly * ly + lz * lz)
                 if tilt > tilt_max * (1.0 + 1e-12) or f_norm > thrust_max * (1.0 + 1e-12):
                     ok = False
             else:
@@ -220,13 +218,15 @@ def fly(
         applied = force
         if rich and setup[S_CUT_ON] != 0.0 and thrust_cut(t, setup[S_CUT_T], setup[S_CUT_D]):
             applied = (0.0, 0.0, 0.0)  # the plant loses its thrust; the log keeps the command
+        a1 = (0.0, 0.0, 0.0, 0.0, 0.0)
         if rich:
             tension = cable_tension(xh, applied, wind_at(series, wind_dt, t), plant, plant[P_C_P])
             if hybrid and tension <= 0.0:  # the cable goes slack in this tick's first step
                 tension = 0.0
             slack = xh[X_MODE] != 0.0 or tension == 0.0 if hybrid else tension < 0.0
-        else:
-            tension = taut_rates(x, force, (0.0, 0.0, 0.0), plant, 0.0)[1]
+        else:  # the rigid cable: the accelerations are also the first RK4 stage of the point plant's step
+            a1 = state_accelerations(x, applied, plant)
+            tension = rigid_tension(x[3], x[4], x[8], x[9], a1[0], a1[1], a1[2], plant)
             slack = tension < 0.0
         if slack:
             slack_ticks += 1
@@ -294,7 +294,7 @@ def fly(
                     x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
                 )
             else:
-                x = payload_advance(x, force, plant, dt, physics_dt)
+                x = payload_advance_from(x, a1, applied, plant, dt, physics_dt)
     finish(acc, t0, t_end, summary)
     summary[R_MP_HAT_FINAL] = mp_final
     summary[R_MAX_SWING_DEG] = max_swing

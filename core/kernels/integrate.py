@@ -12,7 +12,7 @@ import math
 
 from core.kernels.jit import kernel
 from core.kernels.layout import Record
-from core.kernels.model import accelerations
+from core.kernels.model import Acc5, accelerations
 from core.kernels.quat import (
     matrix_from_quat,
     quat_conjugate,
@@ -28,12 +28,10 @@ Quat = tuple[float, float, float, float]
 
 
 @kernel
-def rk4_step(x: State10, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float) -> State10:
-    """One RK4 step of ``dt`` s with the world force ``fa`` (N) at the start, ``fb`` at the midpoint (stages 2
-    and 3) and ``fc`` at the end; ``p`` the plant record. Stage arithmetic of ``core.integrate.rk4_step``."""
+def rk4_step_from(x: State10, a1: Acc5, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float) -> State10:
+    """``rk4_step`` given its first stage ``a1 = accelerations(x, fa)`` (the caller may need it anyway)."""
     h2, h6 = 0.5 * dt, dt / 6.0
     x0, x1, x2, x3, x4, v0, v1, v2, v3, v4 = x
-    a1 = accelerations(x3, x4, v0, v1, v2, v3, v4, fa[0], fa[1], fa[2], p)
     b0, b1, b2, b3, b4 = v0 + h2 * a1[0], v1 + h2 * a1[1], v2 + h2 * a1[2], v3 + h2 * a1[3], v4 + h2 * a1[4]
     a2 = accelerations(x3 + h2 * v3, x4 + h2 * v4, b0, b1, b2, b3, b4, fb[0], fb[1], fb[2], p)
     c0, c1, c2, c3, c4 = v0 + h2 * a2[0], v1 + h2 * a2[1], v2 + h2 * a2[2], v3 + h2 * a2[3], v4 + h2 * a2[4]
@@ -55,19 +53,41 @@ def rk4_step(x: State10, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float) -> 
 
 
 @kernel
+def state_accelerations(x: State10, f: Vec3, p: Record) -> Acc5:
+    """``accelerations`` at the state ``x`` under the world force ``f`` (N)."""
+    return accelerations(x[3], x[4], x[5], x[6], x[7], x[8], x[9], f[0], f[1], f[2], p)
+
+
+@kernel
+def rk4_step(x: State10, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float) -> State10:
+    """One RK4 step of ``dt`` s with the world force ``fa`` (N) at the start, ``fb`` at the midpoint (stages 2
+    and 3) and ``fc`` at the end; ``p`` the plant record. The stage arithmetic of the textbook RK4."""
+    return rk4_step_from(x, state_accelerations(x, fa, p), fa, fb, fc, p, dt)
+
+
+@kernel
 def substeps(duration: float, physics_dt: float) -> int:
     """How many equal RK4 steps of at most ``physics_dt`` s cover ``duration`` s (at least one)."""
     return max(1, math.ceil(duration / physics_dt - 1e-9))
 
 
 @kernel
-def payload_advance(x: State10, force: Vec3, p: Record, duration: float, physics_dt: float) -> State10:
-    """The payload plant over ``duration`` s with the world force ``force`` (N) held: equal RK4 substeps."""
+def payload_advance_from(
+    x: State10, a1: Acc5, force: Vec3, p: Record, duration: float, physics_dt: float
+) -> State10:
+    """``payload_advance`` given the accelerations ``a1`` at ``x`` under ``force`` (its first RK4 stage)."""
     n = substeps(duration, physics_dt)
     h = duration / n
-    for _ in range(n):
+    x = rk4_step_from(x, a1, force, force, force, p, h)
+    for _ in range(n - 1):
         x = rk4_step(x, force, force, force, p, h)
     return x
+
+
+@kernel
+def payload_advance(x: State10, force: Vec3, p: Record, duration: float, physics_dt: float) -> State10:
+    """The payload plant over ``duration`` s with the world force ``force`` (N) held: equal RK4 substeps."""
+    return payload_advance_from(x, state_accelerations(x, force, p), force, p, duration, physics_dt)
 
 
 @kernel

@@ -62,3 +62,19 @@ def accelerations(
     ay = (r1y - mpl * (j1y * ggy)) / mt
     az = (r1z - mpl * (j0z * ggx + j1z * ggy)) / mt
     return (ax, ay, az, ggx, ggy)
+
+
+@kernel
+def rigid_tension(
+    gx: float, gy: float, gxd: float, gyd: float, ax: float, ay: float, az: float, p: Record
+) -> float:
+    """Tension (N) of the rigid cable, from the payload's radial balance ``m_p a_p = m_p g_vec - T u``, given
+    the swing angles (rad) and rates (rad/s) and the quadrotor's acceleration ``a`` (m/s^2, world): with
+    ``u . a_p = u . a - |du/dt|^2 l`` (``u`` the cable direction, quadrotor to payload). Negative when a
+    real cable would go slack."""
+    sx, cx = math.sin(gx), math.cos(gx)
+    sy, cy = math.sin(gy), math.cos(gy)
+    ux, uy, uz = sx * cy, sy, -cx * cy
+    m_p = p[P_M_P]
+    spin2 = cy * cy * gxd * gxd + gyd * gyd
+    return -m_p * p[P_G] * uz - m_p * (ux * ax + uy * ay + uz * az) + m_p * p[P_L] * spin2
