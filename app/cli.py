@@ -23,6 +23,7 @@ COMMANDS: tuple[str, ...] = (
     "app.commands.recover",
     "app.commands.mocap_sim",
     "app.commands.mocap_bridge",
+    "app.commands.sweep",
 )
 
 

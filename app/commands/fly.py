@@ -37,6 +37,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="pace the simulated flight to the wall clock (t = 0 at the log's started_at)",
     )
     p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument(
+        "--from-sweep", default=None, metavar="DIR", help="fly row --row N of the sweep in DIR again"
+    )
+    p.add_argument(
+        "--row", type=int, default=None, metavar="N", help="with --from-sweep: the row's flight number"
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -87,6 +93,19 @@ def write_flight(folder: Path, result: FlightResult, controller: str, report: bo
     return finish_flight(folder, metadata, report=report)
 
 
+def _sweep_row(args: argparse.Namespace) -> Scenario:
+    """The scenario (and, into ``args``, the controller) of ``--from-sweep DIR --row N``, built as the sweep did."""
+    from app.batch.sweep import row_flight
+
+    if args.row is None or args.assignments or args.duration is not None:
+        raise ParameterError(
+            "--from-sweep DIR needs --row N and flies that row as it was (no --set, --duration)"
+        )
+    spec, _ = row_flight(Path(args.from_sweep), args.row)
+    args.controller = spec.controller
+    return spec.scenario
+
+
 def run(args: argparse.Namespace) -> int:
     if args.controller not in CONTROLLERS:
         raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
@@ -96,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         from app.mavlink_flight import run_fly_mavlink
 
         return run_fly_mavlink(args)
-    sc = scenario_from_args(args)
+    sc = scenario_from_args(args) if args.from_sweep is None else _sweep_row(args)
     validate(sc)
     if sc.faults.any and (sc.limits != "vehicle" or args.mocap != "sim"):
         raise ParameterError(
@@ -108,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
         return run_fly(args, sc)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
-    if sc.limits == "paper" and not args.realtime:  # the paper's model, unpaced: one compiled run
+    # the paper's model, unpaced, or a sweep's row (which the engine computed): one compiled run
+    if (sc.limits == "paper" or args.from_sweep is not None) and not args.realtime:
         return _report(
             args, sc, folder, fly_in_engine(folder, sc, args.controller, started_at, not args.no_report)
         )
