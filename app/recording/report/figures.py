@@ -151,8 +151,31 @@ def _band(f: Flight, axis: str) -> float:
     return float(th.get(axis, THRESHOLDS[axis]))
 
 
+def slack_intervals(f: Flight) -> list[tuple[float, float]]:
+    """The ``[start, end]`` times (s) of the runs of ticks whose ``slack`` column is true (none without one)."""
+    if "slack" not in f.log.frame.columns:
+        return []
+    slack = f.log.frame["slack"].to_numpy(dtype=bool)
+    t = f.col("t")
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], slack.astype(np.int8), [0]))))
+    return [(float(t[a]), float(t[b - 1])) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
 def _mark_events(ax: Axes, flights: Sequence[Flight], label_them: bool) -> None:
     for f in flights:
+        for k, (a, b) in enumerate(slack_intervals(f)[:MAX_EVENT_LINES]):
+            ax.axvspan(a, max(b, a + 1e-3), color="#d62728", alpha=0.15, linewidth=0, label=None)
+            if label_them and k == 0:
+                ax.annotate(
+                    "cable slack",
+                    xy=(a, 0.0),
+                    xycoords=("data", "axes fraction"),
+                    xytext=(2, 2),
+                    textcoords="offset points",
+                    fontsize=7,
+                    color="#d62728",
+                    va="bottom",
+                )
         shown = [e for e in f.events if e.get("kind") not in ("gain_change", "mode_change")]
         shown += [e for e in f.events if e.get("kind") in ("gain_change", "mode_change")]
         for e in shown[:MAX_EVENT_LINES]:
