@@ -94,3 +94,19 @@ def test_the_log_columns_tension_and_slack_agree_between_the_engine_and_the_simu
             np.testing.assert_allclose(got[name], ref[name].to_numpy(), rtol=0.0, atol=1e-9, err_msg=name)
         assert ref["slack"].dtype == bool
     assert ref["tension"].iloc[-1] > 0.0
+
+
+def test_the_flight_score_penalises_slack() -> None:
+    from app.batch.score import flight_score, t_a_total
+
+    specs = [
+        FlightSpec(case("slack"), "adaptive"),
+        FlightSpec(apply_overrides(case("slack"), {"scenario.cable": "rigid"}), "adaptive"),
+    ]
+    batch = run_batch(specs)
+    durations = [10.0, 10.0]
+    fraction = batch.columns["slack_fraction"]
+    assert fraction[0] > 0.03  # 0.31 s of 10 s slack
+    assert fraction[1] > 0.0  # the rigid cable pushes in the cut: it would have gone slack
+    penalty = flight_score(batch.columns, durations) - t_a_total(batch.columns, durations)
+    np.testing.assert_allclose(penalty, 5 * fraction * 10.0, rtol=1e-12)
