@@ -9,7 +9,8 @@ Two stages, both driven by the mocap sender's clock ``t`` (s) and free of I/O:
   ``r = p - quad``, ``gamma_y = asin(r_y / |r|)``, ``gamma_x = atan2(r_x, -r_z)``), then one
   constant-velocity Kalman filter per coordinate. The filter is exact for uneven sample times (its gain is
   recomputed from ``dt`` every sample), so jitter and dropped frames only widen its covariance. It also
-  keeps a smoothed cable length and flags a mismatch with the configured ``l`` beyond 5 %.
+  keeps a smoothed cable length and flags a mismatch with the configured ``l`` beyond 5 %, and reads the
+  cable as slack while the measured quad-payload distance is shorter than ``l`` by more than 5 %.
 
 Positions in m and angles in rad, world frame (z up, INTERFACES.md section 1); rates in m/s and rad/s.
 """
@@ -228,7 +229,8 @@ class EstimatorConfig:
     in the sender's time beyond which a filter restarts from the next measurement. ``length_tolerance``:
     relative cable-length mismatch that raises the warning; it clears below 80 % of that.
     ``length_tau_s``: time constant of the cable-length smoothing. ``min_length_fraction``: a payload closer
-    to the quadrotor than this fraction of ``l`` is taken as a marker error.
+    to the quadrotor than this fraction of ``l`` is taken as a marker error. ``slack_fraction``: a measured
+    distance shorter than ``l`` by more than this fraction counts as a slack cable (sample by sample).
     """
 
     pos_noise_m: float = 0.001
@@ -239,6 +241,7 @@ class EstimatorConfig:
     length_tau_s: float = 0.5
     min_length_fraction: float = 0.2
     initial_rate_var: float = 1.0
+    slack_fraction: float = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,7 +249,8 @@ class EstimatorState:
     """Filters of ``x, y, z`` and of ``gamma_x, gamma_y`` with the sender times (s) they were last updated.
 
     ``length`` is the smoothed measured cable length (m, NaN before the payload was seen) and
-    ``length_ok`` whether it agrees with the configured one.
+    ``length_ok`` whether it agrees with the configured one; ``slack`` whether the last sample with the
+    payload tracked measured the cable slack (``EstimatorConfig.slack_fraction``).
     """
 
     quad: tuple[Axis, Axis, Axis] | None = None
@@ -255,6 +259,7 @@ class EstimatorState:
     t_swing: float = math.nan
     length: float = math.nan
     length_ok: bool = True
+    slack: bool = False
 
 
 def _quad_update(state: EstimatorState, p: Vec3, t: float, cfg: EstimatorConfig) -> tuple[Axis, Axis, Axis]:
@@ -287,10 +292,14 @@ def estimator_update(
         return state
     quad = _quad_update(state, sample.quad_p, sample.t, cfg)
     if not sample.payload_valid:
-        return EstimatorState(quad, sample.t, state.swing, state.t_swing, state.length, state.length_ok)
+        return EstimatorState(
+            quad, sample.t, state.swing, state.t_swing, state.length, state.length_ok, False
+        )
     angles = swing_angles(sample.quad_p, sample.payload_p)
     if angles is None or angles[2] < cfg.min_length_fraction * cable_length:
-        return EstimatorState(quad, sample.t, state.swing, state.t_swing, state.length, state.length_ok)
+        return EstimatorState(
+            quad, sample.t, state.swing, state.t_swing, state.length, state.length_ok, state.slack
+        )
     gx, gy, length = angles
     # Angle noise from two independent position errors across the cable: sqrt(2) sigma / |r|.
     r = 2.0 * (cfg.pos_noise_m / length) ** 2
@@ -308,7 +317,8 @@ def estimator_update(
         smoothed = state.length + w * (length - state.length)
     mismatch = abs(smoothed - cable_length) / cable_length
     limit = cfg.length_tolerance if state.length_ok else 0.8 * cfg.length_tolerance
-    return EstimatorState(quad, sample.t, swing, sample.t, smoothed, mismatch <= limit)
+    slack = length < (1.0 - cfg.slack_fraction) * cable_length
+    return EstimatorState(quad, sample.t, swing, sample.t, smoothed, mismatch <= limit, slack)
 
 
 def measurement(state: EstimatorState, ahead: float = 0.0, max_ahead: float = 0.2) -> Measurement | None:

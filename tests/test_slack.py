@@ -213,3 +213,24 @@ def test_sphere_default_and_live_slack_reading() -> None:
     )
     assert PlantParams().c_p == pytest.approx(sphere_drag_coefficient(0.0761), rel=1e-4)
     assert measured_slack(0.94 * P.l, P.l) and not measured_slack(0.96 * P.l, P.l)
+
+
+def test_the_live_estimator_reads_a_short_quad_payload_distance_as_slack() -> None:
+    from core.estimation import EstimatorState, MocapSample, estimator_update
+
+    def sample(k: int, distance: float, payload: bool = True) -> MocapSample:
+        quad = (0.1 * k / 100, 0.0, 1.5)
+        if not payload:
+            return MocapSample(t=k / 100, seq=k, quad_p=quad, quad_valid=True)
+        pay = (quad[0] + 0.3 * distance, 0.0, quad[2] - math.sqrt(1 - 0.09) * distance)
+        return MocapSample(t=k / 100, seq=k, quad_p=quad, quad_valid=True, payload_p=pay, payload_valid=True)
+
+    est = EstimatorState()
+    for k, (distance, slack) in enumerate(
+        ((1.0, False), (0.96, False), (0.94, True), (0.5, True), (1.0, False))
+    ):
+        est = estimator_update(est, sample(k, distance * P.l), P.l)
+        assert est.slack is slack, distance
+    est = estimator_update(est, sample(9, 0.9 * P.l), P.l)
+    assert est.slack
+    assert not estimator_update(est, sample(10, 0.0, payload=False), P.l).slack  # no payload, no reading
