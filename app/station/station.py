@@ -70,7 +70,8 @@ class StationTick:
     in N, attitude, thrust, mode, transition); ``cmd``: the message sent; ``gains`` and ``target`` (m) in
     force; ``estimates``: the controller's adaptive estimates; ``mocap_age``: s since the last sample with
     the quadrotor tracked; ``recorded``: the tick went into a flight record; ``compute_s``: wall time the
-    tick took up to this point (estimate, law, command sent, record), s.
+    tick took up to this point (estimate, law, command sent, record), s; ``cable_slack``: the measured
+    quad-payload distance is shorter than ``l`` by more than 5 % (the estimator reads the cable as slack).
     """
 
     t: float
@@ -85,6 +86,7 @@ class StationTick:
     cable_length_ok: bool
     recorded: bool
     compute_s: float = 0.0
+    cable_slack: bool = False
 
 
 def command_of(out: LoopOutput, t: float, seq: int, mocap_seq: int | None) -> Command:
@@ -513,6 +515,7 @@ class Station:
             mocap_age=inp.mocap_age,
             cable_length=est.length,
             cable_length_ok=est.length_ok,
+            cable_slack=est.slack,
             recorded=rec is not None,
             compute_s=time.perf_counter() - t_start,
         )
@@ -549,6 +552,7 @@ class Station:
             "mocap_age": tick.mocap_age,
             "cable_length": tick.cable_length,
             "cable_length_ok": tick.cable_length_ok,
+            "cable_slack": tick.cable_slack,
             "controller": self.controller_name,
             "counters": self.snapshot_counters(),
         }
