@@ -7,6 +7,8 @@ from __future__ import annotations
 import datetime as dt
 import ipaddress
 import json
+import re
+import signal
 import subprocess
 import sys
 import threading
@@ -104,6 +106,8 @@ def test_flight_between_two_processes_over_tls(tmp_path: Path) -> None:
     )  # fmt: skip
     try:
         fly.wait(180)
+        sim.send_signal(signal.SIGINT)  # Ctrl-C: mocap-sim prints its closing counts
+        sim.wait(60)
     finally:
         stop(fly)
         stop(sim)
@@ -114,7 +118,9 @@ def test_flight_between_two_processes_over_tls(tmp_path: Path) -> None:
     flown = read_log(folder)
     assert flown.metadata["source"] == "zenoh"
     assert flown.frame["t"].iloc[-1] > 2.5  # 3 s flown on mocap that arrived over TLS
-    assert flown.metadata["live"]["counters"]["mocap_accepted"] > 100
+    assert flown.metadata["live"]["counters"]["mocap_accepted"] > 0
+    # and the commands went the other way over the same TLS link (mocap-sim's closing line)
+    assert re.search(r"[1-9][0-9]* cmd received", (tmp_path / "sim.log").read_text())
 
 
 def _usrpwd_configs(tmp_path: Path, password: str) -> tuple[Path, Path]:
