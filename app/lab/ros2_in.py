@@ -231,6 +231,10 @@ def mocap_source_from_args(args: Any) -> MocapSource | None:
     are checked here, before any session opens."""
     if getattr(args, "mocap", None) != "ros2":
         return None
+    if getattr(args, "mavlink", None):
+        raise ParameterError(
+            "--mocap ros2 does not combine with --mavlink: run mocap-bridge --mocap ros2 beside it"
+        )
     topics = topics_from_args(args)
 
     def report(line: str) -> None:
