@@ -3,19 +3,43 @@
 Every kernel of ``core.kernels`` is a plain Python function under one of these decorators, so
 ``NUMBA_DISABLE_JIT=1`` runs the very same source in the interpreter (slowly, for debugging). ``fastmath``
 stays off: results must be reproducible to the last bit across runs, thread counts and batch splits.
-``cache=True`` writes the machine code next to the source (``__pycache__``); a fresh clone compiles once.
+``cache=True`` keeps the machine code on disk; a fresh clone compiles once (tens of seconds), later processes
+load it. numba checks only the source file of the function it loads, not those of the kernels it calls, so
+the cache lives in ``core/kernels/__pycache__/numba-<digest>/``, keyed by a digest of every kernel source
+and of the modules whose constants the kernels bake in: any change to any of them compiles afresh instead
+of loading a stale kernel. ``NUMBA_CACHE_DIR``, when set, is used as it is.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import os
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any, Generic, TypeVar, cast
 
 import numba
 from numba.core import config as numba_config
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+_KERNELS = Path(__file__).resolve().parent
+#: Modules outside ``core/kernels`` whose values the kernels compile in (bands, windows, field order).
+_BAKED_IN = ("metrics.py", "params.py")
+
+
+def kernel_cache_dir() -> Path:
+    """Where the compiled kernels of this source tree are cached (see the module docstring)."""
+    digest = hashlib.sha256()
+    for path in [*sorted(_KERNELS.glob("*.py")), *(_KERNELS.parent / name for name in _BAKED_IN)]:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return _KERNELS / "__pycache__" / f"numba-{digest.hexdigest()[:16]}"
+
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    numba_config.CACHE_DIR = str(kernel_cache_dir())
 
 #: ``range`` that the batch kernel spreads over the cores (plain ``range`` when the JIT is disabled).
 prange = numba.prange
