@@ -23,6 +23,8 @@ COMMANDS: tuple[str, ...] = (
     "app.commands.recover",
     "app.commands.mocap_sim",
     "app.commands.mocap_bridge",
+    "app.commands.identify",
+    "app.commands.replay",
     "app.commands.sweep",
 )
 
