@@ -95,7 +95,10 @@ def run(args: argparse.Namespace) -> int:
 
     _check(args)
     vehicle = check_vehicle_name(args.vehicle or "quad1")
-    say = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
+
+    def say(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
     system = None
     if args.mocap == "system":
         from transports.mocap_systems import backend_config, open_system
