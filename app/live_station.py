@@ -34,10 +34,18 @@ from typing import Any
 
 from app.flight import CONTROLLERS, FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
-from app.session import FlightSummary, FlightWriter, FolderChooser, PlotSamples, Sample, Snapshot, TickStats
 from app.station.mailbox import GatedMailbox
 from app.station.settings import LiveSettings
 from app.station.station import Station, StationTick
+from app.station.views import (
+    FlightSummary,
+    FlightWriter,
+    FolderChooser,
+    PlotSamples,
+    Sample,
+    Snapshot,
+    TickStats,
+)
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
 from core.estimation import swing_angles

@@ -17,14 +17,13 @@ time from ``clock``).
 
 from __future__ import annotations
 
-import collections
 import concurrent.futures
 import dataclasses
 import math
 import queue
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -33,7 +32,17 @@ import numpy as np
 
 from app.flight import CONTROLLERS, FlightResult, flight_metadata, make_controller
 from app.recording.recorder import FlightRecorder
-from core.autopilot import AutopilotStatus
+from app.station.settings import LiveSettings
+from app.station.sim_port import SimStation
+from app.station.views import (
+    FlightSummary,
+    FlightWriter,
+    FolderChooser,
+    PlotSamples,
+    Sample,
+    Snapshot,
+    TickStats,
+)
 from core.controllers.base import Controller, Measurement
 from core.loop import LoopInput, LoopState, initial_loop_state, loop_step
 from core.metrics import MetricsError
@@ -61,8 +70,6 @@ KICK: tuple[float, float] = _case4_kick()
 SAMPLE_RATE = 50.0
 #: Snapshots per wall second while flying.
 SNAPSHOT_RATE = 60.0
-#: Tick durations kept for the status line and benchmarks.
-TICK_HISTORY = 1 << 16
 #: Largest lag (s of wall time) the real-time pacer catches up on before it re-anchors and counts an overrun.
 MAX_LAG = 0.25
 #: Longest flight the operator may ask for, s.
@@ -126,137 +133,6 @@ def _payload_plant(sc: Scenario) -> Plant[Any]:
     return PayloadPlant(params=sc.plant, physics_dt=1.0 / sc.physics_rate)
 
 
-class Sample(NamedTuple):
-    """One decimated row for the live plots and the trails (``SAMPLE_RATE`` per simulated second).
-
-    ``flight`` numbers the flight it belongs to; positions in m (world), angles in rad, forces in N, masses in
-    kg (``mp_hat`` NaN for the LQR); ``p_x, p_y, p_z`` is the payload position.
-    """
-
-    flight: int
-    t: float
-    x: float
-    y: float
-    z: float
-    x_d: float
-    y_d: float
-    z_d: float
-    gamma_x: float
-    gamma_y: float
-    f_x: float
-    f_y: float
-    f_z: float
-    mp_hat: float
-    true_m_p: float
-    p_x: float
-    p_y: float
-    p_z: float
-
-
-class PlotSamples:
-    """The plot rows the loop thread publishes for the dashboard thread: bounded, oldest dropped first.
-
-    ``add`` (loop thread) builds a ``Sample``, the payload position included; ``drain`` (one consumer)
-    takes every row added since its last call. ``collections.deque`` makes both safe without a lock.
-    """
-
-    def __init__(self, maxlen: int = 8192) -> None:
-        self._rows: collections.deque[Sample] = collections.deque(maxlen=maxlen)
-
-    def add(
-        self,
-        flight: int,
-        t: float,
-        q: Sequence[float],
-        target: Sequence[float],
-        force: Sequence[float],
-        mp_hat: float,
-        true_m_p: float,
-        plant: PlantParams | None,
-    ) -> None:
-        """One row: flight number, time (s), ``q`` (m, rad), target (m), force (N), masses (kg)."""
-        p = payload_position(q, plant) if plant is not None else (math.nan,) * 3
-        self._rows.append(
-            Sample(
-                flight, t, q[0], q[1], q[2], target[0], target[1], target[2], q[3], q[4],
-                force[0], force[1], force[2], mp_hat, true_m_p, float(p[0]), float(p[1]), float(p[2]),
-            )
-        )  # fmt: skip
-
-    def drain(self) -> list[Sample]:
-        out: list[Sample] = []
-        pop = self._rows.popleft
-        try:
-            while True:
-                out.append(pop())
-        except IndexError:
-            return out
-
-
-@dataclass(frozen=True, slots=True)
-class FlightSummary:
-    """A saved flight: its folder, a short label and its metrics object (INTERFACES.md 3.2; None if the
-    flight gave none, with ``note`` saying why)."""
-
-    flight: int
-    folder: Path
-    label: str
-    metrics: dict[str, Any] | None
-    note: str = ""
-
-
-@dataclass(frozen=True, slots=True)
-class Snapshot:
-    """What the dashboard shows, published by the loop thread. Frozen: readers never see a half update.
-
-    ``phase`` is ``ready`` (on the ground at the start pose), ``flying`` or ``finished`` (the flight is over,
-    the vehicle at its last state); ``mode`` the loop mode (``core.log_schema.MODES``). ``t`` is flight time
-    (s); ``q``, ``dq``, ``force``, ``target``, ``payload`` as in the log (m, rad, N, world frame).
-    ``gains_seq`` increases whenever the gains in force change. ``tick_p99_ms`` is the 99th percentile of the
-    last ticks' compute time, ``control_rate_hz`` ticks per wall second, ``sim_rate`` simulated s per wall s.
-    ``message`` is the last notice for the operator (refusals, saves), numbered by ``message_seq``;
-    ``reason`` why the loop is in its mode (live failsafes); ``autopilot`` the MAVLink link's status (None
-    without one).
-    """
-
-    phase: str = "ready"
-    mode: str = "idle"
-    source: str = "sim"
-    scenario: str = "case1"
-    scenario_notes: str = ""
-    controller: str = "adaptive"
-    speed: str = "real time"
-    flight: int = 0
-    t: float = 0.0
-    duration: float = 30.0
-    q: Vec5 = (0.0, 0.0, 0.0, 0.0, 0.0)
-    dq: Vec5 = (0.0, 0.0, 0.0, 0.0, 0.0)
-    force: Vec3 = (0.0, 0.0, 0.0)
-    target: Vec3 = (0.0, 0.0, 0.0)
-    start: Vec3 = (0.0, 0.0, 0.0)
-    payload: Vec3 = (0.0, 0.0, 0.0)
-    initial_error: Vec3 = (0.0, 0.0, 0.0)
-    plant: PlantParams | None = None
-    gains: Gains = Gains()
-    gains_seq: int = 0
-    start_gains: Gains = Gains()
-    mp_hat: float = math.nan
-    control_rate_hz: float = 0.0
-    sim_rate: float = 0.0
-    tick_p50_ms: float = 0.0
-    tick_p99_ms: float = 0.0
-    overruns: int = 0
-    recording: bool = False
-    recorded_ticks: int = 0
-    saving: int = 0
-    last: FlightSummary | None = None
-    previous: FlightSummary | None = None
-    message: str = ""
-    message_seq: int = 0
-    reason: str = ""
-    autopilot: AutopilotStatus | None = None
-
-
 # Mailbox messages: what the operator asks for. Each is applied at the start of the next tick.
 @dataclass(frozen=True, slots=True)
 class _Prepare:
@@ -281,6 +157,12 @@ class _SetPlant:
 
 
 @dataclass(frozen=True, slots=True)
+class _Inject:
+    kind: str
+    value: float
+
+
+@dataclass(frozen=True, slots=True)
 class _SetSpeed:
     speed: str
 
@@ -290,57 +172,7 @@ class _Saved:
     summary: FlightSummary
 
 
-_Message = _Prepare | _Simple | _SetGains | _SetPlant | _SetSpeed | _Saved
-
-
-#: Writes one finished flight into ``folder``; returns its metrics object. ``app.commands.fly.write_flight``.
-FlightWriter = Callable[[Path, FlightResult, str], dict[str, Any]]
-#: Picks a new flight folder under the library root for a scenario and controller name.
-FolderChooser = Callable[[Path, str, str], Path]
-
-
-class TickStats:
-    """Compute time of the last ``TICK_HISTORY`` ticks (s) and the tick rate over the last wall second."""
-
-    def __init__(self, size: int = TICK_HISTORY) -> None:
-        self._durations = np.zeros(size)
-        self._n = 0
-        self._rate_marks: collections.deque[tuple[float, int]] = collections.deque()
-
-    def add(self, seconds: float) -> None:
-        self._durations[self._n % self._durations.size] = seconds
-        self._n += 1
-
-    @property
-    def count(self) -> int:
-        return self._n
-
-    def recent(self) -> np.ndarray:
-        """The kept durations in s, oldest first (a copy)."""
-        size = self._durations.size
-        if self._n <= size:
-            return self._durations[: self._n].copy()
-        i = self._n % size
-        return np.concatenate((self._durations[i:], self._durations[:i]))
-
-    def percentiles_ms(self, last: int = 4096) -> tuple[float, float]:
-        """Median and 99th percentile of the last ``last`` ticks, ms (0, 0 before any tick)."""
-        size = self._durations.size
-        n = min(self._n, last, size)
-        if n == 0:
-            return 0.0, 0.0
-        d = np.take(self._durations, np.arange(self._n - n, self._n) % size)
-        p50, p99 = np.percentile(d, (50.0, 99.0))
-        return float(p50) * 1e3, float(p99) * 1e3
-
-    def rate(self, now: float) -> float:
-        """Ticks per wall second over the last second, at wall time ``now`` s."""
-        marks = self._rate_marks
-        marks.append((now, self._n))
-        while len(marks) > 2 and now - marks[0][0] > 1.0:
-            marks.popleft()
-        span = now - marks[0][0]
-        return (self._n - marks[0][1]) / span if span > 0.05 else 0.0
+_Message = _Prepare | _Simple | _SetGains | _SetPlant | _SetSpeed | _Inject | _Saved
 
 
 @dataclass(slots=True)
@@ -363,6 +195,7 @@ class _Flight:
     last: Reading | None = None
     force: Vec3 = (0.0, 0.0, 0.0)
     mp_hat: float = math.nan
+    sim: SimStation | None = None
 
     @property
     def t(self) -> float:
@@ -388,12 +221,14 @@ class Session:
         speed: str = "real time",
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
+        settings: LiveSettings | None = None,
     ) -> None:
         if controller not in CONTROLLERS:
             raise ParameterError(f"unknown controller {controller!r} (known: {', '.join(CONTROLLERS)})")
         if speed not in SPEEDS:
             raise ParameterError(f"unknown speed {speed!r} (known: {', '.join(SPEEDS)})")
         self._port = port
+        self._settings = settings if settings is not None else LiveSettings()
         self._root = flights_root
         self._write_flight = write_flight
         self._choose_folder = choose_folder
@@ -497,11 +332,20 @@ class Session:
         self._mailbox.put(_SetSpeed(speed))
 
     def kill(self) -> None:
-        """Live only: a simulated flight is ended with Stop."""
-        self._mailbox.put(_Simple("live_only"))
+        """Operator kill of a supervised flight: zero thrust, latched until ``confirm()``."""
+        self._mailbox.put(_Simple("kill"))
 
     def confirm(self) -> None:
-        self._mailbox.put(_Simple("live_only"))
+        """Operator confirmation: leave hold, land or kill once the conditions are clear."""
+        self._mailbox.put(_Simple("confirm"))
+
+    def land(self) -> None:
+        """Operator land of a supervised flight: hold where it is, then descend under position control."""
+        self._mailbox.put(_Simple("land"))
+
+    def inject_fault(self, kind: str, value: float) -> None:
+        """Inject a mocap fault into the flight in the air (``app.station.sim_port.SimPlantPort.inject``)."""
+        self._mailbox.put(_Inject(kind, float(value)))
 
     def arm(self) -> None:
         self._mailbox.put(_Simple("live_only"))
@@ -608,6 +452,9 @@ class Session:
                 t, "disturbance", {"dgamma_x": d.dgamma_x, "dgamma_y": d.dgamma_y, "source": "scenario"}
             )
             flight.kicked = True
+        if flight.sim is not None:
+            self._supervised_tick(flight, t_start)
+            return
         reading = port.read(t)
         out, flight.loop = loop_step(flight.controller, flight.loop, LoopInput(t, reading.meas), flight.dt)
         loop = flight.loop
@@ -624,6 +471,29 @@ class Session:
             self._end_flight("complete")
             return
         port.apply(out.force, flight.dt)
+        flight.tick += 1
+        self._stats.add(time.perf_counter() - t_start)
+
+    def _supervised_tick(self, flight: _Flight, t_start: float) -> None:
+        """One tick of a supervised flight: the station on the simulated plant (``SimStation``)."""
+        sim = flight.sim
+        assert sim is not None
+        tick = sim.measure_and_step(flight.t)
+        if tick is None:
+            return
+        truth, true_m_p = sim.port.truth()
+        reading = Reading(tick.meas, truth, true_m_p)
+        flight.loop = sim.station.loop_state
+        flight.last = reading
+        flight.force = tick.output.force
+        flight.mp_hat = tick.estimates.m_p_hat
+        if flight.tick % flight.sample_every == 0:
+            self._sample(flight, reading, flight.force, flight.mp_hat)
+        if flight.tick >= flight.n_ticks:
+            self._stats.add(time.perf_counter() - t_start)
+            self._end_flight("complete")
+            return
+        sim.actuate(flight.dt)
         flight.tick += 1
         self._stats.add(time.perf_counter() - t_start)
 
@@ -659,6 +529,13 @@ class Session:
                 self._speed = msg.speed
                 if self._flight is not None:
                     self._anchor = (self._clock(), self._flight.t)
+            elif isinstance(msg, _Inject):
+                flight = self._flight
+                if flight is None or flight.sim is None:
+                    raise ParameterError("faults are injected into a supervised flight in the air")
+                what = flight.sim.port.inject(msg.kind, msg.value)
+                flight.recorder.event(flight.t, "fault", {"kind": msg.kind, "value": msg.value})
+                self._notify(f"fault injected: {what}")
             elif isinstance(msg, _Prepare):
                 self._prepare(msg.scenario, msg.controller)
             else:
@@ -682,9 +559,17 @@ class Session:
                 self._end_flight("operator reset")
             self._port.reset(self._scenario.q0, self._scenario.dq0)
             self._phase = "ready"
+        elif what in ("kill", "confirm", "land"):
+            if flight is None or flight.sim is None:
+                raise ParameterError(f"{what} needs a supervised flight in the air (scenario.limits=vehicle)")
+            station = flight.sim.station
+            {"kill": station.kill, "confirm": station.confirm, "land": station.land}[what]()
+            self._notify(f"operator {what} at t = {flight.t:.2f} s")
         elif what == "kick":
             if flight is None:
                 raise ParameterError("kick payload needs a flight in the air")
+            if flight.sim is not None:
+                flight.sim.port.kick(*KICK)
             if not self._port.kick(*KICK):
                 raise ParameterError("this vehicle cannot be kicked (not a simulation)")
             flight.recorder.event(
@@ -698,7 +583,7 @@ class Session:
         elif what == "default_gains":
             self._replace_gains(Gains(), "paper defaults")
         elif what == "live_only":
-            raise ParameterError("kill, confirm, arm and disarm are for a live vehicle (serve --mocap zenoh)")
+            raise ParameterError("arm and disarm are for a vehicle with an autopilot (serve --mavlink)")
 
     def _prepare(self, scenario: Scenario, controller: str) -> None:
         if self._flight is not None:
@@ -745,6 +630,8 @@ class Session:
             # The recorder logs the change itself (a ``gain_change`` event and the gain_* columns) at the
             # next tick; the operator's action is recorded here with where it came from.
             flight.loop = dataclasses.replace(flight.loop, gains=new)
+            if flight.sim is not None:  # the station applies them at its next tick, like any gains
+                flight.sim.station.set_gains(as_dict(new))
             if source != "dashboard":
                 flight.recorder.event(flight.t, "operator", {"action": source, "changes": diff})
         if source != "dashboard":
@@ -759,6 +646,8 @@ class Session:
             return
         self._port.set_plant(new)
         flight = self._flight
+        if flight is not None and flight.sim is not None:
+            flight.sim.port.set_plant(new)
         if flight is not None:
             before = as_dict(plant)
             diff = {k: v for k, v in as_dict(new).items() if v != before[k]}
@@ -779,6 +668,11 @@ class Session:
         metadata = flight_metadata(sc, self._controller, self._port.source)
         metadata["session_flight"] = self._flight_count
         recorder = FlightRecorder(with_truth=self._port.source == "sim", journal=folder, metadata=metadata)
+        sim = None
+        if sc.limits == "vehicle":  # supervised: the station flies it, mocap and estimator as live
+            settings = self._settings
+            sim = SimStation(sc, self._controller, settings, recorder, mocap=True)
+            metadata["live"] = {"settings": settings.describe(), "faults": sc.faults.describe()}
         dt = 1.0 / sc.control_rate
         flight = _Flight(
             number=self._flight_count,
@@ -792,6 +686,7 @@ class Session:
             dt=dt,
             n_ticks=math.floor(sc.duration * sc.control_rate + 1e-9),
             sample_every=max(1, round(sc.control_rate / SAMPLE_RATE)),
+            sim=sim,
         )
         self._start_gains = sc.gains
         self._flight = flight

@@ -7,10 +7,17 @@ same code flies in both. Positions in m (world frame, z up), angles in rad, forc
 Without a ``LoopConfig`` in the state (the simulated flights of ``app/flight.py``) a tick is the control law
 alone in the mode carried by the state. With one (live mode), every tick also runs the failsafes of
 ``core/safety.py`` on the ages and operator actions in ``LoopInput``, computes the force of the mode it
-decided (``track``: the law; ``degraded``: the law with the swing terms off; ``hold``: level, hover thrust for
-the estimated total mass; ``land``: level, thrust below hover; ``kill`` and ``idle``: zero), limits it to what
-the vehicle can produce and derives the attitude quaternion and normalised thrust from it. The command is
-finite whatever the inputs: a law that returns NaN or infinity gives the hold force.
+decided, limits it to what the vehicle can produce and derives the attitude quaternion and normalised thrust
+from it. The forces of the modes:
+
+* ``track``: the law; ``degraded``: the law with the swing terms off; ``kill`` and ``idle``: zero.
+* ``hold`` and ``land`` while the position is known (mocap fresh, estimate finite): a conservative position
+  law (``hold_force``) about the position where the vehicle was when hold or land began, with a swing-damping
+  term; in ``land`` its height setpoint descends at ``land_speed`` (m/s) at most to ``ground_z``, then the
+  thrust is cut (``landed``). With stale mocap (or no finite estimate) both are open loop: level attitude,
+  hover thrust for the estimated total mass (``hold``) or ``land_fraction`` of it (``land``).
+
+The command is finite whatever the inputs: a law that returns NaN or infinity gives the hold force.
 """
 
 from __future__ import annotations
@@ -33,8 +40,12 @@ class LoopConfig:
 
     ``m_q`` (kg) and ``g`` (m/s^2) as known to the controller; ``m_p_nominal`` (kg) the configured payload
     mass, used for the hold thrust when the law has no (finite, plausible) estimate of its own;
-    ``m_p_max`` (kg) caps that estimate; ``land_fraction``: the land thrust as a fraction of the hover thrust;
-    ``yaw``: the heading setpoint (rad). ``limits`` map forces to normalised thrust.
+    ``m_p_max`` (kg) caps that estimate; ``land_fraction``: the open-loop land thrust as a fraction of the
+    hover thrust; ``yaw``: the heading setpoint (rad). ``limits`` map forces to normalised thrust.
+    Closed-loop hold and land (``hold_force``): ``ground_z`` (m, world z) where the descent ends and the
+    thrust is cut, ``land_speed`` (m/s) the fastest descent, ``hold_kp`` (1/s^2) and ``hold_kd`` (1/s) the
+    position law per unit of total mass, ``swing_damping`` (1/s) the gain of the swing-damping term,
+    ``cable_length`` (m) the configured ``l``.
     """
 
     m_q: float
@@ -45,6 +56,12 @@ class LoopConfig:
     m_p_max: float = 5.0
     land_fraction: float = 0.9
     yaw: float = 0.0
+    ground_z: float = -2.0
+    land_speed: float = 0.3
+    hold_kp: float = 2.0
+    hold_kd: float = 3.0
+    swing_damping: float = 0.5
+    cable_length: float = 1.0
 
     @staticmethod
     def for_plant(
@@ -76,7 +93,8 @@ class LoopState:
 
     ``controller_state`` is the law's own state (adaptive estimates, or None for the LQR); ``gains`` and
     ``target`` are the values in force; ``mode`` is one of ``core.log_schema.MODES``. ``config`` and
-    ``safety`` are set in live mode (see the module docstring).
+    ``safety`` are set in live mode (see the module docstring). ``hold_point`` (m, world) is the setpoint of
+    a closed-loop hold or land (its z descends in land), None otherwise; ``landed``: land touched down.
     """
 
     controller_state: Any
@@ -85,6 +103,8 @@ class LoopState:
     mode: str = "track"
     config: LoopConfig | None = None
     safety: SafetyState | None = None
+    hold_point: Vec3 | None = None
+    landed: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,7 +112,8 @@ class LoopInput:
     """What arrives for one tick: loop time ``t`` (s) and the measurement the controller acts on.
 
     Live mode also reads: ``mocap_age`` / ``payload_age``, the time since the last accepted sample with the
-    quadrotor / payload tracked (s, ``inf`` if never); ``kill`` / ``confirm``, operator actions this tick;
+    quadrotor / payload tracked (s, ``inf`` if never); ``kill`` / ``confirm`` / ``land``, operator actions
+    this tick;
     ``autopilot_ok``, the autopilot link is up (True without one; see ``core.safety`` for what a loss does).
     """
 
@@ -103,6 +124,7 @@ class LoopInput:
     kill: bool = False
     confirm: bool = False
     autopilot_ok: bool = True
+    land: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,6 +215,7 @@ def _supervised_step(
         kill=inp.kill,
         confirm=inp.confirm,
         autopilot_ok=inp.autopilot_ok,
+        land=inp.land,
     )
     safety, transition = safety_step(safety, sin, cfg.safety)
     mode = safety.mode
@@ -200,6 +223,7 @@ def _supervised_step(
     estimates = controller.estimates(cstate)
     weight = hover_weight(cfg, estimates.m_p_hat)
     sanitized = False
+    raw: Vec3 = (0.0, 0.0, 0.0)
     if mode in ("track", "degraded"):
         meas = inp.meas if mode == "track" else without_swing(inp.meas)
         step_dt = dt if math.isfinite(dt) and dt > 0.0 else 0.0
@@ -209,19 +233,29 @@ def _supervised_step(
             cstate = new_cstate
         else:
             raw, sanitized = (0.0, 0.0, weight), True
-    elif mode == "hold":
-        raw = (0.0, 0.0, weight)
-    elif mode == "land":
-        raw = (0.0, 0.0, cfg.land_fraction * weight)
-    else:  # idle, kill
-        raw = (0.0, 0.0, 0.0)
+    hold_point, landed = state.hold_point, state.landed
+    known = estimate_ok and inp.mocap_age <= cfg.safety.stale_hold_s
+    if mode in ("hold", "land") and known:
+        if hold_point is None:  # where the vehicle is when hold or land begins
+            hold_point, landed = (q[0], q[1], q[2]), False
+        if mode == "land":
+            hold_point, landed = land_setpoint(hold_point, (q[0], q[1], q[2]), dq[2], landed, cfg, dt)
+        # The heavier of the estimate and the configured payload: an early, low estimate must not sink it.
+        held = max(weight, hover_weight(cfg, cfg.m_p_nominal))
+        raw = (0.0, 0.0, 0.0) if landed else hold_force(cfg, inp.meas, hold_point, held, mode == "land")
+    elif mode in ("hold", "land"):
+        raw = (0.0, 0.0, weight if mode == "hold" else cfg.land_fraction * weight)
+        if landed:
+            raw = (0.0, 0.0, 0.0)
+    else:  # track, degraded (the law's force), idle, kill (zero): no hold setpoint
+        hold_point, landed = None, False
     force = limit_force(raw, cfg.limits)
     lim = cfg.limits
     attitude, thrust = force_to_attitude_thrust(
         force, cfg.yaw, lim.total_mass, lim.g, lim.hover_thrust, lim.max_tilt_rad, lim.max_thrust
     )
     control = ControlOutput(force=force, estimates=estimates)
-    new_state = LoopState(cstate, state.gains, state.target, mode, cfg, safety)
+    new_state = LoopState(cstate, state.gains, state.target, mode, cfg, safety, hold_point, landed)
     output = LoopOutput(
         force=force,
         mode=mode,
@@ -233,3 +267,43 @@ def _supervised_step(
         sanitized=sanitized,
     )
     return output, new_state
+
+
+def land_setpoint(
+    setpoint: Vec3, position: Vec3, dz: float, landed: bool, cfg: LoopConfig, dt: float
+) -> tuple[Vec3, bool]:
+    """The land setpoint one tick of ``dt`` s later and whether the vehicle has touched down.
+
+    The height setpoint (m, world z) moves down by ``land_speed * dt`` per tick, never below ``ground_z``
+    (the descent itself is a velocity law, ``hold_force``; the setpoint tells a stalled descent). Touch-down:
+    the vehicle is within 5 cm of the ground, or the setpoint is 25 cm below a vehicle that no longer
+    descends (``|dz| < 5 cm/s``: it stands on a floor above ``ground_z``).
+    """
+    if landed:
+        return setpoint, True
+    step = cfg.land_speed * (dt if math.isfinite(dt) and dt > 0.0 else 0.0)
+    z_sp = max(cfg.ground_z, setpoint[2] - step)
+    z = position[2]
+    down = z - cfg.ground_z <= 0.05 or (z - z_sp >= 0.25 and abs(dz) < 0.05)
+    return (setpoint[0], setpoint[1], z_sp), down
+
+
+def hold_force(cfg: LoopConfig, meas: Measurement, setpoint: Vec3, weight: float, descending: bool) -> Vec3:
+    """The force (N, world) of a closed-loop hold about ``setpoint`` (m, world), or of a land.
+
+    Hold: ``m a = m (kp (p_sp - p) - kd v) + weight`` with ``m = weight / g``. Land (``descending``): the
+    same horizontally; vertically a velocity law ``a_z = kd (v_down - v_z)`` towards ``v_down = -land_speed``
+    (a first-order approach from rest, so the descent never overshoots the limit; no position term, which
+    would make it catch up faster). Swing damping: the quadrotor follows the payload's swing velocity relative
+    to it (``a += c l dgamma`` horizontally; for a pendulum on a moving point, ``dE/dt = -a l dgamma``, so this
+    takes energy out of the swing at any gain ``c > 0``).
+    """
+    q, dq = meas.q, meas.dq
+    m = weight / cfg.g
+    kp, kd, c = cfg.hold_kp, cfg.hold_kd, cfg.swing_damping
+    length = cfg.cable_length
+    ax = kp * (setpoint[0] - q[0]) - kd * dq[0] + c * length * dq[3]
+    ay = kp * (setpoint[1] - q[1]) - kd * dq[1] + c * length * dq[4]
+    az = kd * (-cfg.land_speed - dq[2]) if descending else kp * (setpoint[2] - q[2]) - kd * dq[2]
+    force = (m * ax, m * ay, weight + m * az)
+    return force if _finite(force) else (0.0, 0.0, weight)

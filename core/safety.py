@@ -11,6 +11,9 @@ Modes (``core.log_schema.MODES``), from least to most severe:
   level attitude, thrust below hover.
 * ``kill``: operator kill: zero thrust. Latched until the operator confirms.
 
+Operator land (``SafetyInputs.land``): ``land`` at once, latched until the operator confirms (or kills);
+while the position is known ``core.loop`` flies it as a closed-loop descent.
+
 Autopilot link (``SafetyInputs.autopilot_ok``, fed by the MAVLink link when there is one; always True
 without): the link counts as lost after ``core.autopilot.LINK_TIMEOUT`` (2 s) without an autopilot
 heartbeat. Lost: ``hold`` at once; still lost ``link_land_s`` (1 s) later: ``land``; back: ``track`` again
@@ -72,6 +75,7 @@ class SafetyInputs:
     kill: bool = False
     confirm: bool = False
     autopilot_ok: bool = True
+    land: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +90,7 @@ class SafetyState:
     violating: bool = False
     clear_since: float | None = None
     link_lost_since: float | None = None
+    operator_land: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,9 +174,17 @@ def safety_step(
     link_mode, link_reason, link_since = link_demand(state, inp, cfg)
     if want != "idle" and SEVERITY[link_mode] > SEVERITY[want]:
         want, reason = link_mode, link_reason
+    operator_land = (state.operator_land or inp.land) and not (inp.confirm and state.operator_land)
+    if operator_land and mode not in ("idle", "kill") and SEVERITY[want] <= SEVERITY["land"]:
+        keep = SafetyState(state.mode, state.since, state.reason, vsince, violating, None, link_since, True)
+        if mode == "land" and state.reason == "operator land":
+            return keep, None
+        return _enter(keep, inp.t, "land", "operator land")
     clear = SEVERITY[want] <= 1
     clear_since = (state.clear_since if state.clear_since is not None else inp.t) if clear else None
     keep = SafetyState(state.mode, state.since, state.reason, vsince, violating, clear_since, link_since)
+    if state.operator_land and inp.confirm and clear:  # the operator confirmed: resume now
+        return _enter(keep, inp.t, want, f"{reason} again (operator confirmed after land)")
     if mode == "kill":
         if inp.confirm and clear:
             return _enter(keep, inp.t, want, "operator confirmed after kill")

@@ -303,11 +303,11 @@ def decode_gains_set(payload: bytes | bytearray | memoryview | str) -> dict[str,
 
 # -------------------------------------------------------------------------------------------- operator
 
-OPERATOR_ACTIONS = ("kill", "confirm")
+OPERATOR_ACTIONS = ("kill", "confirm", "land")
 
 
 def decode_operator(payload: bytes | bytearray | memoryview | str) -> str:
-    """An ``operator`` message ``{"action": "kill" | "confirm"}`` (a swingfree extension of section 4)."""
+    """An ``operator`` message ``{"action": "kill" | "confirm" | "land"}`` (a swingfree extension of section 4)."""
     msg = _object(_loads(payload), "operator")
     action = msg.get("action")
     if action not in OPERATOR_ACTIONS:

@@ -30,6 +30,8 @@ class LiveSettings:
     ``state`` messages (s); ``wait_for_mocap_s``: how long ``fly`` waits for the first sample (s);
     ``realtime_priority``: 1-99 runs ``fly`` under the Linux real-time scheduler (``SCHED_FIFO``) at that
     priority, so a busy machine cannot delay a command by tens of ms (0, the default: the normal scheduler).
+    ``ground_z`` (m, world z up): where a closed-loop land ends and cuts the thrust (the paper's cases fly
+    at z = -1.6 to -1.7 m; set it to your floor); ``land_speed`` (m/s): the fastest closed-loop descent.
     """
 
     watchdog_s: float = 0.04
@@ -40,6 +42,8 @@ class LiveSettings:
     max_tilt_rad: float = math.radians(35.0)
     land_fraction: float = 0.9
     yaw: float = 0.0
+    ground_z: float = -2.0
+    land_speed: float = 0.3
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     gate: GateConfig = field(default_factory=GateConfig)
@@ -77,6 +81,13 @@ class LiveSettings:
                 if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 99:
                     raise ConfigError("[live] realtime_priority must be an integer in [0, 99]")
                 top[key] = value
+            elif key == "ground_z":
+                top[key] = _finite(key, value)
+            elif key == "land_speed":
+                v = _positive(key, value)
+                if v > 2.0:
+                    raise ConfigError("[live] land_speed must be at most 2 m/s")
+                top[key] = v
             elif key == "yaw_deg":
                 top["yaw"] = math.radians(_finite(key, value))
             elif key == "state_rate_hz":
@@ -121,6 +132,9 @@ class LiveSettings:
             land_fraction=self.land_fraction,
             yaw=self.yaw,
             m_p_max=max(5.0 * p.m_p, 0.5),
+            ground_z=self.ground_z,
+            land_speed=self.land_speed,
+            cable_length=p.l,
         )
 
     def describe(self) -> dict[str, Any]:
@@ -145,6 +159,8 @@ _LIVE_KEYS = (
     "max_tilt_deg",
     "land_fraction",
     "yaw_deg",
+    "ground_z",
+    "land_speed",
     *_SAFETY_SECONDS,
     "swing_limit_deg",
     "geofence_min",

@@ -17,6 +17,7 @@ disturbance are on that clock. Capabilities: ``kick`` (a payload swing-rate jump
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import random
 from collections.abc import Callable
@@ -27,12 +28,13 @@ from app.recording.recorder import FlightRecorder
 from app.station.feed import Feed, MocapFeed, TruthFeed
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
-from app.station.station import NoMocapError, Station
+from app.station.station import NoMocapError, Station, StationTick
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
+from core.faults import parse_amount, parse_window
 from core.model import payload_position
-from core.params import PlantParams
-from core.scenarios import Scenario
+from core.params import ParameterError, PlantParams
+from core.scenarios import FAULT_KEYS, Scenario
 
 Vec3 = tuple[float, float, float]
 NAN3: Vec3 = (math.nan, math.nan, math.nan)
@@ -43,8 +45,12 @@ class SimPlantPort:
 
     source = "sim"
 
-    def __init__(self, sc: Scenario, seed: int = 0) -> None:
+    def __init__(self, sc: Scenario, seed: int = 0, mocap: bool = False) -> None:
         self.scenario = sc
+        #: Measure through mocap samples and the estimator (faults, or ``mocap``: a rehearsal as live).
+        self.mocap = mocap or sc.faults.any
+        #: The faults in force; ``inject`` changes them while flying (windows on the plant's clock).
+        self.faults = sc.faults
         self._plant = make_plant(sc)
         self._state: Any = self._plant.initial_state(sc.q0, sc.dq0)
         self._rng = random.Random(seed)
@@ -70,6 +76,24 @@ class SimPlantPort:
         self._plant = self._plant.with_params(params)
         return True
 
+    def inject(self, kind: str, value: float) -> str:
+        """Inject a fault now (``mocap_loss`` / ``payload_loss``: for ``value`` s from the plant's present
+        time; ``mocap_noise``: sigma in m; ``mocap_latency``: s). Returns a line for the operator;
+        ``ParameterError`` for an unknown kind, a bad value or a port that measures the true state."""
+        if not self.mocap:
+            raise ParameterError("this flight measures the true state: faults need a mocap rehearsal")
+        if kind in ("mocap_loss", "payload_loss"):
+            window = parse_window(f"scenario.{kind}", f"{self.t_sim}:{value}")
+            self.faults = dataclasses.replace(self.faults, **{kind: window})
+            what = "no mocap" if kind == "mocap_loss" else "no payload marker"
+            return f"{what} for {value:g} s from t = {self.t_sim:.2f} s"
+        if kind in ("mocap_noise", "mocap_latency"):
+            amount = parse_amount(f"scenario.{kind}", value, 1.0)
+            self.faults = dataclasses.replace(self.faults, **{kind: amount})
+            unit = "m" if kind == "mocap_noise" else "s"
+            return f"{kind.replace('_', ' ')} {amount:g} {unit} from t = {self.t_sim:.2f} s"
+        raise ParameterError(f"unknown fault {kind!r} (known: {', '.join(FAULT_KEYS)})")
+
     def reset(self) -> None:
         """Back on the stand at the scenario's start."""
         sc = self.scenario
@@ -81,7 +105,7 @@ class SimPlantPort:
     def new_feed(self, settings: LiveSettings) -> Feed:
         """The station's feed for this port: mocap through the estimator when there are faults."""
         sc = self.scenario
-        return MocapFeed(sc.plant.l, settings) if sc.faults.any else TruthFeed(sc.plant.l, settings)
+        return MocapFeed(sc.plant.l, settings) if self.mocap else TruthFeed(sc.plant.l, settings)
 
     def truth(self) -> tuple[Measurement, float]:
         """The true state (m, rad, m/s, rad/s; world frame) and payload mass (kg)."""
@@ -90,8 +114,8 @@ class SimPlantPort:
 
     def measure(self, station: Station, now: float) -> None:
         """Hand ``station`` what its vehicle measures at receiver time ``now`` (s)."""
-        faults = self.scenario.faults
-        if not faults.any:
+        faults = self.faults
+        if not self.mocap:
             station.offer_truth(now, self.truth()[0])
             return
         t = self.t_sim
@@ -104,7 +128,7 @@ class SimPlantPort:
             station.offer_sample(arrival, sample, now)
 
     def _frame(self, now: float) -> MocapSample:
-        faults = self.scenario.faults
+        faults = self.faults
         c = self._plant.coordinates(self._state)
         lost = faults.payload_lost(self.t_sim) and self.active
         sigma = faults.mocap_noise
@@ -145,6 +169,59 @@ class SimPlantPort:
         return None
 
 
+class SimStation:
+    """A station on a simulated plant, ticked by its driver in simulated time: ``measure_and_step(now)``
+    then ``actuate(dt)`` once per control period (``fly_station``, the dashboard's session).
+
+    The station's clock is the driver's ``now`` (s); the flight's ``t = 0`` is the first measurement the
+    station accepts, which it records into ``recorder``. One thread at a time.
+    """
+
+    def __init__(
+        self,
+        sc: Scenario,
+        controller_name: str,
+        settings: LiveSettings,
+        recorder: FlightRecorder,
+        *,
+        mocap: bool = False,
+        seed: int = 0,
+    ) -> None:
+        self.port = SimPlantPort(sc, seed, mocap=mocap)
+        self.recorder = recorder
+        self._now = 0.0
+        self.station = Station(
+            sc,
+            controller_name,
+            settings,
+            mailbox=Mailbox(),
+            publish_cmd=None,
+            make_recorder=lambda first: recorder,
+            clock=lambda: self._now,
+            feed=self.port.new_feed(settings),
+            truth=self.port.truth,
+        )
+
+    def measure_and_step(self, now: float) -> StationTick | None:
+        """What the vehicle measures at ``now`` (s), then one station tick; the tick (None before any)."""
+        self._now = now
+        self.port.measure(self.station, now)
+        self.station.step(now)
+        return self.station.latest
+
+    def actuate(self, dt: float) -> None:
+        """The last command into the plant for ``dt`` s; the scenario's disturbance recorded when it falls."""
+        port = self.port
+        if port.actuate(self.station, dt) is not None and port.scenario.disturbance is not None:
+            d = port.scenario.disturbance
+            self.recorder.event(port.t_sim, "disturbance", {"dgamma_x": d.dgamma_x, "dgamma_y": d.dgamma_y})
+
+    @property
+    def recording(self) -> bool:
+        """The station has started the flight's record (its first measurement was accepted)."""
+        return self.station.recorder is not None
+
+
 def fly_station(
     sc: Scenario,
     controller_name: str,
@@ -152,49 +229,34 @@ def fly_station(
     recorder: FlightRecorder,
     pace: Callable[[float], None] | None = None,
     seed: int = 0,
+    mocap: bool = False,
 ) -> Station:
     """Fly ``sc`` for ``sc.duration`` s of flight time on the simulated plant, supervised by the station.
 
     Simulated time: one tick per control period (``1 / sc.control_rate`` s), as fast as the machine allows
-    unless ``pace(t)`` is given (called before the tick at station time ``t``, s; it may wait). The flight's
-    ``t = 0`` is the first measurement the station accepts. Returns the station (counters, last tick).
+    unless ``pace(t)`` is given (called before the tick at station time ``t``, s; it may wait). ``mocap``:
+    measure through mocap samples and the estimator even without faults. Returns the station.
     """
-    port = SimPlantPort(sc, seed)
+    sim = SimStation(sc, controller_name, settings, recorder, mocap=mocap, seed=seed)
     dt = 1.0 / sc.control_rate
-    clock = [0.0]
-    station = Station(
-        sc,
-        controller_name,
-        settings,
-        mailbox=Mailbox(),
-        publish_cmd=None,
-        make_recorder=lambda first: recorder,
-        clock=lambda: clock[0],
-        feed=port.new_feed(settings),
-        truth=port.truth,
-    )
     # Ticks are counted, not summed, so the flight time lands on the control grid exactly.
     start: int | None = None
     n_ticks = math.floor(sc.duration * sc.control_rate + 1e-9)
     i = 0
-    while start is None or i - start <= n_ticks:
+    while True:
         now = i * dt
-        clock[0] = now
         if pace is not None:
             pace(now)
-        port.measure(station, now)
-        station.step(now)
-        if start is None and station.recorder is not None:
+        sim.measure_and_step(now)
+        if start is None and sim.recording:
             start = i
-        if start is not None and i - start == n_ticks:
+        if start is not None and i - start >= n_ticks:
             break
-        if port.actuate(station, dt) is not None and sc.disturbance is not None:
-            d = sc.disturbance
-            recorder.event(port.t_sim, "disturbance", {"dgamma_x": d.dgamma_x, "dgamma_y": d.dgamma_y})
-        i += 1
         if start is None and now > settings.wait_for_mocap_s + sc.faults.mocap_latency:
             break  # never measured anything: the caller finds no recorder
-    return station
+        sim.actuate(dt)
+        i += 1
+    return sim.station
 
 
 def fly_supervised(

@@ -152,6 +152,7 @@ class Station:
         self._cmd_seq = 0
         self._kill = False
         self._confirm = False
+        self._land = False
         self._drops = DropCounter()
         self.counters: dict[str, int] = {
             "mocap_received": 0,
@@ -178,6 +179,11 @@ class Station:
     def confirm(self) -> None:
         """Operator confirmation: leave hold/land/kill once the conditions are clear."""
         self.mailbox.put_local(("confirm", None))
+
+    def land(self) -> None:
+        """Operator land: a closed-loop descent from where the vehicle is (open loop if mocap is stale),
+        latched until ``confirm()``."""
+        self.mailbox.put_local(("land", None))
 
     def set_gains(self, changes: Mapping[str, object]) -> None:
         """Change some gains (validated by ``core.params.with_values`` in the loop, like ``gains/set``)."""
@@ -297,7 +303,7 @@ class Station:
             self._operator(action, "zenoh", now)
         else:
             request, value = payload
-            if request in ("kill", "confirm"):
+            if request in ("kill", "confirm", "land"):
                 self._operator(request, "local", now)
             elif request == "gains":
                 self._apply_gains(value, "local")
@@ -340,6 +346,8 @@ class Station:
         self._event("operator", {"action": action, "source": source})
         if action == "kill":
             self._kill = True
+        elif action == "land":
+            self._land = True
         else:
             self._confirm = True
         self._tick(now, None)
@@ -475,7 +483,9 @@ class Station:
         t_loop = now - self._origin
         link_ok = self._autopilot_ok() if self._autopilot_ok is not None else True
         inp = self.feed.loop_input(now, t_loop, kill=self._kill, confirm=self._confirm, autopilot_ok=link_ok)
-        self._kill = self._confirm = False
+        if self._land:
+            inp = dataclasses.replace(inp, land=True)
+        self._kill = self._confirm = self._land = False
         dt = now - self._last_tick if math.isfinite(self._last_tick) else 0.0
         out, self._loop = loop_step(self._controller, self._loop, inp, min(max(dt, 0.0), 0.1))
         self._last_tick = now
