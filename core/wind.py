@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from core.kernels import wind as kw
@@ -167,22 +166,37 @@ def _first_order(sigma: float, length: float, speed: float, dt: float) -> tuple[
     return a, sigma * math.sqrt(1.0 - a * a), sigma
 
 
+def _exp_moment(n: int, k: float, dt: float) -> float:
+    """``int_0^dt s^n e^{k s} ds`` by its power series (no cancellation when ``k dt`` is small)."""
+    x, total, term = k * dt, 0.0, 1.0
+    for m in range(30):  # |k dt| <= 2 for any T >= dt: the tail is below 1e-23
+        total += term / (n + m + 1)
+        term *= x / (m + 1)
+    return dt ** (n + 1) * total
+
+
 def _second_order(sigma: float, length: float, speed: float, dt: float) -> list[float]:
-    """Exact discretisation of ``sigma_scaled (1 + sqrt(3) T s) / (1 + T s)^2``, ``T = L / V``."""
+    """Exact discretisation of ``sigma_scaled (1 + sqrt(3) T s) / (1 + T s)^2``, ``T = L / V``, in closed form.
+
+    Controllable canonical form ``A = [[0, 1], [-1/T^2, -2/T]]``, ``B = [0, 1]``. Its double pole
+    ``lambda = -1/T`` gives ``e^{A s} = e^{lambda s} (I + s (A - lambda I))``, so ``e^{A s} B =
+    e^{lambda s} (s, 1 - s/T)`` and the step noise ``Qd = int_0^dt e^{A s} B B^T e^{A^T s} ds`` is a sum of
+    moments ``int s^n e^{2 lambda s} ds``. The stationary covariance of unit white noise is
+    ``P = diag(T^3 / 4, T / 4)``.
+    """
     tc = length / speed
+    lam = -1.0 / tc
     a = np.array([[0.0, 1.0], [-1.0 / tc**2, -2.0 / tc]])
-    bbt = np.array([[0.0, 0.0], [0.0, 1.0]])
-    c0 = np.array([1.0 / tc**2, math.sqrt(3.0) / tc])
-    p = scipy.linalg.solve_continuous_lyapunov(a, -bbt)
-    scale = sigma / math.sqrt(float(c0 @ p @ c0))
-    ad = scipy.linalg.expm(a * dt)
-    # Van Loan: the noise a step integrates, Qd = int_0^dt e^{As} B B^T e^{A^T s} ds.
-    van_loan = scipy.linalg.expm(np.block([[-a, bbt], [np.zeros((2, 2)), a.T]]) * dt)
-    qd = van_loan[2:, 2:].T @ van_loan[:2, 2:]
-    lq = np.linalg.cholesky(0.5 * (qd + qd.T))
-    lp = np.linalg.cholesky(0.5 * (p + p.T))
-    c = c0 * scale
-    values = [*ad.ravel(), lq[0, 0], lq[1, 0], lq[1, 1], lp[0, 0], lp[1, 0], lp[1, 1], c[0], c[1]]
+    ad = math.exp(lam * dt) * (np.eye(2) + dt * (a - lam * np.eye(2)))
+    i0, i1, i2 = (_exp_moment(n, 2.0 * lam, dt) for n in range(3))
+    q11, q12, q22 = i2, i1 - i2 / tc, i0 - 2.0 * i1 / tc + i2 / tc**2
+    l11 = math.sqrt(q11)
+    l21 = q12 / l11
+    l22 = math.sqrt(q22 - l21 * l21)
+    p11, p22 = tc**3 / 4.0, tc / 4.0
+    c0 = (1.0 / tc**2, math.sqrt(3.0) / tc)
+    scale = sigma / math.sqrt(c0[0] ** 2 * p11 + c0[1] ** 2 * p22)
+    values = [*ad.ravel(), l11, l21, l22, math.sqrt(p11), 0.0, math.sqrt(p22), c0[0] * scale, c0[1] * scale]
     return [float(v) for v in values]
 
 

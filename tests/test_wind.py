@@ -178,3 +178,24 @@ def test_scenario_keys_for_the_wind_and_the_cable() -> None:
             apply_overrides(case(1), {f"scenario.{key}": bad})
     with pytest.raises(ParameterError):
         case("storm")
+
+
+@pytest.mark.parametrize(("length", "speed"), [(15.0, 10.0), (3.0, 1.0), (23.0, 1.0), (0.3, 30.0)])
+def test_the_closed_form_discretisation_is_the_matrix_exponential_and_van_loans(
+    length: float, speed: float
+) -> None:
+    import scipy.linalg
+
+    from core.wind import _second_order
+
+    tc, dt, sigma = length / speed, DT, 0.7
+    a = np.array([[0.0, 1.0], [-1.0 / tc**2, -2.0 / tc]])
+    bbt = np.array([[0.0, 0.0], [0.0, 1.0]])
+    c0 = np.array([1.0 / tc**2, math.sqrt(3.0) / tc])
+    p = scipy.linalg.solve_continuous_lyapunov(a, -bbt)
+    van_loan = scipy.linalg.expm(np.block([[-a, bbt], [np.zeros((2, 2)), a.T]]) * dt)
+    qd = van_loan[2:, 2:].T @ van_loan[:2, 2:]
+    lq, lp = np.linalg.cholesky(0.5 * (qd + qd.T)), np.linalg.cholesky(0.5 * (p + p.T))
+    c = c0 * sigma / math.sqrt(float(c0 @ p @ c0))
+    ref = [*scipy.linalg.expm(a * dt).ravel(), lq[0, 0], lq[1, 0], lq[1, 1], lp[0, 0], 0.0, lp[1, 1], *c]
+    np.testing.assert_allclose(_second_order(sigma, length, speed, dt), ref, rtol=1e-12, atol=1e-15)
