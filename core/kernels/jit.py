@@ -39,7 +39,7 @@ def kernel_cache_dir() -> Path:
 
 
 if not os.environ.get("NUMBA_CACHE_DIR"):
-    numba_config.CACHE_DIR = str(kernel_cache_dir())
+    setattr(numba_config, "CACHE_DIR", str(kernel_cache_dir()))  # noqa: B010 - not in numba's stubs
 
 #: ``range`` that the batch kernel spreads over the cores (plain ``range`` when the JIT is disabled).
 prange = numba.prange
