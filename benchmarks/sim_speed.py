@@ -1,8 +1,10 @@
 """Simulator speed: simulated seconds per wall second for case 1 (adaptive, 30 s, 1 kHz physics and control).
 
-Prints the product's headless flight (``app.flight.fly_sim``, recording included) beside a straightforward
-implementation measured in the same run (``numpy.linalg.solve`` of ``M_c`` at every RK4 stage, no recording),
-their ratio, and microseconds per controller step. Target: at least 50x real time for the product.
+Prints the step-by-step headless flight (``app.flight.fly_sim``: the compiled kernels called tick by tick
+through the dataclass API, recording included) and the compiled engine (``app.flight.fly_engine``, every
+tick kept) beside a straightforward implementation measured in the same run (``numpy.linalg.solve`` of
+``M_c`` at every RK4 stage, no recording), their ratios, and microseconds per controller step. The paper's
+model (``scenario.limits=paper``). Target: at least 50x real time for fly_sim; see batch_speed.py for more.
 Usage: .venv/bin/python benchmarks/sim_speed.py [--seconds 30] [--repeat 3]
 """
 
@@ -13,7 +15,7 @@ import time
 
 import numpy as np
 
-from app.flight import fly_sim
+from app.flight import fly_engine, fly_sim
 from core.controllers.adaptive import AdaptiveController, AdaptiveState
 from core.controllers.base import Measurement
 from core.model import accelerations_by_solve
@@ -46,9 +48,16 @@ def straightforward(seconds: float) -> float:
 
 
 def product(seconds: float) -> float:
-    sc = apply_overrides(case(1), {"scenario.duration": seconds})
+    sc = apply_overrides(case(1), {"scenario.duration": seconds, "scenario.limits": "paper"})
     start = time.perf_counter()
     fly_sim(sc, "adaptive")
+    return time.perf_counter() - start
+
+
+def engine(seconds: float) -> float:
+    sc = apply_overrides(case(1), {"scenario.duration": seconds, "scenario.limits": "paper"})
+    start = time.perf_counter()
+    fly_engine(sc, "adaptive")
     return time.perf_counter() - start
 
 
@@ -72,9 +81,12 @@ def main() -> None:
         args.seconds, 10.0
     )
     prod = min(product(args.seconds) for _ in range(args.repeat)) / args.seconds
+    engine(0.5)  # load the compiled flight
+    eng = min(engine(args.seconds) for _ in range(args.repeat)) / args.seconds
     print(f"straightforward (np.linalg.solve per RK4 stage): {1 / base:7.1f}x real time")
-    print(f"swingfree fly_sim (closed form, recording on):   {1 / prod:7.1f}x real time   target >= 50x")
-    print(f"ratio product / straightforward:                 {base / prod:7.1f}")
+    print(f"swingfree fly_sim (kernels tick by tick, rec.):  {1 / prod:7.1f}x real time   target >= 50x")
+    print(f"compiled engine (fly_engine, ticks kept):        {1 / eng:7.1f}x real time")
+    print(f"ratio fly_sim / straightforward:                 {base / prod:7.1f}")
     print(f"adaptive controller step:                        {controller_step_us():7.2f} us")
 
 
