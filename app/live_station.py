@@ -413,8 +413,16 @@ class LiveStation:
         self._notify("KILL: zero thrust (Confirm to resume)")
 
     def confirm(self) -> None:
-        """Leave kill, or a failsafe under ``resume = "confirm"``, once the conditions are clear."""
+        """Leave kill, land, or a failsafe under ``resume = "confirm"``, once the conditions are clear."""
         self.loop.confirm()
+
+    def land(self) -> None:
+        """Operator land: a closed-loop descent from where the vehicle is (``core.loop``), latched."""
+        self.loop.land()
+        self._notify("LAND: descending under position control (Confirm to resume)")
+
+    def inject_fault(self, kind: str, value: float) -> None:
+        self._notify("refused: faults are injected into the simulated plant only")
 
     def arm(self) -> None:
         if self.autopilot is None:

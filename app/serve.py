@@ -75,11 +75,14 @@ def start_ground_station(
     scenario: Scenario | None = None,
     speed: str = "real time",
     gate: OperatorGate | None = None,
+    settings: LiveSettings | None = None,
 ) -> GroundStation:
     """Start the loop on the simulated plant and the dashboard on ``host:port`` (0: any free port); ``gate``:
-    who may fly (default: every browser)."""
+    who may fly (default: every browser); ``settings``: the supervision (``[live]``) of its flights."""
     sc = scenario if scenario is not None else case(1)
-    session = Session(SimPort(make_plant), flights, write_flight, flight_folder, scenario=sc, speed=speed)
+    session = Session(
+        SimPort(make_plant), flights, write_flight, flight_folder, scenario=sc, speed=speed, settings=settings
+    )
     server = viser.ViserServer(host=host, port=port, label="swingfree", verbose=False)
     try:
         dashboard = Dashboard(
@@ -252,9 +255,14 @@ def serve(args: argparse.Namespace) -> int:
     else:
         scenario = scenario_from(args, config, list(args.assignments))
         root = flights_root(args, config)
+        sim_settings = live_settings_from_config(config)
+        if scenario.faults.any and scenario.limits != "vehicle":
+            raise ParameterError("scenario.mocap_* and payload_loss faults need scenario.limits=vehicle")
 
         def make() -> GroundStation:
-            return start_ground_station(args.host, args.port, root, scenario, gate=gate)
+            return start_ground_station(
+                args.host, args.port, root, scenario, gate=gate, settings=sim_settings
+            )
 
     if generated is not None:
         print(

@@ -224,3 +224,28 @@ def test_samples_follow_the_flight(session: Session) -> None:
     assert samples[0].t == 0.0 and samples[-1].t == pytest.approx(2.0)
     assert samples[0].gamma_x == pytest.approx(math.radians(22.1))
     assert session.drain_samples() == []
+
+
+def test_injected_mocap_loss_and_operator_land_act_on_the_simulated_flight(session: Session) -> None:
+    session.prepare(dataclasses.replace(case(1), duration=600.0), "adaptive")
+    session.start_flight()
+    wait_for(lambda v: v.t > 1.0, session)
+    session.inject_fault("mocap_loss", 1.5)
+    wait_for(lambda v: v.mode == "land", session)  # stale for 1 s: land (hold first)
+    wait_for(lambda v: v.mode == "track", session)  # mocap back: the station resumes
+    session.land()
+    wait_for(lambda v: v.mode == "land" and v.t > 5.0, session)
+    session.stop_flight()
+    snap = wait_for(saved(1), session)
+    assert snap.last is not None
+    df, meta = read_log(snap.last.folder)
+    fault = next(e for e in meta["events"] if e["kind"] == "fault")
+    modes = df.loc[df["t"] > fault["t"], "mode"]
+    t_hold = df.loc[(df["t"] > fault["t"]) & (df["mode"] == "hold"), "t"].min()
+    assert fault["details"] == {"kind": "mocap_loss", "value": 1.5}
+    assert 0.0 < t_hold - fault["t"] <= 0.15
+    assert {"hold", "land", "track"} <= set(modes)
+    reasons = [e["details"]["reason"] for e in meta["events"] if e["kind"] == "failsafe"]
+    assert "operator land" in reasons
+    session.inject_fault("mocap_noise", 0.01)  # no flight in the air: refused, one line
+    assert wait_for(lambda v: v.message.startswith("refused"), session)

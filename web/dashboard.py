@@ -96,7 +96,7 @@ class Dashboard:
                 on_refused=self._refused,
                 gate=self.gate,
             )
-            self.live = LiveControls(server, operator, self.gate) if not simulated else None
+            self.live = LiveControls(server, operator, self.gate)
             self.autopilot = (
                 AutopilotPanel(
                     server,

@@ -140,6 +140,27 @@ class GainsPanel:
         self.conditions.close()
 
 
+#: The fault buttons of the Plant tab: label, ``Operator.inject_fault`` kind, value (s, m or s).
+FAULT_BUTTONS: tuple[tuple[str, str, float], ...] = (
+    ("Lose mocap for 2 s", "mocap_loss", 2.0),
+    ("Lose the payload marker for 2 s", "payload_loss", 2.0),
+    ("Mocap noise 5 mm", "mocap_noise", 0.005),
+    ("Mocap latency 30 ms", "mocap_latency", 0.03),
+    ("Clear noise and latency", "clear", 0.0),
+)
+
+
+def _injector(operator: Operator, kind: str, value: float) -> Callable[[Any], None]:
+    def inject(_event: Any) -> None:
+        if kind == "clear":
+            operator.inject_fault("mocap_noise", 0.0)
+            operator.inject_fault("mocap_latency", 0.0)
+        else:
+            operator.inject_fault(kind, value)
+
+    return inject
+
+
 class PlantPanel:
     """Payload mass, cable length and drag of the simulated plant, applied live."""
 
@@ -158,6 +179,12 @@ class PlantPanel:
             server, PlantParams, PLANT_GROUPS, operator.set_plant, on_refused, ui_range=PLANT_TRAVEL,
             gate=gate, action="plant",
         )  # fmt: skip
+        self.faults: dict[str, viser.GuiButtonHandle] = {}
+        with server.gui.add_folder("Inject a fault (while flying)", expand_by_default=False):
+            for label, kind, value in FAULT_BUTTONS:
+                button = server.gui.add_button(label, color="gray")
+                button.on_click(gate.guard(f"inject {kind}", _injector(operator, kind, value)))
+                self.faults[label] = button
 
     def render(self, v: SessionView) -> None:
         if v.plant is None:

@@ -166,6 +166,7 @@ class Station:
             "sanitized": 0,
         }
         self._pending_seq: int | None = None
+        self._stepping = False
         self.first_sample: Measurement | None = None
         self.latest: StationTick | None = None
         self.gains_payload: bytes = encode_gains(sc.gains)
@@ -350,7 +351,8 @@ class Station:
             self._land = True
         else:
             self._confirm = True
-        self._tick(now, None)
+        if not self._stepping:
+            self._tick(now, None)
 
     def _apply_gains(self, changes: Mapping[str, object], source: str) -> None:
         try:
@@ -375,8 +377,12 @@ class Station:
 
     def step(self, now: float) -> None:
         """Simulated-time drive: handle what waits in the mailbox, then run one tick at ``now`` (s)."""
-        while (item := self.mailbox.get(0.0)) is not None:
-            self._handle(item, now)
+        self._stepping = True  # operator actions wait for this step's tick instead of ticking at once
+        try:
+            while (item := self.mailbox.get(0.0)) is not None:
+                self._handle(item, now)
+        finally:
+            self._stepping = False
         self._tick(now, self._pending_seq)
         self._pending_seq = None
 
