@@ -61,6 +61,7 @@ def open_page(browser: Any, station: GroundStation) -> tuple[Any, int]:
     """A new browser page on the dashboard, and its viser client id."""
     before = set(station.server.get_clients())
     page = browser.new_page(viewport=VIEWPORT)
+    page.set_default_timeout(PAGE_MS)
     page.goto(f"http://127.0.0.1:{station.port}/")
     page.get_by_role("button", name="Start").wait_for(timeout=PAGE_MS)
     token_field(page).wait_for(timeout=PAGE_MS)
@@ -193,20 +194,20 @@ def test_after_the_token_the_browser_flies_and_tunes(
     wait_until(lambda: gate.allows(cid), "the sign-in")
     page.locator("[data-testid=operator-state][data-operator=yes]").wait_for(timeout=PAGE_MS)
     assert token_field(page).input_value() == ""  # not left in the field
-    set_duration(page, 600.0)  # long enough to outlast the rest of the module on a slow machine
-    wait_until(lambda: station.session.snapshot().duration == 600.0, "the duration in the loop")
-    page.get_by_role("button", name="Start").click()
-    wait_until(lambda: station.session.snapshot().phase == "flying", "the flight")
     page.get_by_role("tab", name="Gains").click()
     thumb = k_px_thumb(page)
     thumb.focus()
     for _ in range(10):  # steps of 0.01 N/m
         thumb.press("ArrowRight")
     wanted = Gains().k_px + 0.10
-    snap = wait_until(lambda: snapshot_if(station, lambda v: abs(v.gains.k_px - wanted) < 1e-9), "the gain")
-    assert snap.phase == "flying" and snap.gains_seq > 0
-    assert gate.refused == refused
+    wait_until(lambda: snapshot_if(station, lambda v: abs(v.gains.k_px - wanted) < 1e-9), "the gain")
     page.get_by_role("tab", name="Flight").click()
+    set_duration(page, 600.0)  # long enough to outlast the rest of the module on a slow machine
+    wait_until(lambda: station.session.snapshot().duration == 600.0, "the duration in the loop")
+    page.get_by_role("button", name="Start").click()
+    snap = wait_until(lambda: snapshot_if(station, lambda v: v.phase == "flying"), "the flight")
+    assert abs(snap.gains.k_px - wanted) < 1e-9 and snap.gains_seq > 0  # flown with the operator's gain
+    assert gate.refused == refused
 
 
 def test_a_second_browser_stays_a_viewer_and_never_saw_the_token(
