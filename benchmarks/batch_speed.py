@@ -371,7 +371,7 @@ from core.engine import FlightSpec, run_batch, run_flight
 from core.scenarios import case
 t1 = time.perf_counter()
 specs = [FlightSpec(dataclasses.replace(case(n), duration=0.5, limits=lim), c)
-         for n in (1, 4) for c in ("adaptive", "lqr") for lim in ("paper", "vehicle")]
+         for n in (1, 3) for c in ("adaptive", "lqr") for lim in ("paper", "vehicle")]
 run_batch(specs)
 run_flight(specs[0])
 t2 = time.perf_counter()
