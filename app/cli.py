@@ -26,6 +26,7 @@ COMMANDS: tuple[str, ...] = (
     "app.commands.identify",
     "app.commands.replay",
     "app.commands.sweep",
+    "app.commands.tune",
 )
 
 
