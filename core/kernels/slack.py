@@ -173,10 +173,18 @@ def taut_tension(x: Array, f: Vec3, w: Vec3, p: Array, c_p: float) -> float:
 
 
 @kernel
-def _taut_rk4(x: Array, f: Vec3, w: Vec3, p: Array, c_p: float, h: float) -> None:
-    """One RK4 step of ``h`` s of the taut model on ``x[0:10]``, in place, ``f`` and ``w`` held."""
-    s0 = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9])
-    k1 = taut_rates(s0, f, w, p, c_p)[0]
+def _taut_rk4(
+    x: Array,
+    s0: tuple[float, float, float, float, float, float, float, float, float, float],
+    k1: tuple[float, float, float, float, float, float, float, float, float, float],
+    f: Vec3,
+    w: Vec3,
+    p: Array,
+    c_p: float,
+    h: float,
+) -> None:
+    """One RK4 step of ``h`` s of the taut model from ``s0 = x[0:10]`` into ``x``, ``f`` and ``w`` held;
+    ``k1``: the rates at ``s0`` (the caller computed them with the tension)."""
     h2 = 0.5 * h
     s1 = (
         s0[0] + h2 * k1[0], s0[1] + h2 * k1[1], s0[2] + h2 * k1[2], s0[3] + h2 * k1[3], s0[4] + h2 * k1[4],
@@ -324,11 +332,16 @@ def hybrid_advance(
     threshold = SLACK_TENSION_FRACTION * p[P_M_P] * p[P_G]
     for k in range(n):
         w = wind_at(series, dt_w, t0 + (k + 0.5) * h)
-        if hybrid and y[X_MODE] == TAUT and taut_tension(y, f, w, p, c_p) <= threshold:
-            taut_to_free(y, p[P_L])
+        stepped = False
         if y[X_MODE] == TAUT:
-            _taut_rk4(y, f, w, p, c_p, h)
-        else:
+            s0 = (y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7], y[8], y[9])
+            k1, tension = taut_rates(s0, f, w, p, c_p)
+            if hybrid and tension <= threshold:
+                taut_to_free(y, p[P_L])
+            else:
+                _taut_rk4(y, s0, k1, f, w, p, c_p, h)
+                stepped = True
+        if not stepped:
             _free_rk4(y, f, w, p, c_p, h)
             j, de = jerk(y, p, e, h)
             if j > 0.0:
