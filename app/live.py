@@ -54,6 +54,7 @@ def fly_live(
     listen: list[str],
     settings: LiveSettings,
     make_recorder: RecorderFactory,
+    mocap_source: Any = None,
 ) -> tuple[Station, FlightRecorder]:
     """Fly ``sc.duration`` s of flight time (from the first accepted mocap sample) on live data.
 
@@ -71,6 +72,7 @@ def fly_live(
         connect=connect,
         listen=listen,
         make_recorder=make_recorder,
+        mocap_source=mocap_source,
     ) as live:
         loop = live.loop
         log.info("live: waiting for mocap on swingfree/%s/mocap", vehicle)
@@ -102,6 +104,7 @@ def run_fly(args: Any, sc: Scenario) -> int:
 
     from app.commands.fly import write_flight
     from app.config import load_config
+    from app.lab.ros2_in import mocap_source_from_args
     from app.recording.library import flight_folder, flights_root
     from app.recording.tables import metrics_table
 
@@ -128,6 +131,7 @@ def run_fly(args: Any, sc: Scenario) -> int:
             listen=list(args.zenoh_listen),
             settings=settings,
             make_recorder=make_recorder,
+            mocap_source=mocap_source_from_args(args),  # --mocap ros2
         )
     except BaseException:
         for rec in made:

@@ -24,6 +24,7 @@ import viser
 from app.commands.fly import write_flight
 from app.config import load_config, overrides_from
 from app.flight import CONTROLLERS, make_plant
+from app.lab.ros2_in import mocap_source_from_args
 from app.live_station import AutopilotHooks, LiveStation
 from app.recording.library import flight_folder, flights_root
 from app.recording.library_port import FlightLibrary
@@ -128,6 +129,7 @@ def start_live_station(
     mocap_zenoh: bool = True,
     mavlink: tuple[str, Any] | None = None,
     gate: OperatorGate | None = None,
+    mocap_source: Any = None,
 ) -> GroundStation:
     """The dashboard on a live vehicle: mocap over zenoh (``mocap_zenoh``) and/or an autopilot over MAVLink
     (``mavlink = (url, MavlinkSettings)``; without zenoh the measurements come from the autopilot)."""
@@ -144,7 +146,7 @@ def start_live_station(
         mailbox = GatedMailbox()
         live = open_live(
             scenario, controller, settings, vehicle=vehicle, connect=zenoh["connect"], listen=zenoh["listen"],
-            on_tick=on_tick, mailbox=mailbox,
+            on_tick=on_tick, mailbox=mailbox, mocap_source=mocap_source,
         )  # fmt: skip
         station = LiveStation(
             live.loop, mailbox, settings=settings, source="zenoh", open_gate=True, flights_root=flights,
@@ -227,7 +229,7 @@ def serve(args: argparse.Namespace) -> int:
         raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
     gate, generated = operator_gate(args.host, getattr(args, "operator_token", None))
     config = load_config(args.config, getattr(args, "assignments", None))
-    live = args.mocap == "zenoh" or args.mavlink
+    live = args.mocap in ("zenoh", "ros2") or args.mavlink
     make: Callable[[], GroundStation]
     if live:
         from app.mavlink_flight import live_settings_for_mavlink, settings_from, split_mavlink_assignments
@@ -250,7 +252,8 @@ def serve(args: argparse.Namespace) -> int:
             return start_live_station(
                 args.host, args.port, root, scenario, args.controller, settings, vehicle=vehicle,
                 connect=list(args.zenoh_connect), listen=list(args.zenoh_listen),
-                mocap_zenoh=args.mocap == "zenoh", mavlink=mavlink, gate=gate,
+                mocap_zenoh=args.mocap in ("zenoh", "ros2"), mavlink=mavlink, gate=gate,
+                mocap_source=mocap_source_from_args(args),  # --mocap ros2
             )  # fmt: skip
     else:
         scenario = scenario_from(args, config, list(args.assignments))

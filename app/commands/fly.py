@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from app.commands.mocap_bridge import add_ros2_arguments
 from app.config import load_config, overrides_from
 from app.flight import CONTROLLERS, FlightResult, flight_metadata, fly_engine, fly_sim
 from app.recording.library import finish_flight, flight_folder, flights_root, recover_folder
@@ -25,12 +26,17 @@ __all__ = ["flight_folder", "flights_root", "run", "write_flight"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--case", default="1", help="paper case 1-4, or slack (thrust cut, slack cable; default 1)")
+    p.add_argument(
+        "--case", default="1", help="paper case 1-4, or slack (thrust cut, slack cable; default 1)"
+    )
     p.add_argument("--controller", default="adaptive", help="adaptive or lqr (default adaptive)")
     p.add_argument("--duration", type=float, default=None, help="flight length in s (default: the case's)")
     p.add_argument("--out", default=None, help="flight folder (default: a new folder in the flight library)")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--mocap", choices=("sim", "zenoh"), default="sim", help="sim (default) or zenoh")
+    p.add_argument(
+        "--mocap", choices=("sim", "zenoh", "ros2"), default="sim", help="sim (default), zenoh or ros2"
+    )
+    add_ros2_arguments(p)
     p.add_argument(
         "--realtime",
         action="store_true",
@@ -111,6 +117,10 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
     if args.duration is not None and not args.duration > 0:
         raise ParameterError(f"--duration must be positive, got {args.duration:g}")
+    if args.mavlink and args.mocap == "ros2":
+        raise ParameterError(
+            "--mocap ros2 does not combine with --mavlink: run mocap-bridge --mocap ros2 beside it"
+        )
     if args.mavlink:  # a live flight through an autopilot (or the test emulator)
         from app.mavlink_flight import run_fly_mavlink
 
@@ -121,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(
             "scenario.mocap_* and payload_loss faults need the simulated plant with scenario.limits=vehicle"
         )
-    if args.mocap == "zenoh":
+    if args.mocap in ("zenoh", "ros2"):
         from app.live import run_fly  # live mode: mocap in, cmd out over zenoh
 
         return run_fly(args, sc)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from app.commands.mocap_bridge import add_ros2_arguments
+
 NAME = "serve"
 HELP = (
     "start the ground station: control loop + browser dashboard (default: simulated plant; "
@@ -14,7 +16,10 @@ HELP = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="HTTP/websocket port (default 8080)")
-    p.add_argument("--mocap", choices=("sim", "zenoh"), default="sim", help="sim (default) or zenoh")
+    p.add_argument(
+        "--mocap", choices=("sim", "zenoh", "ros2"), default="sim", help="sim (default), zenoh or ros2"
+    )
+    add_ros2_arguments(p)
     p.add_argument("--case", type=int, default=1, help="paper case 1-4: target, gains, plant (default 1)")
     p.add_argument("--controller", default="adaptive", help="adaptive or lqr (default adaptive)")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")

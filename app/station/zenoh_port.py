@@ -22,8 +22,11 @@ class LiveSession:
     session: Any
     link: Any
     loop: Station
+    mocap_in: Any = None  # a second mocap source (ROS 2 topics), closed with the link
 
     def close(self) -> None:
+        if self.mocap_in is not None:
+            self.mocap_in.close()
         self.link.close()
         self.session.close()
 
@@ -45,10 +48,12 @@ def open_live(
     make_recorder: RecorderFactory | None = None,
     on_tick: Callable[[StationTick], None] | None = None,
     mailbox: Mailbox | None = None,
+    mocap_source: Callable[[Any, Callable[[float, bytes], None]], Any] | None = None,
 ) -> LiveSession:
     """Open a zenoh session and wire a ``Station`` to the keys of ``vehicle``; run it with
     ``live.loop.run(...)`` in the thread of your choice, then ``close()``. ``mailbox``: the loop's mailbox
-    (a ``GatedMailbox`` to hold mocap back until take-off; default a plain one)."""
+    (a ``GatedMailbox`` to hold mocap back until take-off; default a plain one). ``mocap_source(session,
+    sink)``: mocap from elsewhere on the same session (``--mocap ros2``) instead of ``swingfree/<vehicle>/mocap``."""
     from transports.zenoh_link import GroundLink, check_vehicle_name, open_session
 
     check_vehicle_name(vehicle)
@@ -60,11 +65,12 @@ def open_live(
         link = GroundLink(
             session,
             vehicle,
-            on_mocap=mailbox.put_mocap,
+            on_mocap=mailbox.put_mocap if mocap_source is None else (lambda arrival, payload: None),
             on_gains_set=mailbox.put_gains,
             on_operator=mailbox.put_operator,
             gains_reply=lambda: holder[0].gains_payload,
         )
+        mocap_in = None if mocap_source is None else mocap_source(session, mailbox.put_mocap)
     except BaseException:
         session.close()
         raise
@@ -79,4 +85,4 @@ def open_live(
         on_tick=on_tick,
     )
     holder.append(loop)
-    return LiveSession(session=session, link=link, loop=loop)
+    return LiveSession(session=session, link=link, loop=loop, mocap_in=mocap_in)
