@@ -126,10 +126,13 @@ def uniform_segment(t: Array, q: Array, force: Array) -> FlightSegment:
     if steps.size == 0:
         return FlightSegment(t, q, force)
     h = float(np.median(steps))
-    if h <= 0.0:
+    if h <= 0.0 or t[-1] <= t[0]:
         raise IdentificationError("time does not advance in the log")
     if float(np.max(np.abs(steps - h))) <= 0.01 * h:
         return FlightSegment(t, np.asarray(q, dtype=float), np.asarray(force, dtype=float))
+    # Live loops tick on every mocap sample and on the watchdog too: the mean interval is the rate at which
+    # the measurements really change (the median would pick the bursts).
+    h = float((t[-1] - t[0]) / steps.size)
     grid = t[0] + h * np.arange(math.floor((t[-1] - t[0]) / h + 1e-9) + 1)
     qi = np.column_stack([np.interp(grid, t, q[:, k]) for k in range(q.shape[1])])
     held = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 1)

@@ -105,8 +105,9 @@ def _live_start(log: FlightLog, sc: Scenario) -> Scenario:
         raise LogError(f"{log.path}: the first tracked tick has no finite state to start from")
     t = frame["t"].to_numpy(dtype=float)
     steps = np.diff(t)
-    rate = 1.0 / float(np.median(steps)) if steps.size else sc.control_rate
-    rate = float(round(rate))
+    # Live loops tick on mocap and on the watchdog: the mean interval is the loop's rate.
+    rate = steps.size / float(t[-1] - t[0]) if steps.size and t[-1] > t[0] else sc.control_rate
+    rate = float(max(round(rate), 1))
     duration = float(t[-1] - float(first["t"]))
     # The plant is integrated at 1 kHz or faster, in whole steps per control tick.
     physics = rate * max(1, math.ceil(1000.0 / rate))

@@ -30,6 +30,7 @@ FLOWN_MODES = ("track", "degraded", "hold", "land")
 POSITION_COLUMNS = ("x", "y", "z", "gamma_x", "gamma_y")
 #: Events after which the swing rates jump (the law's force does not explain them): the fit splits there.
 JUMP_EVENTS = ("disturbance", "kick")
+GAP_S = 0.05
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -41,7 +42,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 def log_segments(log: FlightLog) -> list[FlightSegment]:
     """The stretches of ``log`` the model should explain: flown modes, split at kicks and at gaps.
 
-    A gap is a step more than five times the median sample interval (mocap dropouts in live flights).
+    A gap is a step longer than five times the median sample interval and than 50 ms (a mocap dropout).
     """
     frame = log.frame
     t = frame["t"].to_numpy(dtype=float)
@@ -53,7 +54,7 @@ def log_segments(log: FlightLog) -> list[FlightSegment]:
     steps = np.diff(t)
     if steps.size:
         h = float(np.median(steps))
-        cuts[1:] |= steps > 5.0 * h
+        cuts[1:] |= steps > max(5.0 * h, GAP_S)
     for event in log.metadata.get("events") or []:
         if isinstance(event, dict) and event.get("kind") in JUMP_EVENTS:
             i = int(np.searchsorted(t, float(event.get("t", math.nan)) - 1e-9))

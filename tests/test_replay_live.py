@@ -1,0 +1,143 @@
+"""``swingfree replay`` on live flights: zenoh (``mocap-sim`` + ``fly --mocap zenoh`` on loopback) and MAVLink
+(``tests/mavlink_emulator.py``). Open loop, the law on the recorded measurements gives the recorded forces to
+1e-9 N; closed loop, the flight is re-flown on the simulator on the plant identified from it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.recording.logfile import read_log, read_metadata
+from tests.cli_process import run_cli
+
+pytestmark = pytest.mark.network
+ROOT = Path(__file__).resolve().parents[1]
+LONG = 900  # s: an upper bound for a hang on a busy machine, not a speed requirement
+#: A busy test machine can starve the loop for more than the 100 ms after which a real flight holds; the subject
+#: here is the replay, so the failsafes wait longer (they still act, and their ticks are counted, not compared).
+PATIENT = ["--set", "live.stale_hold_s=1.0", "--set", "live.stale_land_s=3.0"]
+NEAR_START = ["--set", "scenario.x0=0.2", "--set", "scenario.y0=-0.7", "--set", "scenario.z0=-1.65"]
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def open_loop(folder: Path, *extra: str) -> dict[str, float]:
+    result = run_cli("replay", str(folder), "--open-loop", "--json", *extra, cwd=folder.parent, timeout=LONG)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+@pytest.fixture(scope="module")
+def zenoh_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 5 s live flight over zenoh on loopback, mocap with 0.5 mm noise."""
+    base = tmp_path_factory.mktemp("zenoh_replay")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    lib = ["--flights", str(base / "library")]
+    with (base / "sim.log").open("wb") as log:
+        sim = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "mocap-sim", "--listen", endpoint, "--vehicle", "rp",
+             "--noise", "0.0005", "--seed", "3", "--duration", "60", *NEAR_START, *lib],
+            cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env,
+        )  # fmt: skip
+        try:
+            folder = base / "flight"
+            fly = run_cli(
+                "fly", "--mocap", "zenoh", "--zenoh-connect", endpoint, "--vehicle", "rp", "--duration", "5",
+                "--out", str(folder), "--no-report", *PATIENT, *lib, cwd=base, timeout=LONG,
+            )  # fmt: skip
+        finally:
+            sim.terminate()
+            sim.wait(timeout=30)
+    assert fly.returncode == 0, fly.stderr + (base / "sim.log").read_text()
+    return folder
+
+
+def fly_mavlink(base: Path) -> Path:
+    """A 5 s case-1 flight through MAVLink against the autopilot emulator (attitude-lag plant), each in its
+    own process as a vehicle and a ground station are."""
+    port = free_port(socket.SOCK_DGRAM)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    base.mkdir(parents=True)
+    with (base / "emulator.log").open("wb") as log:
+        emu = subprocess.Popen(
+            [sys.executable, str(ROOT / "tests" / "mavlink_emulator.py"), "--url", f"udpout:127.0.0.1:{port}",
+             "--autopilot", "px4", "--case", "1", "--duration", "600"],
+            cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env,
+        )  # fmt: skip
+        try:
+            folder = base / "flight"
+            fly = run_cli(
+                "fly", "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "5", "--out", str(folder),
+                "--no-report", "--set", "mavlink.arm=true", "--set", "mavlink.wait_s=60", *PATIENT, cwd=base,
+                timeout=LONG,
+            )  # fmt: skip
+        finally:
+            emu.terminate()
+            emu.wait(timeout=30)
+    assert fly.returncode == 0, fly.stderr + (base / "emulator.log").read_text()
+    return folder
+
+
+@pytest.fixture(scope="module")
+def mavlink_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A MAVLink flight in which the law flew at least 100 ticks. On a starved machine the emulated flight
+    can fall out of track within a tick or two (the station's failsafes then fly it); such a flight says
+    nothing about the replay, so up to three are flown."""
+    base = tmp_path_factory.mktemp("mavlink_replay")
+    modes: list[dict[str, int]] = []
+    for attempt in range(3):
+        folder = fly_mavlink(base / f"attempt{attempt}")
+        counts = read_log(folder).frame["mode"].value_counts().to_dict()
+        if counts.get("track", 0) >= 100:
+            return folder
+        modes.append(counts)
+    pytest.fail(f"no MAVLink flight tracked for 100 ticks in three attempts (modes per flight: {modes})")
+
+
+def test_open_loop_on_a_zenoh_flight_gives_the_recorded_forces(zenoh_flight: Path) -> None:
+    assert read_metadata(zenoh_flight)["source"] == "zenoh"
+    got = open_loop(zenoh_flight)
+    assert got["ticks"] > 100
+    assert got["max_force_diff_N"] <= 1e-9
+    assert open_loop(zenoh_flight, "--set", "gains.k_dgx=2.0")["max_force_diff_N"] > 1e-4
+
+
+def test_open_loop_on_a_mavlink_flight_gives_the_recorded_forces(mavlink_flight: Path) -> None:
+    assert read_metadata(mavlink_flight)["source"] == "mavlink"
+    got = open_loop(mavlink_flight)
+    assert got["ticks"] > 100
+    assert got["max_force_diff_N"] <= 1e-9
+    assert open_loop(mavlink_flight, "--set", "gains.k_pz=20")["max_force_diff_N"] > 1e-4
+
+
+def test_live_flight_is_re_flown_on_the_identified_plant(zenoh_flight: Path, tmp_path: Path) -> None:
+    out = tmp_path / "refly"
+    result = run_cli("replay", str(zenoh_flight), "--out", str(out), cwd=tmp_path, timeout=LONG)
+    assert result.returncode == 0, result.stderr
+    meta = read_metadata(out)
+    assert meta["source"] == "sim" and meta["replay_of"] == zenoh_flight.name
+    assert meta["replay"]["plant"]["source"] == "identified"
+    recorded, reflown = read_log(zenoh_flight), read_log(out)
+    first = recorded.frame[recorded.frame["mode"] == "track"].iloc[0]
+    assert reflown.frame["x"].iloc[0] == pytest.approx(first["x"], abs=1e-12)  # from the recorded state
+    assert reflown.frame["t"].iloc[-1] == pytest.approx(recorded.frame["t"].iloc[-1] - first["t"], abs=0.05)
+    # The simulator and the emulated vehicle fly the same model: they stay within centimetres.
+    diff = json.loads(
+        run_cli(
+            "replay", str(zenoh_flight), "--json", "--out", str(tmp_path / "j"), cwd=tmp_path, timeout=LONG
+        ).stdout
+    )
+    assert diff["difference"]["rms_position_norm_m"] < 0.05
+    assert "Model error" in (out / "report.html").read_text()
