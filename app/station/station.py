@@ -1,19 +1,14 @@
 """The station: the one supervised loop driver, whatever the vehicle port (simulated plant, zenoh, MAVLink).
 
-``Station`` is the driver, independent of where it runs (``fly`` in the main thread, the dashboard's
-``serve`` in a thread of its own, or driven tick by tick in simulated time by ``app.station.sim_port``). Its only inputs are its ``Mailbox``, fed by the
-zenoh handlers (or by in-process callers: ``kill()``, ``confirm()``, ``set_gains()``, ``set_target()``), and
-its clock; its outputs are the ``publish_cmd`` / ``publish_state`` callables, the ``FlightRecorder``, the
-``on_tick`` callback and the ``latest`` tick. Only the loop's thread writes loop state.
+Inputs: the ``Mailbox`` (transport sinks; ``kill()``, ``confirm()``, ``land()``, ``set_gains()``, ...) and
+the clock. Outputs: ``publish_cmd`` / ``publish_state``, the ``FlightRecorder``, ``on_tick``, ``latest``.
+Driven by ``run()`` (real time: a tick per accepted mocap sample, a watchdog tick at least every
+``watchdog_s`` and when a failsafe threshold falls due, so ``cmd`` never stops) or tick by tick in simulated
+time (``offer_sample`` / ``offer_truth`` then ``step``, ``app.station.sim_port``). One thread at a time owns
+the loop state. Each tick is the pure ``core.loop.loop_step``; bad messages are dropped, counted, logged
+(rate-limited) and recorded; every mode transition is logged and recorded.
 
-Tick order: every accepted mocap sample is decoded, gated, folded into the estimator and answered at once by
-one ``cmd`` carrying its ``seq``; when nothing arrives a watchdog tick runs at least every ``watchdog_s``
-(and exactly when a failsafe threshold falls due), so ``cmd`` never stops. Each tick is the pure
-``core.loop.loop_step`` shared with the simulator. Bad messages are dropped, counted, logged (rate-limited)
-and recorded as events; every mode transition is logged and recorded.
-
-Times: ``now`` is the receiver's monotonic clock (s); loop time ``t`` counts from ``run()``; flight time
-(the log's ``t``) counts from the first accepted mocap sample.
+Times: ``now`` the receiver's monotonic clock (s); loop ``t`` from ``run()``; flight ``t`` from the first sample.
 """
 
 from __future__ import annotations
@@ -25,7 +20,6 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future
-from dataclasses import dataclass
 from typing import Any
 
 from app.flight import make_controller
@@ -33,14 +27,22 @@ from app.recording.recorder import FlightRecorder
 from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed
 from app.station.mailbox import Item, Mailbox
 from app.station.settings import LiveSettings
-from core.controllers.base import Estimates, Measurement
+from app.station.ticks import (
+    NoMocapError,
+    RecorderFactory,
+    StationTick,
+    barrier_warnings,
+    command_of,
+    next_deadline,
+    state_message,
+)
+from core.controllers.base import Measurement
 from core.estimation import MocapSample
-from core.loop import LoopOutput, LoopState, initial_loop_state, loop_step
-from core.params import Gains, ParameterError, as_dict, with_values
+from core.loop import LoopState, initial_loop_state, loop_step
+from core.params import ParameterError, with_values
 from core.safety import Transition
 from core.scenarios import Scenario
 from transports.codec import (
-    Command,
     DecodeError,
     decode_gains_set,
     decode_operator,
@@ -52,51 +54,6 @@ from transports.codec import (
 log = logging.getLogger("swingfree.live")
 
 Vec3 = tuple[float, float, float]
-
-
-class NoMocapError(ConnectionError):
-    """No valid mocap arrived in time (a user's problem: wrong endpoint, vehicle name or bridge down)."""
-
-
-# ---------------------------------------------------------------------------------------------- ticks
-
-
-@dataclass(frozen=True, slots=True)
-class StationTick:
-    """One tick as the outside sees it (the dashboard draws these; ``fly`` records them).
-
-    ``t``: flight time (s, from the start of the recorded flight; ``-inf`` when none is recorded);
-    ``meas``: the estimate the controller used (m, rad; world frame); ``output``: the loop's output (force
-    in N, attitude, thrust, mode, transition); ``cmd``: the message sent; ``gains`` and ``target`` (m) in
-    force; ``estimates``: the controller's adaptive estimates; ``mocap_age``: s since the last sample with
-    the quadrotor tracked; ``recorded``: the tick went into a flight record; ``compute_s``: wall time the
-    tick took up to this point (estimate, law, command sent, record), s; ``cable_slack``: the measured
-    quad-payload distance is shorter than ``l`` by more than 5 % (the estimator reads the cable as slack).
-    """
-
-    t: float
-    meas: Measurement
-    output: LoopOutput
-    cmd: Command
-    gains: Gains
-    target: Vec3
-    estimates: Estimates
-    mocap_age: float
-    cable_length: float
-    cable_length_ok: bool
-    recorded: bool
-    compute_s: float = 0.0
-    cable_slack: bool = False
-
-
-def command_of(out: LoopOutput, t: float, seq: int, mocap_seq: int | None) -> Command:
-    """The ``cmd`` message of a supervised tick's output."""
-    attitude = out.attitude if out.attitude is not None else (1.0, 0.0, 0.0, 0.0)
-    thrust = out.thrust if out.thrust is not None else 0.0
-    return Command(t, seq, mocap_seq, out.mode, out.force, attitude, thrust)
-
-
-RecorderFactory = Callable[[Measurement], FlightRecorder]
 
 
 class Station:
@@ -266,22 +223,9 @@ class Station:
 
     def _deadline(self) -> float:
         """Receiver time of the next watchdog tick: the watchdog period or a failsafe threshold due sooner."""
-        deadline = self._last_tick + self.settings.watchdog_s
-        s = self.settings.safety
-        candidates = self.feed.thresholds()
-        safety = self._loop.safety
-        if safety is not None:
-            if safety.violation_since is not None:
-                candidates.append(self._origin + safety.violation_since + s.violation_land_s)
-            if safety.clear_since is not None and safety.mode in ("hold", "land"):
-                candidates.append(self._origin + safety.clear_since + s.resume_after_s)
-            if safety.link_lost_since is not None:
-                candidates.append(self._origin + safety.link_lost_since + s.link_land_s)
-        for c in candidates:
-            c += 5e-4
-            if self._last_tick < c < deadline:
-                deadline = c
-        return deadline
+        return next_deadline(
+            self._last_tick, self._origin, self.settings, self.feed.thresholds(), self._loop.safety
+        )
 
     def _handle(self, item: Item, now: float) -> None:
         kind, arrival, payload = item
@@ -472,17 +416,9 @@ class Station:
             *meas.q[:3],
             *target,
         )
-        g = self._loop.gains
-        for i, (axis, eps) in enumerate(zip("xyz", (g.eps_x, g.eps_y, g.eps_z), strict=True)):
-            err = abs(meas.q[i] - target[i])
-            if err >= eps and self.scenario.barrier == "error":
-                log.warning(
-                    "start outside the barrier: |e_%s(0)| = %.3f m >= eps_%s = %g m (eq 17)",
-                    axis,
-                    err,
-                    axis,
-                    eps,
-                )
+        if self.scenario.barrier == "error":
+            for line in barrier_warnings(meas, target, self._loop.gains):
+                log.warning(line)
 
     def _tick(self, now: float, mocap_seq: int | None) -> None:
         t_start = time.perf_counter()
@@ -544,34 +480,7 @@ class Station:
 
     def state_message(self, tick: StationTick) -> dict[str, Any]:
         """The ``state`` message of ``tick`` (INTERFACES.md section 4; non-finite numbers become null)."""
-        est = tick.estimates
-        return {
-            "t": tick.cmd.t,
-            "t_flight": tick.t,
-            "mode": tick.output.mode,
-            "reason": tick.output.reason,
-            "mocap_seq": tick.cmd.mocap_seq,
-            "cmd_seq": tick.cmd.seq,
-            "q": list(tick.meas.q),
-            "dq": list(tick.meas.dq),
-            "target": list(tick.target),
-            "force": list(tick.cmd.force),
-            "attitude": list(tick.cmd.q),
-            "thrust": tick.cmd.thrust,
-            "estimates": {
-                "mp_hat": est.m_p_hat,
-                "cx_hat": est.c_x_hat,
-                "cy_hat": est.c_y_hat,
-                "cz_hat": est.c_z_hat,
-            },
-            "gains": as_dict(tick.gains),
-            "mocap_age": tick.mocap_age,
-            "cable_length": tick.cable_length,
-            "cable_length_ok": tick.cable_length_ok,
-            "cable_slack": tick.cable_slack,
-            "controller": self.controller_name,
-            "counters": self.snapshot_counters(),
-        }
+        return state_message(tick, self.controller_name, self.snapshot_counters())
 
     def _transition(self, tr: Transition) -> None:
         calm = tr.to_mode in ("track", "degraded") and tr.from_mode != "kill"

@@ -1,0 +1,131 @@
+"""What one station tick hands the outside: ``StationTick``, the ``cmd`` and ``state`` messages, the next
+watchdog deadline. Pure functions of the tick's values (no loop state)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from app.recording.recorder import FlightRecorder
+from app.station.settings import LiveSettings
+from core.controllers.base import Estimates, Measurement
+from core.loop import LoopOutput
+from core.params import Gains, as_dict
+from core.safety import SafetyState
+from transports.codec import Command
+
+Vec3 = tuple[float, float, float]
+
+
+class NoMocapError(ConnectionError):
+    """No valid mocap arrived in time (a user's problem: wrong endpoint, vehicle name or bridge down)."""
+
+
+@dataclass(frozen=True, slots=True)
+class StationTick:
+    """One tick as the outside sees it (the dashboard draws these; ``fly`` records them).
+
+    ``t``: flight time (s, from the start of the recorded flight; ``-inf`` when none is recorded);
+    ``meas``: the estimate the controller used (m, rad; world frame); ``output``: the loop's output (force
+    in N, attitude, thrust, mode, transition); ``cmd``: the message sent; ``gains`` and ``target`` (m) in
+    force; ``estimates``: the controller's adaptive estimates; ``mocap_age``: s since the last sample with
+    the quadrotor tracked; ``recorded``: the tick went into a flight record; ``compute_s``: wall time the
+    tick took up to this point (estimate, law, command sent, record), s; ``cable_slack``: the measured
+    quad-payload distance is shorter than ``l`` by more than 5 % (the estimator reads the cable as slack).
+    """
+
+    t: float
+    meas: Measurement
+    output: LoopOutput
+    cmd: Command
+    gains: Gains
+    target: Vec3
+    estimates: Estimates
+    mocap_age: float
+    cable_length: float
+    cable_length_ok: bool
+    recorded: bool
+    compute_s: float = 0.0
+    cable_slack: bool = False
+
+
+def command_of(out: LoopOutput, t: float, seq: int, mocap_seq: int | None) -> Command:
+    """The ``cmd`` message of a supervised tick's output."""
+    attitude = out.attitude if out.attitude is not None else (1.0, 0.0, 0.0, 0.0)
+    thrust = out.thrust if out.thrust is not None else 0.0
+    return Command(t, seq, mocap_seq, out.mode, out.force, attitude, thrust)
+
+
+RecorderFactory = Callable[[Measurement], FlightRecorder]
+
+
+def next_deadline(
+    last_tick: float,
+    origin: float,
+    settings: LiveSettings,
+    thresholds: list[float],
+    safety: SafetyState | None,
+) -> float:
+    """Receiver time (s) of the next watchdog tick: ``watchdog_s`` after ``last_tick``, or sooner when a
+    staleness threshold of the feed (``thresholds``) or a failsafe timer falls due (``origin``: receiver
+    time of loop time 0)."""
+    deadline = last_tick + settings.watchdog_s
+    s = settings.safety
+    candidates = list(thresholds)
+    if safety is not None:
+        if safety.violation_since is not None:
+            candidates.append(origin + safety.violation_since + s.violation_land_s)
+        if safety.clear_since is not None and safety.mode in ("hold", "land"):
+            candidates.append(origin + safety.clear_since + s.resume_after_s)
+        if safety.link_lost_since is not None:
+            candidates.append(origin + safety.link_lost_since + s.link_land_s)
+    for c in candidates:
+        c += 5e-4
+        if last_tick < c < deadline:
+            deadline = c
+    return deadline
+
+
+def state_message(tick: StationTick, controller: str, counters: dict[str, Any]) -> dict[str, Any]:
+    """The ``state`` message of ``tick`` (INTERFACES.md section 4; non-finite numbers become null)."""
+    est = tick.estimates
+    return {
+        "t": tick.cmd.t,
+        "t_flight": tick.t,
+        "mode": tick.output.mode,
+        "reason": tick.output.reason,
+        "mocap_seq": tick.cmd.mocap_seq,
+        "cmd_seq": tick.cmd.seq,
+        "q": list(tick.meas.q),
+        "dq": list(tick.meas.dq),
+        "target": list(tick.target),
+        "force": list(tick.cmd.force),
+        "attitude": list(tick.cmd.q),
+        "thrust": tick.cmd.thrust,
+        "estimates": {
+            "mp_hat": est.m_p_hat,
+            "cx_hat": est.c_x_hat,
+            "cy_hat": est.c_y_hat,
+            "cz_hat": est.c_z_hat,
+        },
+        "gains": as_dict(tick.gains),
+        "mocap_age": tick.mocap_age,
+        "cable_length": tick.cable_length,
+        "cable_length_ok": tick.cable_length_ok,
+        "cable_slack": tick.cable_slack,
+        "controller": controller,
+        "counters": counters,
+    }
+
+
+def barrier_warnings(meas: Measurement, target: Vec3, gains: Gains) -> list[str]:
+    """One line per axis on which the start lies outside the overshoot barrier (eq 17: ``|e(0)| < eps``)."""
+    lines = []
+    for i, (axis, eps) in enumerate(zip("xyz", (gains.eps_x, gains.eps_y, gains.eps_z), strict=True)):
+        err = abs(meas.q[i] - target[i])
+        if err >= eps:
+            lines.append(
+                f"start outside the barrier: |e_{axis}(0)| = {err:.3f} m >= eps_{axis} = {eps:g} m (eq 17)"
+            )
+    return lines
