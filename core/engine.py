@@ -176,6 +176,11 @@ def setup_record(sc: Scenario, controller: str) -> Array:
     s[lay.S_PLANT_TILT_MAX] = plant_limits.tilt_max
     s[lay.S_PLANT_THRUST_MAX] = plant_limits.thrust_max
     s[lay.S_YAW] = 0.0
+    if sc.faults.any:  # refuse rather than fly them silently without
+        raise ParameterError(
+            "the compiled engine does not fly mocap faults yet (scenario.mocap_*, payload_loss): "
+            "fly them one at a time with swingfree fly"
+        )
     if is_richer(sc):
         if sc.plant_model != "point":
             raise ParameterError("wind and scenario.cable=hybrid need scenario.plant_model=point for now")

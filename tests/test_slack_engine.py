@@ -110,3 +110,9 @@ def test_the_flight_score_penalises_slack() -> None:
     assert fraction[1] > 0.0  # the rigid cable pushes in the cut: it would have gone slack
     penalty = flight_score(batch.columns, durations) - t_a_total(batch.columns, durations)
     np.testing.assert_allclose(penalty, 5 * fraction * 10.0, rtol=1e-12)
+
+
+def test_the_engine_refuses_mocap_faults_rather_than_ignoring_them() -> None:
+    sc = apply_overrides(case(1), {"scenario.mocap_noise": "0.001"})
+    with pytest.raises(ParameterError, match="mocap faults"):
+        run_batch([FlightSpec(sc, "adaptive")])
