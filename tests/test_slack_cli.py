@@ -32,3 +32,24 @@ def test_fly_with_an_unknown_case_is_a_one_line_error(tmp_path: Path) -> None:
     r = run_cli("fly", "--case", "gale", "--out", str(tmp_path / "x"), cwd=tmp_path)
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "unknown case gale" in r.stderr
+
+
+def test_a_supervised_flight_records_the_cable_too() -> None:
+    """The station's path (``scenario.limits=vehicle``, what ``fly`` and the dashboard fly) logs the tension
+    and the slack of the simulated plant as ``fly_sim`` does."""
+    from app.flight import fly_sim
+    from app.station.settings import LiveSettings
+    from app.station.sim_port import fly_supervised
+    from core.scenarios import apply_overrides, case
+
+    sc = apply_overrides(case("slack"), {"scenario.limits": "vehicle", "scenario.duration": 1.5})
+    frame = fly_supervised(sc, "adaptive", LiveSettings()).recorder.frame()
+    slack = frame["slack"].to_numpy()
+    assert slack.any() and frame["t"].to_numpy()[slack][0] == 0.3
+    assert not frame["tension"].isna().any()
+    # The station's command path limits the force its own way (to ~1e-5 N of fly_sim's): the same cable.
+    reference = fly_sim(sc, "adaptive").recorder.frame()
+    np.testing.assert_allclose(
+        frame["tension"].to_numpy(), reference["tension"].to_numpy(), rtol=1e-3, atol=1e-6
+    )
+    np.testing.assert_array_equal(slack, reference["slack"].to_numpy())

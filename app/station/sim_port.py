@@ -29,6 +29,7 @@ from app.station.feed import Feed, MocapFeed, TruthFeed
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
 from app.station.station import NoMocapError, Station, StationTick
+from core.cable import cable_reading
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
 from core.faults import parse_amount, parse_window
@@ -111,6 +112,10 @@ class SimPlantPort:
         """The true state (m, rad, m/s, rad/s; world frame) and payload mass (kg)."""
         c = self._plant.coordinates(self._state)
         return Measurement(c.q, c.dq), self._plant.params.m_p
+
+    def cable(self, force: Vec3) -> tuple[float, bool]:
+        """The cable's tension (N) and slack under ``force`` (N, world) now (``core.cable.cable_reading``)."""
+        return cable_reading(self._plant, self._state, force)
 
     def measure(self, station: Station, now: float) -> None:
         """Hand ``station`` what its vehicle measures at receiver time ``now`` (s)."""
@@ -200,6 +205,7 @@ class SimStation:
             clock=lambda: self._now,
             feed=self.port.new_feed(settings),
             truth=self.port.truth,
+            cable=self.port.cable,
         )
 
     def measure_and_step(self, now: float) -> StationTick | None:

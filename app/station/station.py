@@ -84,6 +84,7 @@ class Station:
         autopilot_ok: Callable[[], bool] | None = None,
         feed: Feed | None = None,
         truth: Callable[[], tuple[Measurement, float]] | None = None,
+        cable: Callable[[Vec3], tuple[float, bool]] | None = None,
     ) -> None:
         self.scenario = sc
         self._autopilot_ok = autopilot_ok
@@ -102,6 +103,7 @@ class Station:
         )
         self.feed: Feed = feed if feed is not None else MocapFeed(sc.plant.l, settings)
         self._truth = truth
+        self._cable = cable  # the simulated plant's (tension N, slack) under a force, for the record
         self._origin = clock()
         self._flight_t0: float | None = None  # loop time of t = 0 of the flight being recorded
         self._last_tick = -math.inf
@@ -440,15 +442,10 @@ class Station:
         rec = self.recorder
         if rec is not None:
             truth, true_m_p = self._truth() if self._truth is not None else (None, math.nan)
+            cable = self._cable(out.force) if self._cable is not None else (math.nan, False)
+            loop = self._loop
             rec.append(
-                t_flight,
-                inp.meas,
-                self._loop.target,
-                out.control,
-                out.mode,
-                self._loop.gains,
-                truth,
-                true_m_p,
+                t_flight, inp.meas, loop.target, out.control, out.mode, loop.gains, truth, true_m_p, cable
             )
         if out.sanitized:
             self.counters["sanitized"] += 1
