@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from core.estimation import EstimatorConfig
 from core.kernels import slack as ks
 from core.kernels.layout import plant_record
 from core.params import ParameterError, PlantParams
@@ -34,8 +35,9 @@ Vec5 = tuple[float, float, float, float, float]
 AIR_DENSITY = 1.225  # kg/m^3, sea level
 SPHERE_DRAG_COEFFICIENT = 0.47
 PAYLOAD_DENSITY = 1000.0  # kg/m^3
-#: A measured quad-payload distance shorter than ``l`` by more than this fraction counts as slack (live).
-LIVE_SLACK_FRACTION = 0.05
+#: A measured quad-payload distance shorter than ``l`` by more than this fraction counts as slack (live; the
+#: estimator's ``EstimatorConfig.slack_fraction``).
+LIVE_SLACK_FRACTION = EstimatorConfig().slack_fraction
 _STILL_AIR = np.zeros((1, 3))
 
 
