@@ -616,6 +616,14 @@ def section_attitude(runs: Runs) -> str:
     return attitude_section(duration=None if runs.durations is None else runs.durations.get(1))
 
 
+def section_tuned(runs: Runs) -> str:
+    """The paper's central claim made true by tuning: cases 1-4 with ``docs/tuned-gains.toml`` (vehicle limits)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))  # tuned_section.py lies beside this script
+    from tuned_section import tuned_section
+
+    return tuned_section(durations=runs.durations)
+
+
 def section_footer(runs: Runs) -> str:
     n = len(runs.cache)
     wall = sum(o.wall_seconds for o in runs.cache.values())
@@ -640,6 +648,7 @@ SECTIONS: tuple[Callable[[Runs], str], ...] = (
     section_case4,
     section_mass,
     section_attitude,
+    section_tuned,
     section_footer,
 )
 

@@ -102,3 +102,17 @@ def test_comparisons_treat_unsettled_as_worst() -> None:
     assert not rp.within_factor(None, 2.0, 1.5)
     assert rp.verdict(2, 2) == "Supported" and rp.verdict(1, 2) == "Partly supported"
     assert rp.verdict(0, 2) == "Not supported"
+
+
+def test_tuned_section_flies_the_committed_tuned_gains_beside_the_papers_numbers() -> None:
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from tuned_section import DEFAULT_GAINS_FILE, tuned_section
+
+    assert DEFAULT_GAINS_FILE.exists()  # docs/tuned-gains.toml, written by swingfree tune
+    text = tuned_section(durations=SHORT)
+    assert text.startswith("## With tuned gains (vehicle limits)")
+    for number in (1, 2, 3, 4):
+        assert f"| {number} | tuned, sim |" in text and f"| {number} | paper (published) |" in text
+    assert "| 1 | LQR, sim |" in text
+    m = re.search(r"Targets met: \*\*(\d+) of 25\*\*", text)
+    assert m is not None and 0 <= int(m.group(1)) <= 25
