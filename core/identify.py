@@ -339,10 +339,11 @@ def identify(
     others are fitted. Segments shorter than two filter windows are skipped. ``IdentificationError`` when
     fewer than 20 samples remain or the data are not finite.
     """
-    rates = [1.0 / float(np.median(np.diff(s.t))) for s in segments if len(s.t) > 1]
-    if not rates:
+    spans = [(len(s.t) - 1, float(s.t[-1] - s.t[0])) for s in segments if len(s.t) > 1 and s.t[-1] > s.t[0]]
+    if not spans:
         raise IdentificationError("no samples to fit")
-    rate = float(np.median(rates))
+    # Samples per second over all segments: a few short stretches (live holds) must not set the rate.
+    rate = sum(n for n, _ in spans) / sum(span for _, span in spans)
     window, wide = savgol_window(rate), savgol_window(rate, WINDOW_S * WIDE_FACTOR)
     usable = [s for s in segments if len(s.t) >= 2 * wide]
     if not usable:
