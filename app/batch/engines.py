@@ -10,6 +10,7 @@ chunked. The local engine needs no server; the Dask one connects to a running sc
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
@@ -35,11 +36,17 @@ def cpu_count() -> int:
         return os.cpu_count() or 1
 
 
+#: One compiled batch at a time per process: a Dask worker with several threads may run several tasks at
+#: once, and each batch already uses every core (numba's default threading layer is not reentrant).
+_BATCH_LOCK = threading.Lock()
+
+
 def run_chunk(specs: Sequence[FlightSpec]) -> BatchSummary:
     """One chunk on this machine's cores: what a Dask worker runs (numba threads = the worker's CPUs)."""
     from core.engine import run_batch
 
-    return run_batch(list(specs), threads=cpu_count())
+    with _BATCH_LOCK:
+        return run_batch(list(specs), threads=cpu_count())
 
 
 class Engine(Protocol):
@@ -108,7 +115,9 @@ class DaskEngine:
         from distributed import as_completed
 
         try:
-            for future in as_completed(list(jobs)):
+            with self.client.as_current():  # as_completed looks for the client of this context
+                completed = as_completed(list(jobs))
+            for future in completed:
                 yield future, future.result()
         finally:  # interrupted or failed: the cluster need not finish the rest
             pending = [f for f in jobs if not f.done()]
