@@ -7,12 +7,13 @@ values are applied after the file's, so they win; ``--set live.KEY=VALUE`` lands
 
 from __future__ import annotations
 
+import argparse
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from app.errors import ConfigError
-from core.scenarios import parse_assignment
+from core.scenarios import Scenario, apply_overrides, case, parse_assignment
 
 OVERRIDE_SECTIONS = ("gains", "plant", "scenario")
 #: ``--set`` prefixes that are settings tables of the config file rather than scenario overrides.
@@ -66,3 +67,13 @@ def overrides_from(config: dict[str, Any], assignments: list[str]) -> dict[str, 
         if not key.startswith(TABLE_PREFIXES):  # those went into the config by load_config
             out[key] = value
     return out
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The case chosen on the command line (``--case``, ``--duration``) with the config file's and
+    ``--set``'s overrides applied."""
+    config = load_config(args.config, getattr(args, "assignments", None))
+    overrides = overrides_from(config, args.assignments)
+    if args.duration is not None:
+        overrides["scenario.duration"] = args.duration
+    return apply_overrides(case(args.case), overrides)

@@ -102,11 +102,11 @@ def run_fly(args: Any, sc: Scenario) -> int:
     import datetime as dt
     from pathlib import Path
 
-    from app.commands.fly import write_flight
     from app.config import load_config
     from app.lab.ros2_in import mocap_source_from_args
     from app.recording.library import flight_folder, flights_root
     from app.recording.tables import metrics_table
+    from app.recording.writing import write_flight
 
     config = load_config(args.config, getattr(args, "assignments", None))
     settings = live_settings_from_config(config)

@@ -667,9 +667,10 @@ def fly_mavlink(
 
 def run_fly_mavlink(args: argparse.Namespace) -> int:
     """``swingfree fly --mavlink URL [--mocap zenoh]``: one live flight through an autopilot."""
-    from app.commands.fly import scenario_from_args, write_flight
+    from app.config import scenario_from_args
     from app.recording.library import flight_folder, flights_root
     from app.recording.tables import metrics_table
+    from app.recording.writing import write_flight
 
     rest, mav_overrides = split_mavlink_assignments(list(args.assignments))
     config = load_config(args.config, getattr(args, "assignments", None))

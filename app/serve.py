@@ -21,13 +21,13 @@ from typing import Any
 
 import viser
 
-from app.commands.fly import write_flight
 from app.config import load_config, overrides_from
 from app.flight import CONTROLLERS, make_plant
 from app.lab.ros2_in import mocap_source_from_args
 from app.live_station import AutopilotHooks, LiveStation
 from app.recording.library import flight_folder, flights_root
 from app.recording.library_port import FlightLibrary
+from app.recording.writing import write_flight
 from app.session import SPEEDS, Session, SimPort
 from app.station.mailbox import GatedMailbox
 from app.station.settings import LiveSettings, live_settings_from_config

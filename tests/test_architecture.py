@@ -84,3 +84,77 @@ def test_no_other_distribution_provides_our_top_level_packages() -> None:
 def test_no_utils_modules() -> None:
     names = {p.stem for layer in LAYERS for p in (ROOT / layer).rglob("*.py")}
     assert not names & {"utils", "helpers", "helper", "misc"}
+
+
+def module_name(path: Path, root: Path) -> str:
+    parts = path.relative_to(root).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
+    """Module -> the project modules it imports (at module level or inside functions: a lazy import that
+    closes a circle is still a circle). ``from pkg import name`` counts as importing ``pkg.name`` when that
+    is a module of ours, else ``pkg``."""
+    paths = {module_name(p, root): p for layer in LAYERS for p in sorted((root / layer).rglob("*.py"))}
+    graph: dict[str, set[str]] = {}
+    for name, path in paths.items():
+        edges: set[str] = set()
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                targets = [f"{node.module}.{alias.name}" for alias in node.names]
+                targets = [t if t in paths else node.module for t in targets]
+            edges |= {t for t in targets if t in paths and t != name}
+        graph[name] = edges
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_no_import_cycles() -> None:
+    assert import_cycles(import_graph()) == []
+
+
+def test_cycle_check_catches_a_planted_cycle(tmp_path: Path) -> None:
+    (tmp_path / "app").mkdir()
+    (tmp_path / "app" / "a.py").write_text("from app.b import f\n")
+    (tmp_path / "app" / "b.py").write_text("def f():\n    from app import c\n")  # a lazy import closes it
+    (tmp_path / "app" / "c.py").write_text("import app.a\n")
+    (tmp_path / "app" / "d.py").write_text("from app.a import x\n")  # on a path into the cycle, not in it
+    assert import_cycles(import_graph(tmp_path)) == [["app.a", "app.b", "app.c"]]

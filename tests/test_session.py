@@ -15,10 +15,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from app.commands.fly import write_flight
 from app.flight import FlightResult, fly_sim, make_plant
 from app.recording.library import flight_folder
 from app.recording.recorder import FlightRecorder
+from app.recording.writing import write_flight
 from app.session import KICK, SPEEDS, Session, SimPort
 from app.station.settings import LiveSettings
 from app.station.sim_port import fly_station

@@ -11,18 +11,19 @@ from pathlib import Path
 from typing import Any
 
 from app.commands.mocap_bridge import add_ros2_arguments
-from app.config import load_config, overrides_from
-from app.flight import CONTROLLERS, FlightResult, flight_metadata, fly_engine, fly_sim
+from app.config import load_config, scenario_from_args
+from app.flight import CONTROLLERS, flight_metadata, fly_engine, fly_sim
 from app.recording.library import finish_flight, flight_folder, flights_root, recover_folder
 from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
+from app.recording.writing import write_flight
 from core.params import ParameterError
-from core.scenarios import Scenario, apply_overrides, case, validate
+from core.scenarios import Scenario, validate
 
 NAME = "fly"
 HELP = "fly one headless flight and print its metrics table"
 
-__all__ = ["flight_folder", "flights_root", "run", "write_flight"]
+__all__ = ["flight_folder", "flights_root", "run", "scenario_from_args", "write_flight"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -51,15 +52,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The case chosen on the command line with the config file's and ``--set``'s overrides applied."""
-    config = load_config(args.config, getattr(args, "assignments", None))
-    overrides = overrides_from(config, args.assignments)
-    if args.duration is not None:
-        overrides["scenario.duration"] = args.duration
-    return apply_overrides(case(args.case), overrides)
-
-
 def wall_clock_pacer() -> Callable[[float], None]:
     """A ``pace(t)`` for ``fly_sim`` that holds each tick until the wall clock reaches flight time ``t`` (s).
 
@@ -79,24 +71,6 @@ def wall_clock_pacer() -> Callable[[float], None]:
 def start_recorder(folder: Path, metadata: dict[str, Any]) -> FlightRecorder:
     """A journaling recorder for a simulated flight (true state recorded) in ``folder``."""
     return FlightRecorder(with_truth=True, journal=folder, metadata=metadata)
-
-
-def write_flight(folder: Path, result: FlightResult, controller: str, report: bool = True) -> dict[str, Any]:
-    """Write ``flight.parquet``, ``metrics.json`` and ``report.html`` into ``folder``; returns the metrics.
-
-    ``MetricsError`` (after the log is written) when no sample follows ``t0``; see ``finish_flight``.
-
-    The metadata is ``result.metadata``, except that the start time is the recorder's (when the first tick
-    was journaled), so ``t`` and ``started_at`` agree.
-    """
-    metadata = dict(result.metadata)
-    started = result.recorder.metadata.get("started_at")
-    if started:
-        metadata["started_at"] = started
-    metadata["controller"] = controller
-    folder.mkdir(parents=True, exist_ok=True)
-    result.recorder.save(folder / "flight.parquet", metadata)
-    return finish_flight(folder, metadata, report=report)
 
 
 def _sweep_row(args: argparse.Namespace) -> Scenario:
