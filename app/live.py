@@ -73,6 +73,7 @@ def fly_live(
         listen=listen,
         make_recorder=make_recorder,
         mocap_source=mocap_source,
+        direct_mocap=True,  # the mocap tick runs in the zenoh callback thread (Station.take_mocap)
     ) as live:
         loop = live.loop
         log.info("live: waiting for mocap on swingfree/%s/mocap", vehicle)

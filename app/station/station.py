@@ -28,6 +28,7 @@ from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed
 from app.station.mailbox import Item, Mailbox
 from app.station.settings import LiveSettings
 from app.station.ticks import (
+    COUNTERS,
     NoMocapError,
     RecorderFactory,
     StationTick,
@@ -113,24 +114,14 @@ class Station:
         self._confirm = False
         self._land = False
         self._drops = DropCounter()
-        self.counters: dict[str, int] = {
-            "mocap_received": 0,
-            "mocap_accepted": 0,
-            "mocap_rejected": 0,
-            "cmd_sent": 0,
-            "watchdog_ticks": 0,
-            "gains_changes": 0,
-            "gains_rejected": 0,
-            "operator_rejected": 0,
-            "sanitized": 0,
-        }
+        self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self._pending_seq: int | None = None
         self._stepping = False
+        self._owner = threading.Lock()  # held by the one thread that runs a tick (see ``take_mocap``)
+        self._running = False
         self.first_sample: Measurement | None = None
         self.latest: StationTick | None = None
         self.gains_payload: bytes = encode_gains(sc.gains)
-
-    # -- requests from other threads (all go through the mailbox) -------------------------------------
 
     def kill(self) -> None:
         """Operator kill: zero thrust at once, latched until ``confirm()``."""
@@ -154,20 +145,14 @@ class Station:
         self.mailbox.put_local(("target", tuple(float(v) for v in target)))
 
     def configure(self, sc: Scenario, controller_name: str) -> Future[str | None]:
-        """Fly ``sc`` (its target, gains and the plant the controller knows) with ``controller_name`` from
-        the next tick: a fresh controller state, the loop back in ``idle`` until the next mocap sample.
-
-        Refused while a flight is being recorded; the future gives None, or why it was refused.
-        """
+        """Fly ``sc`` with ``controller_name`` from the next tick (fresh controller state, ``idle`` until the
+        next mocap sample); refused while a flight is recorded: the future gives None, or why."""
         done: Future[str | None] = Future()
         self.mailbox.put_local(("configure", (sc, controller_name, done)))
         return done
 
     def begin_flight(self, make_recorder: RecorderFactory) -> None:
-        """Start recording a flight now (or at the first mocap sample if none has arrived yet).
-
-        Ignored, with a warning, while a flight is being recorded: ``end_flight()`` first.
-        """
+        """Start recording a flight now (or at the first mocap sample); ignored while one is recorded."""
         self.mailbox.put_local(("begin", make_recorder))
 
     def end_flight(self) -> Future[FlightRecorder | None]:
@@ -176,8 +161,6 @@ class Station:
         self.mailbox.put_local(("end", done))
         return done
 
-    # -- read-only views ---------------------------------------------------------------------------------
-
     @property
     def loop_state(self) -> LoopState:
         """The loop state after the last tick (immutable)."""
@@ -185,13 +168,8 @@ class Station:
 
     def snapshot_counters(self) -> dict[str, Any]:
         """The counters, with the drops by reason and the mocap payloads the full mailbox dropped."""
-        return {
-            **self.counters,
-            "rejected": dict(self._drops.counts),
-            "mailbox_dropped": self.mailbox.dropped,
-        }
-
-    # -- the loop ----------------------------------------------------------------------------------------
+        drops = {"rejected": dict(self._drops.counts), "mailbox_dropped": self.mailbox.dropped}
+        return {**self.counters, **drops}
 
     def run(
         self,
@@ -201,9 +179,32 @@ class Station:
     ) -> None:
         """Run until ``stop`` is set, ``duration`` s of flight time have passed, or (``NoMocapError``) no
         valid mocap arrived within ``wait_for_mocap`` s."""
-        self._origin = self._clock()
+        with self._owner:
+            self._origin = self._clock()
+            self._tick(self._clock(), None)
+            self._running = True
+        try:
+            self._run(stop, duration, wait_for_mocap)
+        finally:
+            with self._owner:
+                self._running = False
+
+    def take_mocap(self, arrival: float, payload: bytes) -> None:
+        """Mocap sink that ticks in the caller's thread (the zenoh callback), for the least latency.
+
+        The rule: exactly one thread at a time owns the loop state, by holding ``_owner`` for the whole of
+        a sample's tick (this thread) or of a mailbox item and watchdog tick (``run``'s thread). Before
+        ``run`` has started the sample goes through the mailbox instead."""
+        with self._owner:
+            if self._running:
+                self._on_mocap(arrival, payload, self._clock())
+                return
+        self.mailbox.put_mocap(arrival, payload)
+
+    def _run(
+        self, stop: threading.Event | None, duration: float | None, wait_for_mocap: float | None
+    ) -> None:
         watchdog = self.settings.watchdog_s
-        self._tick(self._clock(), None)
         while stop is None or not stop.is_set():
             now = self._clock()
             if self.first_sample is None:
@@ -215,13 +216,16 @@ class Station:
                 and now - self._origin - self._flight_t0 >= duration
             ):
                 return
-            item = self.mailbox.get(self._deadline() - now)
-            now = self._clock()
-            if item is not None:
-                self._handle(item, now)
-            if now - self._last_tick >= watchdog - 1e-4 or now >= self._deadline():
-                self.counters["watchdog_ticks"] += 1
-                self._tick(now, None)
+            with self._owner:
+                deadline = self._deadline()
+            item = self.mailbox.get(deadline - now)
+            with self._owner:
+                now = self._clock()
+                if item is not None:
+                    self._handle(item, now)
+                if now - self._last_tick >= watchdog - 1e-4 or now >= self._deadline():
+                    self.counters["watchdog_ticks"] += 1
+                    self._tick(now, None)
 
     def _deadline(self) -> float:
         """Receiver time of the next watchdog tick: the watchdog period or a failsafe threshold due sooner."""
@@ -382,15 +386,13 @@ class Station:
     def _cable_warning(self) -> None:
         l_conf = self.scenario.plant.l
         est = self.feed.estimate
-        if not est.length_ok:
-            log.warning(
-                "measured cable length %.3f m differs from the configured l = %.3f m by more than %.0f %%",
-                est.length,
-                l_conf,
-                100 * self.settings.estimator.length_tolerance,
-            )
-        else:
-            log.warning("measured cable length %.3f m agrees with l = %.3f m again", est.length, l_conf)
+        tol = 100 * self.settings.estimator.length_tolerance
+        log.warning(
+            f"measured cable length {est.length:.3f} m differs from the configured l = {l_conf:.3f} m by more "
+            f"than {tol:.0f} %"
+            if not est.length_ok
+            else f"measured cable length {est.length:.3f} m agrees with l = {l_conf:.3f} m again"
+        )
         self._event("cable_length", {"measured": est.length, "configured": l_conf, "ok": est.length_ok})
 
     def _start_flight(self, now: float) -> None:

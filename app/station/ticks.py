@@ -17,6 +17,19 @@ from transports.codec import Command
 
 Vec3 = tuple[float, float, float]
 
+#: The station's counters (``Station.counters``), each from 0.
+COUNTERS = (
+    "mocap_received",
+    "mocap_accepted",
+    "mocap_rejected",
+    "cmd_sent",
+    "watchdog_ticks",
+    "gains_changes",
+    "gains_rejected",
+    "operator_rejected",
+    "sanitized",
+)
+
 
 class NoMocapError(ConnectionError):
     """No valid mocap arrived in time (a user's problem: wrong endpoint, vehicle name or bridge down)."""

@@ -49,6 +49,7 @@ def open_live(
     on_tick: Callable[[StationTick], None] | None = None,
     mailbox: Mailbox | None = None,
     mocap_source: Callable[[Any, Callable[[float, bytes], None]], Any] | None = None,
+    direct_mocap: bool = False,
 ) -> LiveSession:
     """Open a zenoh session and wire a ``Station`` to the keys of ``vehicle``; run it with
     ``live.loop.run(...)`` in the thread of your choice, then ``close()``. ``mailbox``: the loop's mailbox
@@ -56,21 +57,31 @@ def open_live(
     sink)``: mocap from elsewhere on the same session (``--mocap ros2``) instead of ``swingfree/<vehicle>/mocap``."""
     from transports.zenoh_link import GroundLink, check_vehicle_name, open_session
 
+    # ``direct_mocap``: each sample ticks in the zenoh callback thread (``Station.take_mocap``), no hop.
+
     check_vehicle_name(vehicle)
     make_controller(controller_name, sc)  # a bad controller name fails before any socket is opened
     session = open_session(connect, listen)
     mailbox = mailbox if mailbox is not None else Mailbox()
     holder: list[Station] = []
+
+    def take(arrival: float, payload: bytes) -> None:
+        if holder:
+            holder[0].take_mocap(arrival, payload)
+        else:
+            mailbox.put_mocap(arrival, payload)
+
+    sink = take if direct_mocap else mailbox.put_mocap
     try:
         link = GroundLink(
             session,
             vehicle,
-            on_mocap=mailbox.put_mocap if mocap_source is None else (lambda arrival, payload: None),
+            on_mocap=sink if mocap_source is None else (lambda arrival, payload: None),
             on_gains_set=mailbox.put_gains,
             on_operator=mailbox.put_operator,
             gains_reply=lambda: holder[0].gains_payload,
         )
-        mocap_in = None if mocap_source is None else mocap_source(session, mailbox.put_mocap)
+        mocap_in = None if mocap_source is None else mocap_source(session, sink)
     except BaseException:
         session.close()
         raise
