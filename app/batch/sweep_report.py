@@ -8,6 +8,7 @@ the sum of the five ``T_a`` (an unsettled axis counts as the duration), and the 
 from __future__ import annotations
 
 import html
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,8 @@ from app.batch.score import T_A_COLUMNS, t_a_total
 from core.metrics import AXES
 
 RANKED_ROWS = 5
+MAX_TICKS = 12  # labelled ticks per heat-map axis
+MAX_LISTED = 8  # values of a varied name listed in full
 HEAT_METRICS = (("score", "sum of the five T_a (s)"), ("max_swing_deg", "maximum swing (deg)"))
 HIST_METRICS = (*T_A_COLUMNS, "max_swing_deg", "max_tilt_deg", "mp_hat_final")
 
@@ -55,8 +58,9 @@ def heat_map(table: pa.Table, x_name: str, y_name: str, metric: np.ndarray, labe
     fig = Figure(figsize=(6.4, 4.8))
     ax = fig.add_subplot()
     im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis_r")
-    ax.set_xticks(range(ux.size), [f"{v:.3g}" for v in ux], rotation=45 if ux.size > 8 else 0)
-    ax.set_yticks(range(uy.size), [f"{v:.3g}" for v in uy])
+    sx, sy = max(1, math.ceil(ux.size / MAX_TICKS)), max(1, math.ceil(uy.size / MAX_TICKS))
+    ax.set_xticks(range(0, ux.size, sx), [f"{v:.3g}" for v in ux[::sx]], rotation=45 if ux.size > 8 else 0)
+    ax.set_yticks(range(0, uy.size, sy), [f"{v:.3g}" for v in uy[::sy]])
     ax.set_xlabel(x_name)
     ax.set_ylabel(y_name)
     fig.colorbar(im, ax=ax, label=label)
@@ -154,6 +158,13 @@ def base_section(info: Mapping[str, Any]) -> str:
     return "".join(parts)
 
 
+def _values_text(values: list[Any]) -> str:
+    text = [f"{x:g}" if isinstance(x, float) else str(x) for x in values]
+    if len(text) <= MAX_LISTED:
+        return ", ".join(text)
+    return f"{text[0]}, {text[1]}, ..., {text[-1]} ({len(text)} values)"
+
+
 def render_sweep_report(table: pa.Table, info: Mapping[str, Any]) -> str:
     names = [v["name"] for v in info["vary"]] + [r["name"] for r in info["random"]]
     score = scores(table, float(info["duration"]))
@@ -165,10 +176,7 @@ def render_sweep_report(table: pa.Table, info: Mapping[str, Any]) -> str:
         f"{info.get('simulated_s_per_wall_s')} simulated s per wall s, seed {info['seed']}.</p>",
         table_html(
             ["name", "values"],
-            [
-                [v["name"], ", ".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v["values"])]
-                for v in info["vary"]
-            ]
+            [[v["name"], _values_text(v["values"])] for v in info["vary"]]
             + [[r["name"], f"{r['dist']}, {info['samples']} samples per grid point"] for r in info["random"]],
         ),
         f"<p>Rows ok: {int(np.sum(_array(table, 'ok')))} of {table.num_rows}.</p>",
