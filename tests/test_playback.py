@@ -47,6 +47,7 @@ PLANT = {
     "c_gy": 0.0,
 }
 EVENTS = [
+    {"t": 0.0, "kind": "start", "details": {"q0": [0.0, -1.0, 2.0, 0.0, 0.05]}},
     {"t": 5.0, "kind": "disturbance", "details": {"swing_rate": [0.5, 0.5]}},
     {"t": 2.0, "kind": "gain_change", "details": {"changed": {"k_px": 5.1}, "source": "dashboard"}},
     {"t": 2.05, "kind": "gain_change", "details": {"changed": {"k_px": 5.2}}},
@@ -132,17 +133,18 @@ def test_trail_covers_the_last_seconds_on_a_fixed_grid_and_ends_at_the_sample() 
 def test_events_are_in_time_order_with_a_description() -> None:
     log = playback_log(flight())
     assert [(e.t, e.kind) for e in log.events] == [
+        (0.0, "start"),
         (2.0, "gain_change"),
         (2.05, "gain_change"),
         (5.0, "disturbance"),
         (7.5, "failsafe"),
     ]  # the malformed one is left out
-    assert log.events[0].text == "gain_change: k_px=5.1"
-    assert log.events[3].text == "failsafe: reason=mocap lost"
-    assert [e.t for e in events_until(log, 4.99)] == [2.0, 2.05]
-    assert [e.t for e in events_until(log, 5.0)] == [2.0, 2.05, 5.0]
-    assert events_until(log, 0.0) == ()
-    # On the time line: one mark per burst of a kind.
+    assert log.events[1].text == "gain_change: k_px=5.1"
+    assert log.events[4].text == "failsafe: reason=mocap lost"
+    assert [e.t for e in events_until(log, 4.99)] == [0.0, 2.0, 2.05]
+    assert [e.t for e in events_until(log, 5.0)] == [0.0, 2.0, 2.05, 5.0]
+    assert [e.kind for e in events_until(log, 0.0)] == ["start"]
+    # On the time line: one mark per burst of a kind; none for the start.
     assert event_marks(log) == ((2.0, "gains"), (5.0, "kick"), (7.5, "failsafe"))
 
 

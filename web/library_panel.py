@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import viser
+from viser._messages import GuiSliderMark
 
 from web.playback import (
     SPEEDS,
@@ -106,12 +107,13 @@ def library_html(rows: Sequence[tuple[FlightRow, bool]], selected: str | None = 
         body.append(
             f'<tr data-folder="{html.escape(row.folder.name)}" data-replay="{int(replay)}"{style}>'
             f'<td title="{html.escape(row.folder.name)}">{mark}{html.escape(date)}<br>'
-            f'<span class="k">{what}</span>{status}</td><td>{num(row.duration, 1)}</td>{cells}</tr>'
+            f'<span class="k">{what} &middot; {num(row.duration, 1)} s</span>{status}</td>{cells}</tr>'
         )
     return (
-        '<table class="sf-table" data-testid="library-table"><thead><tr><th>flight</th><th>s</th>'
+        '<table class="sf-table" data-testid="library-table"><thead><tr><th>flight</th>'
         f"{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
-        '<div class="sf-note">T<sub>a</sub> per axis in s (n.s.: not settled).</div>'
+        '<div class="sf-note">T<sub>a</sub> per axis in s, from the metrics window\'s t<sub>0</sub> '
+        "(n.s.: not settled).</div>"
     )
 
 
@@ -214,8 +216,8 @@ class LibraryPanel:
                 height=130,
             )
         self.time.on_update(self._on_time)
-        self.play_button.on_click(lambda e: self._set_playing(True))
-        self.pause_button.on_click(lambda e: self._set_playing(False))
+        self.play_button.on_click(lambda e: self.set_playing(True))
+        self.pause_button.on_click(lambda e: self.set_playing(False))
         self.speed.on_update(self._on_speed)
         self.jump.on_update(self._on_jump)
         self.live_button.on_click(lambda e: self.back_to_live())
@@ -353,15 +355,14 @@ class LibraryPanel:
 
     def _show_flight(self, log: PlaybackLog) -> None:
         """Rebuild the time slider for ``log`` (its range and event marks are fixed at creation)."""
-        step = max(0.01, round(log.dt, 6))
-        with self.playback:
-            old = self.time
-            self.time = self.server.gui.add_slider(
-                "Time (s)", log.t_start, log.t_end, step, log.t_start, marks=event_marks(log) or None,
-                order=old.order,
-            )  # fmt: skip
-            self.time.on_update(self._on_time)
-            old.remove()
+        slider = self.time
+        slider.min = min(log.t_start, float(slider.min))  # never momentarily min > max
+        slider.max = log.t_end
+        slider.min = log.t_start
+        slider.step = max(0.01, round(log.dt, 6))
+        slider.value = log.t_start
+        # viser sets marks only at creation in its public API; its props field takes the same marks.
+        slider._marks = tuple(GuiSliderMark(value=t, label=name) for t, name in event_marks(log)) or None
         self.jump.options = (NO_EVENT, *(f"{e.t:.2f} s  {e.text}" for e in log.events))
         self.jump.value = NO_EVENT
         index = decimate(log.t, CHART_POINTS)
@@ -406,15 +407,18 @@ class LibraryPanel:
             if self._log is not None and self._state is not None:
                 self._state = change(self._state, self._log)
 
+    def seek(self, t: float) -> None:
+        """Move playback to flight time ``t`` (s)."""
+        self._update(lambda s, log: seek(s, log, t))
+
+    def set_playing(self, playing: bool) -> None:
+        self._last_wall = time.monotonic()
+        self._update(lambda s, log: play(s, log, playing))
+
     def _on_time(self, event: viser.GuiEvent[Any]) -> None:
         if event.client is None:  # the publisher moving the slider along with playback
             return
-        value = float(event.target.value)
-        self._update(lambda s, log: seek(s, log, value))
-
-    def _set_playing(self, playing: bool) -> None:
-        self._last_wall = time.monotonic()
-        self._update(lambda s, log: play(s, log, playing))
+        self.seek(float(event.target.value))
 
     def _on_speed(self, event: viser.GuiEvent[Any]) -> None:
         speed = float(str(self.speed.value).rstrip("x"))
@@ -424,8 +428,7 @@ class LibraryPanel:
         value = str(self.jump.value)
         if event.client is None or value == NO_EVENT:
             return
-        t = float(value.split(" s", 1)[0])
-        self._update(lambda s, log: seek(s, log, t))
+        self.seek(float(value.split(" s", 1)[0]))
 
     # -- re-fly ------------------------------------------------------------------------------------------
     def _on_refly(self, event: viser.GuiEvent[Any]) -> None:

@@ -55,6 +55,7 @@ EVENT_MARKS: Mapping[str, str] = {
     "kick": "kick",
     "mode_change": "mode",
     "plant_change": "plant",
+    "start": "",  # always at the start of the record: no mark
 }
 
 
@@ -262,7 +263,7 @@ def event_marks(log: PlaybackLog) -> tuple[tuple[float, str], ...]:
     last: dict[str, float] = {}
     for e in log.events:
         name = EVENT_MARKS.get(e.kind, e.kind)
-        if name in last and e.t - last[name] < 0.02 * span:
+        if not name or (name in last and e.t - last[name] < 0.02 * span):
             continue
         last[name] = e.t
         marks.append((e.t, name))
