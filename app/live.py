@@ -73,7 +73,9 @@ def fly_live(
         listen=listen,
         make_recorder=make_recorder,
         mocap_source=mocap_source,
-        direct_mocap=True,  # the mocap tick runs in the zenoh callback thread (Station.take_mocap)
+        # Through the mailbox: ticking in the zenoh callback thread (direct_mocap=True, Station.take_mocap)
+        # measured no faster here and lost ten times more commands on a loaded 2-core machine.
+        direct_mocap=False,
     ) as live:
         loop = live.loop
         log.info("live: waiting for mocap on swingfree/%s/mocap", vehicle)
