@@ -183,7 +183,7 @@ def _reflight(
     report: bool,
 ) -> dict[str, Any]:
     """Fly ``sc`` into ``folder`` as a flight of its own (``replay_of`` the original); returns its metrics."""
-    from app.commands.fly import write_flight
+    from app.recording.writing import write_flight
 
     settings = recorded_settings(log.metadata)
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
