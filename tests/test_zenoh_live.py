@@ -475,7 +475,9 @@ def test_live_loop_in_process_flights_gains_and_operator() -> None:
             time.sleep(0.004)
 
     try:
-        time.sleep(0.1)
+        end = time.monotonic() + 120.0  # the first tick may compile the numba kernels: wait, never race
+        while not sent and time.monotonic() < end:
+            time.sleep(0.01)
         assert {decode_cmd(b).mode for b in sent} == {"idle"}  # commands before any mocap
         feed(0.2)
         assert loop.recorder is None and loop.latest is not None and loop.latest.output.mode == "track"
