@@ -142,6 +142,8 @@ def test_tpe_sampler_starts_from_the_configured_gains(tmp_path: Path) -> None:
         (["--gains", "mu_z"], "cannot be tuned"),
         (["--samples", "0"], "samples"),
         (["--time-limit", "-1"], "time-limit"),
+        (["--gains", "k_dgx"], "at least two gains"),
+        (["--popsize", "3"], "popsize of at least 4"),
     ],
 )
 def test_bad_tune_options_give_one_line_and_exit_2(
@@ -170,3 +172,12 @@ def test_gains_file_for_the_dashboard_is_read_and_checked(tmp_path: Path) -> Non
             gains_from_file(str(bad))
     with pytest.raises(ParameterError, match="cannot read"):
         gains_from_file(str(tmp_path / "missing.toml"))
+
+
+def test_time_limit_stops_the_search_before_the_limit(tmp_path: Path) -> None:
+    out = tmp_path / "limited"
+    args = ["--cases", "1", "--duration", "2", "--samples", "1", "--popsize", "4", "--gains", "k_dgx,k_dgy"]
+    assert main(["tune", *args, "--time-limit", "0.001", "--out", str(out)]) == 0
+    trials = pq.read_table(out / "trials.parquet").to_pandas()
+    assert len(trials) == 4  # the first generation always runs; none after it fits in 1 ms
+    assert json.loads((out / "tune.json").read_text())["trials"] == 4

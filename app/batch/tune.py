@@ -220,6 +220,11 @@ class Sampler:
         if kind == "cmaes":
             from cmaes import CMA
 
+            if len(self.names) < 2:
+                raise ParameterError("CMA-ES searches at least two gains (--sampler tpe searches one)")
+            if popsize is not None and popsize < 4:  # fewer leave CMA-ES no rank-mu update
+                raise ParameterError(f"CMA-ES needs --popsize of at least 4, got {popsize}")
+
             self.cma = CMA(
                 mean=start,
                 sigma=float(np.median(hi - lo)) / 5.0,
@@ -281,7 +286,8 @@ def tune(
     try:
         while len(run.trials) < trials:
             elapsed = time.monotonic() - start
-            if time_limit is not None and generation > 0 and elapsed + last_gen_s > time_limit:
+            # a generation may take longer than the last one (a busy machine): keep a margin of half of one
+            if time_limit is not None and generation > 0 and elapsed + 1.5 * last_gen_s > time_limit:
                 break
             gen_start = time.monotonic()
             candidates = search.ask()
