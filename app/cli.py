@@ -1,4 +1,4 @@
-"""The ``swingfree`` command line (INTERFACES.md section 2). Each subcommand lives in ``app/commands/``."""
+"""The ``swingfree`` command line (docs/interfaces.md section 2). Each subcommand lives in ``app/commands/``."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def add_common_options(parser: argparse.ArgumentParser) -> None:
-    """Options every subcommand accepts (INTERFACES.md section 2, "Common options")."""
+    """Options every subcommand accepts (docs/interfaces.md section 2, "Common options")."""
     parser.add_argument(
         "--config", metavar="FILE", help="TOML config file ([gains], [plant], [scenario], ...)"
     )

@@ -60,7 +60,7 @@ class FlightResult:
 def flight_metadata(
     sc: Scenario, controller: str, source: str, started_at: str | None = None
 ) -> dict[str, Any]:
-    """The ``swingfree`` Parquet metadata object of INTERFACES.md 3.1."""
+    """The ``swingfree`` Parquet metadata object of docs/interfaces.md 3.1."""
     return {
         "version": LOG_VERSION,
         "controller": controller,

@@ -1,6 +1,6 @@
 """The ground station's real-time control loop: one thread that flies, records and saves flights.
 
-Threads (ARCHITECTURE.md "Threads"): the operator's commands (dashboard callbacks, later zenoh handlers) only
+Threads (docs/architecture.md "Threads"): the operator's commands (dashboard callbacks, later zenoh handlers) only
 call the small methods of ``Session``, which put a message into a mailbox; the loop thread drains the mailbox
 at the start of every tick and is the only writer of loop state. What the dashboard shows is published the
 other way as an immutable ``Snapshot`` (an atomic reference swap, at most ``SNAPSHOT_RATE`` Hz of wall time)
@@ -11,7 +11,7 @@ The plant is ``SimPort`` (the simulated plant), paced here against the wall cloc
 time, 2x, as fast as possible). A live vehicle is not flown by this loop: ``app.station.station.Station`` (driven by
 mocap arrival) is, and ``app.live_station.LiveStation`` puts it behind the same operator port and snapshot.
 
-Units: SI, world frame z up (INTERFACES.md 1); times in s (flight time from the start of the flight, wall
+Units: SI, world frame z up (docs/interfaces.md 1); times in s (flight time from the start of the flight, wall
 time from ``clock``).
 """
 

@@ -3,7 +3,7 @@
 Pure values and functions, shared by the MAVLink transport (which fills them from messages), the failsafe
 logic (which reads ``link_ok``), the flight driver and the dashboard's autopilot panel. Times are the
 ground station's monotonic clock in s; positions in m and velocities in m/s in the world frame (z up);
-attitudes ``[w, x, y, z]`` body FLU to world (INTERFACES.md section 1). The NED/FRD conversion happens in
+attitudes ``[w, x, y, z]`` body FLU to world (docs/interfaces.md section 1). The NED/FRD conversion happens in
 the transport, with ``core.attitude``.
 
 The measurement "through MAVLink alone" (no mocap on zenoh): the quadrotor's position and velocity from the
@@ -24,7 +24,7 @@ from core.controllers.base import Measurement
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
-#: Seconds without an autopilot heartbeat after which the link counts as lost (INTERFACES.md section 5).
+#: Seconds without an autopilot heartbeat after which the link counts as lost (docs/interfaces.md section 5).
 LINK_TIMEOUT = 2.0
 #: MAVLink component id of the payload tracker (``MAV_COMP_ID_USER1``) whose ``ODOMETRY`` is the payload.
 PAYLOAD_COMPONENT_ID = 25
@@ -95,7 +95,7 @@ def measurement_from_bodies(
 ) -> Measurement | None:
     """The controller's ``q = [x, y, z, gamma_x, gamma_y]`` and ``dq`` from the two bodies (world frame).
 
-    With the cable vector ``r = p_payload - p_quad = l u``, ``u = [sx cy, sy, -cx cy]`` (PAPER-NOTES
+    With the cable vector ``r = p_payload - p_quad = l u``, ``u = [sx cy, sy, -cx cy]`` (docs/paper-notes.md
     section 1): ``gamma_y = asin(r_y / l)``, ``gamma_x = atan2(r_x, -r_z)``; and since the columns ``J0, J1``
     of ``du/dgamma`` are orthogonal to ``u`` and to each other with ``|J0| = cos gamma_y``, ``|J1| = 1``:
     ``dgamma_x = J0 . dr / (l cos^2 gamma_y)``, ``dgamma_y = J1 . dr / l``. None for non-finite input, a

@@ -4,7 +4,7 @@ A thin adapter over ``core/attitude.py`` (the one implementation of the force-to
 the vertical component kept first when saturating), phrased in the loop's terms: limits given as a
 normalised hover thrust that holds ``total_mass`` kg, and a total function that never returns NaN.
 
-World frame z up, body frame FLU, quaternions ``[w, x, y, z]`` body to world (INTERFACES.md section 1).
+World frame z up, body frame FLU, quaternions ``[w, x, y, z]`` body to world (docs/interfaces.md section 1).
 Forces in N, masses in kg, angles in rad.
 """
 

@@ -1,6 +1,6 @@
 """The paper's sufficient gain conditions (32), (34), (49), (50) and ``eta_1..eta_8`` (appendix eqs 64-78).
 
-Evaluated honestly (PAPER-NOTES section 3): every inequality is reported with both sides and pass/fail, and
+Evaluated honestly (docs/paper-notes.md section 3): every inequality is reported with both sides and pass/fail, and
 where the paper is ill-posed the reading taken is stated in the inequality's note:
 
 - ``lambda_m``, ``lambda_M`` (Property 1, eq 7) are the smallest / largest eigenvalue of ``M_c(q)`` over the

@@ -5,14 +5,14 @@ Two stages, both driven by the mocap sender's clock ``t`` (s) and free of I/O:
 * ``gate_sample``: drops samples no real vehicle produces (``seq`` not increasing, sender time not
   increasing, a quadrotor jump of more than ``max_jump_m`` per sample period) and re-anchors after a restart
   of the mocap stream or a run of mutually consistent "jumps" (the reference itself was the glitch).
-* ``estimator_update``: swing angles from the quadrotor and payload positions (PAPER-NOTES section 1:
+* ``estimator_update``: swing angles from the quadrotor and payload positions (docs/paper-notes.md section 1:
   ``r = p - quad``, ``gamma_y = asin(r_y / |r|)``, ``gamma_x = atan2(r_x, -r_z)``), then one
   constant-velocity Kalman filter per coordinate. The filter is exact for uneven sample times (its gain is
   recomputed from ``dt`` every sample), so jitter and dropped frames only widen its covariance. It also
   keeps a smoothed cable length and flags a mismatch with the configured ``l`` beyond 5 %, and reads the
   cable as slack while the measured quad-payload distance is shorter than ``l`` by more than 5 %.
 
-Positions in m and angles in rad, world frame (z up, INTERFACES.md section 1); rates in m/s and rad/s.
+Positions in m and angles in rad, world frame (z up, docs/interfaces.md section 1); rates in m/s and rad/s.
 """
 
 from __future__ import annotations
@@ -158,7 +158,7 @@ def swing_angles(quad_p: Vec3, payload_p: Vec3) -> tuple[float, float, float] | 
     """``(gamma_x, gamma_y, |r|)`` in rad, rad, m from the quadrotor and payload positions (world, m).
 
     None when the two points coincide or are not finite. ``gamma_x`` moves the payload along world X,
-    ``gamma_y`` along world Y (PAPER-NOTES section 1).
+    ``gamma_y`` along world Y (docs/paper-notes.md section 1).
     """
     rx = payload_p[0] - quad_p[0]
     ry = payload_p[1] - quad_p[1]

@@ -1,4 +1,4 @@
-"""Column names of ``flight.parquet`` (INTERFACES.md 3.1), built from one table so none is kept twice."""
+"""Column names of ``flight.parquet`` (docs/interfaces.md 3.1), built from one table so none is kept twice."""
 
 from __future__ import annotations
 

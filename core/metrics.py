@@ -1,4 +1,4 @@
-"""The paper's Sect. 5 metrics exactly as INTERFACES.md 3.2 defines them: ``T_a``, ``sigma_d``, ``M_r``.
+"""The paper's Sect. 5 metrics exactly as docs/interfaces.md 3.2 defines them: ``T_a``, ``sigma_d``, ``M_r``.
 
 Positions in m, swing angles converted to degrees; times in s since the flight started.
 """
@@ -80,7 +80,7 @@ def compute_metrics(
     window: str = "steady",
     thresholds: Mapping[str, float] | None = None,
 ) -> dict[str, Any]:
-    """Metrics of INTERFACES.md 3.2 from log columns ``t, x, y, z, gamma_x (rad), gamma_y (rad), x_d, y_d, z_d``.
+    """Metrics of docs/interfaces.md 3.2 from log columns ``t, x, y, z, gamma_x (rad), gamma_y (rad), x_d, y_d, z_d``.
 
     Returns the ``metrics.json`` object without ``controller``/``scenario`` (the caller knows those);
     includes ``mp_hat_final`` when an ``mp_hat`` column is present.

@@ -1,4 +1,4 @@
-"""The paper's 5-DOF quadrotor-payload model (eqs 1-6), corrected as in PAPER-NOTES section 1.
+"""The paper's 5-DOF quadrotor-payload model (eqs 1-6), corrected as in docs/paper-notes.md section 1.
 
 Generalised coordinates ``q = [x, y, z, gamma_x, gamma_y]``: quadrotor position in m (world frame, z up)
 and the swing angles in rad; ``dq`` their rates in m/s and rad/s. The payload hangs at

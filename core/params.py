@@ -2,7 +2,7 @@
 
 Every field carries its unit, its group and its admissible range in the dataclass field metadata, so the
 CLI, the dashboard sliders and the zenoh ``gains/set`` handler all validate against one table.
-Units are SI; frames are the world frame of INTERFACES.md (z up).
+Units are SI; frames are the world frame of docs/interfaces.md (z up).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def _spec(
 
 @dataclass(frozen=True, slots=True)
 class PlantParams:
-    """Physical parameters of the quadrotor-payload system (paper eqs 1-6, PAPER-NOTES section 4 drag).
+    """Physical parameters of the quadrotor-payload system (paper eqs 1-6, docs/paper-notes.md section 4 drag).
 
     Masses in kg, cable length in m, gravity in m/s^2, translational drag in N s/m (world frame),
     swing drag in N m s/rad.
@@ -46,16 +46,18 @@ class PlantParams:
     # Quadratic payload drag 1/2 rho C_d A on its air-relative velocity (core.kernels.slack); the default is a
     # 0.0761 kg sphere of water (5.26 cm) with C_d = 0.47 in air of 1.225 kg/m^3 (core.cable).
     c_p: float = _spec(6.25e-4, "kg/m", 0.0, 1.0, "drag", "payload quadratic drag (wind, slack cable)")
-    cable_e: float = _spec(0.0, "1", 0.0, 1.0, "geometry", "restitution of the cable's jerk when it goes taut")
+    cable_e: float = _spec(
+        0.0, "1", 0.0, 1.0, "geometry", "restitution of the cable's jerk when it goes taut"
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class Gains:
-    """Gains of the adaptive controller (paper eqs 16-22), names of INTERFACES.md section 2.
+    """Gains of the adaptive controller (paper eqs 16-22), names of docs/interfaces.md section 2.
 
     ``Gamma_x = mu_x``, ``Gamma_y = mu_y``, ``Gamma_z = diag(mu_mp, mu_z)``; ``mu_mp`` acts on the estimate of
     the weight ``(m_q + m_p_hat) g`` in N, ``mu_z`` on ``c_z_hat`` in N s/m. Defaults: the paper's experimental
-    gains with the barrier defaults of PAPER-NOTES section 4.
+    gains with the barrier defaults of docs/paper-notes.md section 4.
     """
 
     alpha: float = _spec(0.5, "1/s", 0.0, 20.0, "adaptation", "Lyapunov weight in the update law", True)
@@ -79,7 +81,7 @@ class Gains:
     mu_z: float = _spec(10.0, "1", 0.0, 100.0, "adaptation", "Gamma_z[1], adaptation rate of c_z_hat")
 
 
-#: The reading of ``Gamma_z`` with its two entries swapped (PAPER-NOTES section 2): 10 on the mass entry.
+#: The reading of ``Gamma_z`` with its two entries swapped (docs/paper-notes.md section 2): 10 on the mass entry.
 SWAPPED_GAMMA_Z = {"mu_mp": 10.0, "mu_z": 1.2}
 
 GAIN_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Gains))

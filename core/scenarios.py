@@ -1,4 +1,4 @@
-"""The paper's four experimental cases as data (PAPER-NOTES section 4), and ``--set`` overrides on them."""
+"""The paper's four experimental cases as data (docs/paper-notes.md section 4), and ``--set`` overrides on them."""
 
 from __future__ import annotations
 

@@ -115,7 +115,7 @@ def attitude_section(
         "constant `tau`. `tau = 0` keeps only the limits.",
         "",
         f"Case {case_number}, {controller} controller, 1 kHz control and physics, `T_a` in s "
-        "(INTERFACES.md 3.2; angles' bands 3 and 3.5 deg):",
+        "(docs/interfaces.md 3.2; angles' bands 3 and 3.5 deg):",
         "",
         "| plant | " + " | ".join(f"`T_a` {names[a]}" for a in axes) + " |",
         "|---|" + "---:|" * len(axes),

@@ -2,9 +2,9 @@
 
 Run from the repository root: ``.venv/bin/python scripts/reproduce.py [--out FILE]``. It flies cases 1-4 with
 the adaptive controller and the LQR baseline (the paper flew the LQR in case 1 only; cases 2-4 are flown for
-reference), plus the swapped-``Gamma_z`` reading for the mass estimate, computes the metrics of INTERFACES.md
-3.2 and writes the report. The paper's numbers are typed below as the paper's data (from
-``/work/shared/paper``); every simulated number and every verdict on a claim is computed by this script.
+reference), plus the swapped-``Gamma_z`` reading for the mass estimate, computes the metrics of docs/interfaces.md
+3.2 and writes the report. The paper's numbers are typed below as the paper's data (its Tables 1-4, cited in
+docs/paper-notes.md); every simulated number and every verdict on a claim is computed by this script.
 
 The report is a list of sections, each a function ``(runs: Runs) -> str`` in ``SECTIONS``. A later section
 (e.g. an attitude-lag plant) is one more function appended there; it can fly its own flights through
@@ -116,7 +116,7 @@ AXIS_LABEL = {"x": "x", "y": "y", "z": "z", "gamma_x": "γx", "gamma_y": "γy"}
 # --------------------------------------------------------------------------------------------------------------
 @dataclass(frozen=True, slots=True)
 class Outcome:
-    """One simulated flight: its scenario, metrics (INTERFACES.md 3.2) and the swing angles in deg."""
+    """One simulated flight: its scenario, metrics (docs/interfaces.md 3.2) and the swing angles in deg."""
 
     scenario: Scenario
     controller: str
@@ -312,7 +312,7 @@ def section_header(runs: Runs) -> str:
         "The paper's values are typed into the script from the paper (its Tables 1-4 and Sect. 5 text); every "
         "simulated value and every verdict below is computed from the flights by the script. The simulation is "
         "the paper's 5-DOF model (with the corrected Coriolis matrix) and the controller readings of "
-        "`PAPER-NOTES.md`; the paper's experiment flew a real quadrotor, so agreement is not expected to be "
+        "`docs/paper-notes.md`; the paper's experiment flew a real quadrotor, so agreement is not expected to be "
         "exact, and where the simulation disagrees the report says so."
     )
 
@@ -325,7 +325,7 @@ def section_settings(runs: Runs) -> str:
     lines = [
         "## Run settings",
         "",
-        "Defaults of PAPER-NOTES section 4 unless stated.",
+        "Defaults of docs/paper-notes.md section 4 unless stated.",
         "",
         "| item | value |",
         "|---|---|",
@@ -352,7 +352,7 @@ def section_settings(runs: Runs) -> str:
         "| metric bands Θ | "
         + ", ".join(f"{AXIS_LABEL[a]} {v:g} {UNITS[a]}" for a, v in THRESHOLDS.items())
         + " |",
-        f"| windows | steady: from T_a to the end (INTERFACES.md 3.2); last {TAIL_SECONDS:g} s of the record |",
+        f"| windows | steady: from T_a to the end (docs/interfaces.md 3.2); last {TAIL_SECONDS:g} s of the record |",
     ]
     return "\n".join(lines)
 
@@ -575,7 +575,7 @@ def section_case4(runs: Runs) -> str:
     peaks = [half_time(o4.t, a, t0)[0] for a in (o4.gamma_x_deg, o4.gamma_y_deg)]
     extra = (
         f"Swing peaks after the disturbance at {t0:g} s: γx {peaks[0]:.1f} deg, γy {peaks[1]:.1f} deg "
-        f"(paper: about {PAPER_CASE4_PEAK[0]:g} and {PAPER_CASE4_PEAK[1]:g} deg; the rate jump of PAPER-NOTES "
+        f"(paper: about {PAPER_CASE4_PEAK[0]:g} and {PAPER_CASE4_PEAK[1]:g} deg; the rate jump of docs/paper-notes.md "
         "section 4 was chosen to give them)."
     )
     return _case_section(runs, 4, "disturbance at 19.5 s (Table 4)", extra)
@@ -602,7 +602,7 @@ def section_mass(runs: Runs) -> str:
     lines += [
         "",
         f"Literal Γz puts {as_dict(CASES[1].gains)['mu_mp']:g} on the weight estimate `(m_q + m_p_hat) g`; the "
-        f"swapped reading ({SWAPPED_TEXT}) is the one PAPER-NOTES section 2 expects to reproduce the paper's "
+        f"swapped reading ({SWAPPED_TEXT}) is the one docs/paper-notes.md section 2 expects to reproduce the paper's "
         "2-4 g. Estimates are the last sample of each flight.",
     ]
     return "\n".join(lines)
@@ -632,7 +632,7 @@ def section_footer(runs: Runs) -> str:
         "For a smooth noise-free signal the deviation equals Θ at the moment it enters the band, so `M_r` over the "
         "steady window (from T_a to the end) is close to Θ by construction; the paper's `M_r` values are well "
         f"below Θ, so it must have measured a later window. Both the steady window and the last {TAIL_SECONDS:g} s "
-        "are reported (PAPER-NOTES section 6).\n\n"
+        "are reported (docs/paper-notes.md section 6).\n\n"
         f"{n} flights, {wall:.1f} s of wall time for the flights."
     )
 

@@ -1,4 +1,4 @@
-"""The layering of ARCHITECTURE.md, enforced on the source: a forbidden import fails here."""
+"""The layering of docs/architecture.md, enforced on the source: a forbidden import fails here."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""transports.codec: round trips of every message of INTERFACES.md 4, frame conversions, and rejections."""
+"""transports.codec: round trips of every message of docs/interfaces.md 4, frame conversions, and rejections."""
 
 from __future__ import annotations
 

@@ -128,7 +128,9 @@ def test_eta4_needs_a_swing_drag_of_several_newton_metre_seconds() -> None:
     _, lam_M = eig_extremes([prior.m_p_max])
     l = PLANT.l
     needed = (lam_M / 2 + 2 * l * l + prior.m_p_max * l * l + PAPER_GAINS.k_dgx**2 / 2) / PAPER_GAINS.alpha
-    assert 5.0 < needed < 9.0  # PAPER-NOTES section 3: "about 7 N m s"; physical values are ~0.005-0.05
+    assert (
+        5.0 < needed < 9.0
+    )  # docs/paper-notes.md section 3: "about 7 N m s"; physical values are ~0.005-0.05
     assert not evaluate(PAPER_GAINS, PLANT, prior).by_name("eta_4 (65)").passed
     # With alpha = 1 the needed drag halves and fits the plant's admissible range: the threshold is exact.
     gains = with_values(PAPER_GAINS, {"alpha": 1.0})

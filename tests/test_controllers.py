@@ -121,7 +121,7 @@ def test_swapped_gamma_z_estimates_the_mass_closer_than_the_literal_reading() ->
     literal = fly_sim(case(1), "adaptive").recorder.frame()["mp_hat"].iloc[-1]
     swapped_sc = apply_overrides(case(1), {f"gains.{k}": v for k, v in SWAPPED_GAMMA_Z.items()})
     swapped = fly_sim(swapped_sc, "adaptive").recorder.frame()["mp_hat"].iloc[-1]
-    assert 0 < literal < 0.0761  # PAPER-NOTES 5: the literal reading leaves it short after 30 s
+    assert 0 < literal < 0.0761  # docs/paper-notes.md 5: the literal reading leaves it short after 30 s
     assert abs(swapped - 0.0761) < 0.004 < abs(literal - 0.0761)
 
 

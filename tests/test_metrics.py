@@ -1,4 +1,4 @@
-"""Metrics of INTERFACES.md 3.2 on synthetic signals whose answers are known in closed form."""
+"""Metrics of docs/interfaces.md 3.2 on synthetic signals whose answers are known in closed form."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Physics invariants of the corrected 5-DOF model (PAPER-NOTES section 1), checked independently."""
+"""Physics invariants of the corrected 5-DOF model (docs/paper-notes.md section 1), checked independently."""
 
 from __future__ import annotations
 

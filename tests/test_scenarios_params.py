@@ -24,7 +24,7 @@ def test_defaults_are_the_papers_and_paper_notes() -> None:
         1.2,
         10.0,
     )
-    # PAPER-NOTES 4: barrier stiffness at e = 0, 2 kappa / eps^2, is 10 % of k_p.
+    # docs/paper-notes.md 4: barrier stiffness at e = 0, 2 kappa / eps^2, is 10 % of k_p.
     for k, kappa, eps in (
         (g.k_px, g.kappa_x, g.eps_x),
         (g.k_py, g.kappa_y, g.eps_y),
@@ -39,7 +39,7 @@ def test_cases_as_in_the_paper() -> None:
     assert CASES[4].disturbance is not None and CASES[4].t0 == 19.5
     for sc in CASES.values():
         validate(sc)
-        # eps = 1.5 |e(0)| (PAPER-NOTES 4)
+        # eps = 1.5 |e(0)| (docs/paper-notes.md 4)
         assert sc.gains.eps_x == pytest.approx(1.5 * abs(sc.initial_error()[0]))
 
 

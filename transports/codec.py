@@ -1,4 +1,4 @@
-"""Bytes <-> the zenoh messages of INTERFACES.md section 4 (pure; no session, no clock).
+"""Bytes <-> the zenoh messages of docs/interfaces.md section 4 (pure; no session, no clock).
 
 Decoders raise ``DecodeError`` whose ``reason`` is one short word for counting (``size``, ``json``,
 ``non_finite``, ``shape``, ``frame``) and whose message says what was wrong; nothing they return holds a NaN

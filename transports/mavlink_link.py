@@ -1,4 +1,4 @@
-"""The MAVLink link to an autopilot (INTERFACES.md section 5): the only module that imports pymavlink.
+"""The MAVLink link to an autopilot (docs/interfaces.md section 5): the only module that imports pymavlink.
 
 The ground station is a GCS (``MAV_TYPE_GCS``, system id 255, component ``MAV_COMP_ID_MISSIONPLANNER``)
 speaking MAVLink 2. It

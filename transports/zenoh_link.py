@@ -1,4 +1,4 @@
-"""Zenoh sessions and the two ends of the live link (INTERFACES.md section 4); the only module importing zenoh.
+"""Zenoh sessions and the two ends of the live link (docs/interfaces.md section 4); the only module importing zenoh.
 
 Handlers never act: each received payload is handed, with its arrival time on the receiver's monotonic
 clock (s), to a sink callable that drops it into the control loop's mailbox. Publishers are declared once

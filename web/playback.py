@@ -6,7 +6,7 @@ the payload from them by ``core.model.payload_position`` (for the samples drawn 
 per tick, and the log's events. Everything here is pure: ``PlayerState`` is a frozen value and ``advance``,
 ``seek`` return new ones; ``pose_at`` gives what the 3D scene draws at a flight time.
 
-Units: SI, world frame z up (INTERFACES.md 1); times are flight time in s; angles in rad unless named deg.
+Units: SI, world frame z up (docs/interfaces.md 1); times are flight time in s; angles in rad unless named deg.
 """
 
 from __future__ import annotations

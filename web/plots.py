@@ -1,6 +1,6 @@
 """Live plots (uPlot, through viser's ``add_uplot``): the last 20 s of flight, updated as samples arrive.
 
-Four charts: position error per axis with the ``Theta`` bands of the metrics (INTERFACES.md 3.2), swing
+Four charts: position error per axis with the ``Theta`` bands of the metrics (docs/interfaces.md 3.2), swing
 angles in degrees with their bands, the commanded force, and the payload-mass estimate against the true mass.
 Times are flight time in s; errors in m; forces in N (world frame); masses in kg.
 

@@ -6,7 +6,7 @@ the loop publishes; ``SampleView`` one decimated row of the live plots. ``app.se
 simulated plant) and ``app.live_station.LiveStation`` (a live vehicle: mocap over zenoh, MAVLink), with
 ``app.session.Snapshot`` and ``Sample``, satisfy these.
 
-Units: SI, world frame z up (INTERFACES.md 1); angles in rad, times in s.
+Units: SI, world frame z up (docs/interfaces.md 1); angles in rad, times in s.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ Vec3 = tuple[float, float, float]
 
 
 class FlightSummaryView(Protocol):
-    """A saved flight: folder, label, and the metrics object of INTERFACES.md 3.2 (None: none computed)."""
+    """A saved flight: folder, label, and the metrics object of docs/interfaces.md 3.2 (None: none computed)."""
 
     @property
     def flight(self) -> int: ...
@@ -205,7 +205,7 @@ class FlightRow(Protocol):
 
 
 class FlightData(Protocol):
-    """A recorded flight as plain data: ``columns`` of ``flight.parquet`` (INTERFACES.md 3.1) as 1-D numpy
+    """A recorded flight as plain data: ``columns`` of ``flight.parquet`` (docs/interfaces.md 3.1) as 1-D numpy
     arrays, one row per control tick (``t`` in s, ``x y z gamma_x gamma_y`` what the controller saw, in m and
     rad, ``x_d y_d z_d`` m, ``f_x f_y f_z`` N, ``mp_hat`` kg); ``metadata`` the log's ``swingfree`` object
     (``plant``, ``gains``, ``q0``, ``events`` ...)."""

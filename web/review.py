@@ -1,6 +1,6 @@
 """After each flight: the metrics table (paper Table 1 layout) beside the previous flight's, and downloads.
 
-Metrics are the ``metrics.json`` object of INTERFACES.md 3.2: ``T_a`` in s, ``sigma_d`` and ``M_r`` in m for
+Metrics are the ``metrics.json`` object of docs/interfaces.md 3.2: ``T_a`` in s, ``sigma_d`` and ``M_r`` in m for
 x, y, z and in degrees for the swing angles. The log, metrics and report (when the recorder wrote one) are
 sent from the flight folder to the browser that asks, through viser's file download. Downloads are open to
 viewers too (operator mode, ``web.operator_gate``): they only read a saved flight.

@@ -1,6 +1,6 @@
 """The 3D scene: ground, target and barrier, the quadrotor, cable, payload, trails, force arrow, cameras.
 
-World frame of INTERFACES.md 1 (z up, m). The quadrotor of the 5-DOF model has no attitude state; it is
+World frame of docs/interfaces.md 1 (z up, m). The quadrotor of the 5-DOF model has no attitude state; it is
 drawn with its thrust axis along the commanded force and yaw 0 (Remark 1 of the paper, within the tilt limit
 of ``core.attitude``), which is how the real vehicle tracks a force. Only the publisher thread of ``web.dashboard`` calls ``SceneView.render``.
 """

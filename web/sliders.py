@@ -33,7 +33,7 @@ def slider_step(default: float, hi: float) -> float:
 
 
 def label_for(name: str, unit: str) -> str:
-    """Slider label: the INTERFACES.md name, then its unit (dimensionless gains get none)."""
+    """Slider label: the docs/interfaces.md name, then its unit (dimensionless gains get none)."""
     return name if unit in ("", "1") else f"{name} ({unit})"
 
 

@@ -3,7 +3,7 @@
 While flying, the recorder writes three files into the flight folder:
 
 ``journal.arrows``
-    An Arrow IPC *stream*: the schema (the columns of INTERFACES.md 3.1, with the flight's ``swingfree``
+    An Arrow IPC *stream*: the schema (the columns of docs/interfaces.md 3.1, with the flight's ``swingfree``
     metadata object in the schema metadata) followed by one record batch per flush. The recorder flushes at
     least every ``FLUSH_INTERVAL`` s of flight time and of wall-clock time; each batch goes to the operating
     system with one unbuffered write, so a ``kill -9`` loses only the ticks since the last flush. A batch cut

@@ -106,7 +106,7 @@ def read_log(path: str | Path, columns: Sequence[str] | None = None) -> FlightLo
 def require_settling_window(log: FlightLog, t0: float | None = None) -> float:
     """The metrics start ``t0`` (s) of ``log``, checked: ``LogError`` if too little flight follows it to settle.
 
-    An axis needs ``SETTLE_MARGIN`` (1 s) of record after it enters its band (INTERFACES.md 3.2), so a record
+    An axis needs ``SETTLE_MARGIN`` (1 s) of record after it enters its band (docs/interfaces.md 3.2), so a record
     shorter than that after ``t0`` can settle on no axis.
     """
     start = float(log.metadata.get("t0", 0.0) or 0.0) if t0 is None else float(t0)

@@ -1,4 +1,4 @@
-"""Flight recorder: one row per control tick (INTERFACES.md 3.1), journaled while flying, ``flight.parquet`` at the end.
+"""Flight recorder: one row per control tick (docs/interfaces.md 3.1), journaled while flying, ``flight.parquet`` at the end.
 
 ``FlightRecorder(with_truth, journal=FOLDER, metadata=META)`` writes the crash-safe journal of ``app.recording.journal``
 into ``FOLDER`` while the loop flies; without ``journal`` it keeps the flushed batches in memory (tests, quick
@@ -203,11 +203,11 @@ class FlightRecorder:
         return list(self._batches)
 
     def table(self) -> pa.Table:
-        """The recorded ticks as an Arrow table with the columns of INTERFACES.md 3.1."""
+        """The recorded ticks as an Arrow table with the columns of docs/interfaces.md 3.1."""
         return pa.Table.from_batches(self.batches(), schema=self.schema)
 
     def frame(self) -> pd.DataFrame:
-        """The recorded ticks as a DataFrame with the columns of INTERFACES.md 3.1."""
+        """The recorded ticks as a DataFrame with the columns of docs/interfaces.md 3.1."""
         return self.table().to_pandas()
 
     def abort(self) -> None:

@@ -21,7 +21,7 @@ def _cell(v: Any, digits: int = 4) -> str:
 
 
 def metrics_table(m: dict[str, Any], title: str) -> str:
-    """The metrics object of INTERFACES.md 3.2 as an aligned text table (steady window, then last 10 s)."""
+    """The metrics object of docs/interfaces.md 3.2 as an aligned text table (steady window, then last 10 s)."""
     width = 12
     lines = [title, f"{'':<22}" + "".join(f"{a:>{width}}" for a in AXES)]
     for key, label in _ROWS:

@@ -39,7 +39,7 @@ from app.station.ticks import (
 )
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
-from core.loop import LoopState, initial_loop_state, loop_step
+from core.loop import LoopInput, LoopState, initial_loop_state, loop_step
 from core.params import ParameterError, with_values
 from core.safety import Transition
 from core.scenarios import Scenario
@@ -55,6 +55,17 @@ from transports.codec import (
 log = logging.getLogger("swingfree.live")
 
 Vec3 = tuple[float, float, float]
+
+
+def warm_kernels(controller: Any, loop: LoopState) -> None:
+    """Run the law and one supervised tick once on a throwaway state, results discarded.
+
+    The compiled kernels load (or compile) on their first call, which takes seconds in a new process: done
+    here, before any mocap arrives, so the first samples of a flight are not answered late (stale, ``hold``).
+    """
+    meas = Measurement(q=(*loop.target, 0.0, 0.0), dq=(0.0, 0.0, 0.0, 0.0, 0.0))
+    controller.step(controller.initial_state(), meas, loop.target, loop.gains, 1e-3)
+    loop_step(controller, loop, LoopInput(0.0, meas), 1e-3)
 
 
 class Station:
@@ -102,6 +113,7 @@ class Station:
         self._loop: LoopState = initial_loop_state(
             self._controller, sc.gains, sc.target, config=settings.loop_config(sc)
         )
+        warm_kernels(self._controller, self._loop)
         self.feed: Feed = feed if feed is not None else MocapFeed(sc.plant.l, settings)
         self._truth = truth
         self._cable = cable  # the simulated plant's (tension N, slack) under a force, for the record
@@ -478,7 +490,7 @@ class Station:
             self.on_tick(tick)
 
     def state_message(self, tick: StationTick) -> dict[str, Any]:
-        """The ``state`` message of ``tick`` (INTERFACES.md section 4; non-finite numbers become null)."""
+        """The ``state`` message of ``tick`` (docs/interfaces.md section 4; non-finite numbers become null)."""
         return state_message(tick, self.controller_name, self.snapshot_counters())
 
     def _transition(self, tr: Transition) -> None:

@@ -101,7 +101,7 @@ def next_deadline(
 
 
 def state_message(tick: StationTick, controller: str, counters: dict[str, Any]) -> dict[str, Any]:
-    """The ``state`` message of ``tick`` (INTERFACES.md section 4; non-finite numbers become null)."""
+    """The ``state`` message of ``tick`` (docs/interfaces.md section 4; non-finite numbers become null)."""
     est = tick.estimates
     return {
         "t": tick.cmd.t,

@@ -95,7 +95,7 @@ class PlotSamples:
 
 @dataclass(frozen=True, slots=True)
 class FlightSummary:
-    """A saved flight: its folder, a short label and its metrics object (INTERFACES.md 3.2; None if the
+    """A saved flight: its folder, a short label and its metrics object (docs/interfaces.md 3.2; None if the
     flight gave none, with ``note`` saying why)."""
 
     flight: int

@@ -1,6 +1,6 @@
 """The nonlinear adaptive anti-swing controller of Xian, Wang & Yang (2019), eqs 16-22.
 
-Read as in PAPER-NOTES section 2: ``delta_x = xdot``, ``delta_y = ydot``, ``delta_z = [1, zdot]``; estimates
+Read as in docs/paper-notes.md section 2: ``delta_x = xdot``, ``delta_y = ydot``, ``delta_z = [1, zdot]``; estimates
 ``xi_x = c_x_hat``, ``xi_y = c_y_hat``, ``xi_z = [(m_q + m_p_hat) g, c_z_hat]`` updated by eq (21) with the
 saturation ``rho`` of eq (22). The overshoot barrier defaults to the error form
 ``s_i = 2 eps_i^2 / (eps_i^2 - e_i^2)^2``; ``barrier="literal"`` gives the printed form. ``Delta_z`` includes

@@ -1,4 +1,4 @@
-"""The LQR baseline of PAPER-NOTES section 4: linearised at hover with zero drag and the nominal payload.
+"""The LQR baseline of docs/paper-notes.md section 4: linearised at hover with zero drag and the nominal payload.
 
 State ``[e_x, e_y, e_z, xdot, ydot, zdot, gamma_x, gamma_y, gxdot, gydot]`` (m, m/s, rad, rad/s),
 ``f = -K x + [0, 0, (m_q + m_p_nominal) g]`` in N, ``K`` from scipy's continuous algebraic Riccati equation.

@@ -42,7 +42,7 @@ DPI = 96
 
 @dataclass(frozen=True)
 class Flight:
-    """One log prepared for the report: its metrics (INTERFACES.md 3.2), label and colour."""
+    """One log prepared for the report: its metrics (docs/interfaces.md 3.2), label and colour."""
 
     log: FlightLog
     label: str
