@@ -105,6 +105,9 @@ class MocapSim:
         self._on_sent = on_sent
         self._plant = make_plant(sc)
         self._state: Any = self._plant.initial_state(sc.q0, sc.dq0)
+        # The compiled plant loads on its first call (about a second in a new process): do it now, result
+        # discarded, so the first command does not stall the mocap stream and read as stale at the station.
+        self._plant.advance(self._state, (0.0, 0.0, 0.0), 1e-3)
         self._cmds: queue.SimpleQueue[bytes] = queue.SimpleQueue()
         self._rng = random.Random(settings.seed)
         self.force: Vec3 = (0.0, 0.0, 0.0)

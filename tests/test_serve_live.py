@@ -84,7 +84,7 @@ def zenoh_station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Gr
 
 @pytest.mark.xfail(
     strict=False,
-    reason="known regression (issue 10, open): since the station rewrite a live zenoh flight starts with about 0.7 s of hold (mocap read as stale right after the first sample), and the in-process serve station answers at the 25 Hz watchdog rate; the assertions stay as they were so the fix shows as XPASS",
+    reason="open (issue 10): the live station dashboard reports control_rate_hz of about 22-25 (the watchdog rate) while the vehicle tracks and converges; whether the rate figure or the tick path is wrong is not yet known. Assertions unchanged",
 )
 def test_serve_mocap_zenoh_flies_tunes_failsafes_and_records(
     browser: Any, zenoh_station: tuple[GroundStation, Path]

@@ -329,10 +329,6 @@ def _finish(fly: subprocess.Popen[bytes], sim: subprocess.Popen[bytes], log: Pat
     return text
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="known regression (issue 10, open): since the station rewrite a live zenoh flight starts with about 0.7 s of hold (mocap read as stale right after the first sample), and the in-process serve station answers at the 25 Hz watchdog rate; the assertions stay as they were so the fix shows as XPASS",
-)
 def test_mocap_sim_and_fly_converge_to_the_target(runs: Runs) -> None:
     text = _finish(runs.conv_fly, runs.conv_sim, runs.conv_log)
     metrics = json.loads((runs.conv_folder / "metrics.json").read_text())
@@ -354,7 +350,7 @@ def test_mocap_sim_and_fly_converge_to_the_target(runs: Runs) -> None:
 
 @pytest.mark.xfail(
     strict=False,
-    reason="known regression (issue 10, open): since the station rewrite a live zenoh flight starts with about 0.7 s of hold (mocap read as stale right after the first sample), and the in-process serve station answers at the 25 Hz watchdog rate; the assertions stay as they were so the fix shows as XPASS",
+    reason="open (issue 10): one of the three injected position jumps is not counted as rejected by reason (seen 2 of 3); the injected burst may be dropped by the bounded mailbox before the gate counts it. Assertions unchanged",
 )
 def test_faults_are_dropped_counted_and_failsafes_act_in_time(runs: Runs) -> None:
     run = runs.faults

@@ -9,7 +9,8 @@ from typing import Any
 from app.flight import make_controller
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
-from app.station.station import RecorderFactory, Station, StationTick
+from app.station.station import RecorderFactory, Station, StationTick, warm_kernels
+from core.loop import initial_loop_state
 from core.scenarios import Scenario
 
 # ------------------------------------------------------------------------------------------ the wiring
@@ -60,7 +61,11 @@ def open_live(
     # ``direct_mocap``: each sample ticks in the zenoh callback thread (``Station.take_mocap``), no hop.
 
     check_vehicle_name(vehicle)
-    make_controller(controller_name, sc)  # a bad controller name fails before any socket is opened
+    controller = make_controller(controller_name, sc)  # a bad name fails before any socket is opened
+    # Load the compiled kernels before subscribing: mocap that queued up meanwhile would be answered late.
+    warm_kernels(
+        controller, initial_loop_state(controller, sc.gains, sc.target, config=settings.loop_config(sc))
+    )
     session = open_session(connect, listen)
     mailbox = mailbox if mailbox is not None else Mailbox()
     holder: list[Station] = []
