@@ -185,7 +185,9 @@ def test_rmw_layout_rigid_bodies_with_sequence_gaps(msgtype: str, type_hash: str
         n = len(pair.got)
         put(skip=3)  # three samples lost on the way
         put(with_payload=False)  # the payload is not tracked in this frame
-        assert wait_for(lambda: len(pair.got) >= n + 2)
+        # Warm-up samples still in flight may land after ``n`` was read: wait for the last frame sent (one
+        # publisher on one key arrives in order), not for a count.
+        assert wait_for(lambda: len(pair.got) >= n + 2 and not decode_mocap(pair.got[-1]).payload_valid)
         c = source.counters.topics[topic]
         assert c.seq_gaps == 3 and c.bad == 0
         tracked, untracked = decode_mocap(pair.got[-2]), decode_mocap(pair.got[-1])
