@@ -36,10 +36,11 @@ from app.station.ticks import (
     command_of,
     next_deadline,
     state_message,
+    warm_kernels,
 )
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
-from core.loop import LoopInput, LoopState, initial_loop_state, loop_step
+from core.loop import LoopState, initial_loop_state, loop_step
 from core.params import ParameterError, with_values
 from core.safety import Transition
 from core.scenarios import Scenario
@@ -55,17 +56,6 @@ from transports.codec import (
 log = logging.getLogger("swingfree.live")
 
 Vec3 = tuple[float, float, float]
-
-
-def warm_kernels(controller: Any, loop: LoopState) -> None:
-    """Run the law and one supervised tick once on a throwaway state, results discarded.
-
-    The compiled kernels load (or compile) on their first call, which takes seconds in a new process: done
-    here, before any mocap arrives, so the first samples of a flight are not answered late (stale, ``hold``).
-    """
-    meas = Measurement(q=(*loop.target, 0.0, 0.0), dq=(0.0, 0.0, 0.0, 0.0, 0.0))
-    controller.step(controller.initial_state(), meas, loop.target, loop.gains, 1e-3)
-    loop_step(controller, loop, LoopInput(0.0, meas), 1e-3)
 
 
 class Station:

@@ -10,7 +10,7 @@ from typing import Any
 from app.recording.recorder import FlightRecorder
 from app.station.settings import LiveSettings
 from core.controllers.base import Estimates, Measurement
-from core.loop import LoopOutput
+from core.loop import LoopInput, LoopOutput, LoopState, loop_step
 from core.params import Gains, as_dict
 from core.safety import SafetyState
 from transports.codec import Command
@@ -142,3 +142,14 @@ def barrier_warnings(meas: Measurement, target: Vec3, gains: Gains) -> list[str]
                 f"start outside the barrier: |e_{axis}(0)| = {err:.3f} m >= eps_{axis} = {eps:g} m (eq 17)"
             )
     return lines
+
+
+def warm_kernels(controller: Any, loop: LoopState) -> None:
+    """Run the law and one supervised tick once on a throwaway state, results discarded.
+
+    The compiled kernels load (or compile) on their first call, which takes seconds in a new process: done
+    here, before any mocap arrives, so the first samples of a flight are not answered late (stale, ``hold``).
+    """
+    meas = Measurement(q=(*loop.target, 0.0, 0.0), dq=(0.0, 0.0, 0.0, 0.0, 0.0))
+    controller.step(controller.initial_state(), meas, loop.target, loop.gains, 1e-3)
+    loop_step(controller, loop, LoopInput(0.0, meas), 1e-3)

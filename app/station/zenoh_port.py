@@ -9,7 +9,8 @@ from typing import Any
 from app.flight import make_controller
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
-from app.station.station import RecorderFactory, Station, StationTick, warm_kernels
+from app.station.station import RecorderFactory, Station, StationTick
+from app.station.ticks import warm_kernels
 from core.loop import initial_loop_state
 from core.scenarios import Scenario
 
