@@ -6,9 +6,8 @@ Driven by ``run()`` (real time: a tick per accepted mocap sample, a watchdog tic
 ``watchdog_s`` and when a failsafe threshold falls due, so ``cmd`` never stops) or tick by tick in simulated
 time (``offer_sample`` / ``offer_truth`` then ``step``, ``app.station.sim_port``). One thread at a time owns
 the loop state. Each tick is the pure ``core.loop.loop_step``; bad messages are dropped, counted, logged
-(rate-limited) and recorded; every mode transition is logged and recorded.
-
-Times: ``now`` the receiver's monotonic clock (s); loop ``t`` from ``run()``; flight ``t`` from the first sample.
+(rate-limited) and recorded; so is every mode transition. Times: ``now`` the receiver's monotonic clock (s);
+loop ``t`` from ``run()``; flight ``t`` from the first sample.
 """
 
 from __future__ import annotations
