@@ -14,6 +14,29 @@ from transports.codec import DecodeError, decode_mocap
 ZERO_MEAS = Measurement(q=(0.0, 0.0, 0.0, 0.0, 0.0), dq=(0.0, 0.0, 0.0, 0.0, 0.0))
 
 
+def tick_input(
+    meas: Measurement | None,
+    now: float,
+    t: float,
+    last_quad: float,
+    last_payload: float,
+    kill: bool,
+    confirm: bool,
+    autopilot_ok: bool,
+) -> LoopInput:
+    """The ``LoopInput`` of a tick at receiver time ``now`` and loop time ``t`` (s); ages from the receiver
+    times (s) of the last sample with the quadrotor / the payload tracked."""
+    return LoopInput(
+        t=t,
+        meas=meas if meas is not None else ZERO_MEAS,
+        mocap_age=now - last_quad,
+        payload_age=now - last_payload,
+        kill=kill,
+        confirm=confirm,
+        autopilot_ok=autopilot_ok,
+    )
+
+
 class DropCounter:
     """Counts drops by reason; the first of each reason is reported at once, the rest at most once a second."""
 
@@ -105,15 +128,7 @@ class MocapFeed:
     ) -> LoopInput:
         """The input of a tick at receiver time ``now`` and loop time ``t`` (s)."""
         meas = self.measurement(now)
-        return LoopInput(
-            t=t,
-            meas=meas if meas is not None else ZERO_MEAS,
-            mocap_age=now - self.last_quad,
-            payload_age=now - self.last_payload,
-            kill=kill,
-            confirm=confirm,
-            autopilot_ok=autopilot_ok,
-        )
+        return tick_input(meas, now, t, self.last_quad, self.last_payload, kill, confirm, autopilot_ok)
 
     def thresholds(self) -> list[float]:
         """Receiver times (s) at which a staleness threshold falls due."""
@@ -158,15 +173,7 @@ class TruthFeed:
         self, now: float, t: float, kill: bool = False, confirm: bool = False, autopilot_ok: bool = True
     ) -> LoopInput:
         meas = self._meas
-        return LoopInput(
-            t=t,
-            meas=meas if meas is not None else ZERO_MEAS,
-            mocap_age=now - self.last_quad,
-            payload_age=now - self.last_payload,
-            kill=kill,
-            confirm=confirm,
-            autopilot_ok=autopilot_ok,
-        )
+        return tick_input(meas, now, t, self.last_quad, self.last_payload, kill, confirm, autopilot_ok)
 
     def thresholds(self) -> list[float]:
         s = self.settings.safety
