@@ -35,6 +35,9 @@ NUMERIC_COLUMNS: tuple[str, ...] = (
     *GAIN_COLUMNS,
 )
 REQUIRED_COLUMNS: tuple[str, ...] = (*NUMERIC_COLUMNS, "mode")
+#: Columns that hold one value for long runs of ticks (gains, targets, the mode, the true payload mass, the
+#: slack flag): Parquet's dictionary encoding shrinks them; on the float signals it only costs time.
+DICTIONARY_COLUMNS: tuple[str, ...] = (*TARGET_COLUMNS, *GAIN_COLUMNS, "mode", "true_m_p", "slack")
 MODES: tuple[str, ...] = ("idle", "track", "degraded", "hold", "land", "kill")
 METADATA_KEY = "swingfree"
 LOG_VERSION = 1

@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from app.errors import LogError
-from core.log_schema import CABLE_COLUMNS, METADATA_KEY, NUMERIC_COLUMNS, TRUE_COLUMNS
+from core.log_schema import CABLE_COLUMNS, DICTIONARY_COLUMNS, METADATA_KEY, NUMERIC_COLUMNS, TRUE_COLUMNS
 
 JOURNAL_FILE = "journal.arrows"
 EVENTS_FILE = "journal.events.jsonl"
@@ -282,7 +282,8 @@ def write_parquet(
     pending: list[pa.RecordBatch] = []
     pending_rows = 0
     try:
-        with pq.ParquetWriter(tmp, target) as writer:
+        dictionary = [name for name in base.names if name in DICTIONARY_COLUMNS]
+        with pq.ParquetWriter(tmp, target, use_dictionary=dictionary) as writer:
             for batch in batches():
                 pending.append(batch.replace_schema_metadata(None))
                 pending_rows += batch.num_rows

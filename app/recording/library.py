@@ -26,6 +26,7 @@ from app.config import load_config
 from app.errors import USER_ERRORS, ConfigError
 from app.recording.journal import JOURNAL_FILE, LOG_FILE, JournalState, journal_state, read_header, recover
 from app.recording.logfile import read_log, read_metadata
+from core.log_schema import STATE_COLUMNS, TARGET_COLUMNS
 from core.metrics import AXES, MetricsError, compute_metrics
 
 DEFAULT_ROOT = "flights"
@@ -60,7 +61,9 @@ def finish_flight(folder: Path, metadata: Mapping[str, Any], report: bool = True
     flight interrupted before its disturbance): then neither file is written. A report that cannot be made
     (a flight too short to settle) is skipped with a note on stderr.
     """
-    log = read_log(folder / "flight.parquet")
+    # Without a report only the columns the metrics read (half the time of reading the whole log).
+    wanted = None if report else ("t", *STATE_COLUMNS[:5], *TARGET_COLUMNS, "mp_hat", "true_m_p")
+    log = read_log(folder / "flight.parquet", columns=wanted)
     thresholds = log.metadata.get("thresholds")
     metrics = compute_metrics(
         log.frame,

@@ -10,7 +10,6 @@ import functools
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from core.controllers.base import NO_ESTIMATES, ControlOutput, Estimates, Measurement, Vec3
 from core.kernels import laws as _laws
@@ -55,6 +54,8 @@ def lqr_gain(
     """Optimal state feedback ``K`` (3x10) for ``Q = diag(q_diag)``, ``R = diag(r_diag)``."""
     a, b = linearised_hover(p)
     r = np.diag(r_diag)
+    import scipy.linalg  # here, not at the top: a third of a second of start-up that most flights never use
+
     x = scipy.linalg.solve_continuous_are(a, b, np.diag(q_diag), r)
     k = np.linalg.solve(r, b.T @ x)
     return tuple(tuple(float(v) for v in row) for row in k)

@@ -13,8 +13,14 @@ import math
 import numpy as np
 
 from core.kernels.attitude import attitude_from_force, limit_force
-from core.kernels.integrate import attitude_lag_advance, payload_advance_from, state_accelerations, substeps
-from core.kernels.jit import kernel, parallel_kernel, prange
+from core.kernels.integrate import (
+    attitude_lag_advance,
+    payload_advance_from,
+    state_accelerations,
+    substeps,
+    swing_trig,
+)
+from core.kernels.jit import inline_kernel, kernel, parallel_kernel, prange
 from core.kernels.laws import adaptive_step, lqr_force
 from core.kernels.layout import (
     C_AT_LIMIT,
@@ -99,13 +105,15 @@ def flight_ticks(duration: float, control_rate: float) -> int:
     return math.floor(duration * control_rate + 1e-9)
 
 
-@kernel
-def _tilt(fx: float, fy: float, fz: float) -> float:
-    """Angle (rad) of the force from world up; 0 for a zero force."""
+@inline_kernel
+def _tilt_cos(fx: float, fy: float, fz: float) -> float:
+    """Cosine of the angle of the force from world up, clamped to [-1, 1]; 1 for a zero force. The angle is
+    ``acos`` of it: the flight keeps the cosine and takes ``acos`` only where an angle is written, since
+    ``acos`` is decreasing (the largest tilt is the ``acos`` of the smallest cosine)."""
     t = math.sqrt(fx * fx + fy * fy + fz * fz)
     if t < 1e-9:
-        return 0.0
-    return math.acos(max(-1.0, min(1.0, fz / t)))
+        return 1.0
+    return max(-1.0, min(1.0, fz / t))
 
 
 @kernel
@@ -158,7 +166,10 @@ def fly(
     acc = new_accumulators()
     ok = True
     max_swing = 0.0
-    max_tilt = 0.0
+    max_tilt = 0.0  # rad, of the attitude plant's tilts
+    min_tilt_cos = 1.0  # of the commanded force's tilts (without the attitude plant)
+    # tilt > tilt_max (1 + 1e-12), in cosines (tilt_max in [0, pi]).
+    tilt_cos_limit = math.cos(min(math.pi, tilt_max * (1.0 + 1e-12)))
     at_limit_ticks = 0
     mp_final = nan
     # The richer plant (wind, a cable that can go slack): its own state, the wind drawn for the whole flight.
@@ -204,14 +215,15 @@ def fly(
             force = lqr_force(q, dq, target, lqr_gain, weight)
             shown = (nan, nan, nan, nan)
         at_limit = False
-        tilt = _tilt(force[0], force[1], force[2])
+        tilt_cos = _tilt_cos(force[0], force[1], force[2])
+        tilt = nan
         if vehicle:  # the live command path's limit (what attitude_from_force realises), vertical first
             if math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(force[2]):
                 lx, ly, lz, at_limit = limit_force(force[0], force[1], force[2], tilt_max, 0.0, thrust_max)
                 force = (lx, ly, lz)
-                tilt = _tilt(lx, ly, lz)
+                tilt_cos = _tilt_cos(lx, ly, lz)
                 f_norm = math.sqrt(lx * lx + ly * ly + lz * lz)
-                if tilt > tilt_max * (1.0 + 1e-12) or f_norm > thrust_max * (1.0 + 1e-12):
+                if tilt_cos < tilt_cos_limit or f_norm > thrust_max * (1.0 + 1e-12):
                     ok = False
             else:
                 ok = False
@@ -219,14 +231,18 @@ def fly(
         if rich and setup[S_CUT_ON] != 0.0 and thrust_cut(t, setup[S_CUT_T], setup[S_CUT_D]):
             applied = (0.0, 0.0, 0.0)  # the plant loses its thrust; the log keeps the command
         a1 = (0.0, 0.0, 0.0, 0.0, 0.0)
+        trig = (0.0, 1.0, 0.0, 1.0)
         if rich:
             tension = cable_tension(xh, applied, wind_at(series, wind_dt, t), plant, plant[P_C_P])
             if hybrid and tension <= 0.0:  # the cable goes slack in this tick's first step
                 tension = 0.0
             slack = xh[X_MODE] != 0.0 or tension == 0.0 if hybrid else tension < 0.0
         else:  # the rigid cable: the accelerations are also the first RK4 stage of the point plant's step
-            a1 = state_accelerations(x, applied, plant)
-            tension = rigid_tension(x[3], x[4], x[8], x[9], a1[0], a1[1], a1[2], plant)
+            trig = swing_trig(x)
+            a1 = state_accelerations(x, trig, applied, plant)
+            tension = rigid_tension(
+                trig[0], trig[1], trig[2], trig[3], x[8], x[9], a1[0], a1[1], a1[2], plant
+            )
             slack = tension < 0.0
         if slack:
             slack_ticks += 1
@@ -246,7 +262,10 @@ def fly(
                 ok = False
         swing = max(abs(x[3]), abs(x[4])) * DEG
         max_swing = max(max_swing, swing)
-        max_tilt = max(max_tilt, tilt)
+        if lag:
+            max_tilt = max(max_tilt, tilt)
+        else:
+            min_tilt_cos = min(min_tilt_cos, tilt_cos)
         if at_limit:
             at_limit_ticks += 1
         if math.isfinite(shown[0]):
@@ -258,21 +277,20 @@ def fly(
             for axis in range(3, 5):
                 deg = x[axis] * DEG
                 add_tick(acc, axis, t, deg, deg, bands[axis], in_tail)
-        if keep:
-            row = record[i]
-            row[C_T] = t
+        if keep:  # indexed in 2-D: a row view per tick would cost two atomic reference counts
+            record[i, C_T] = t
             for j in range(5):
-                row[C_Q + j] = x[j]
-                row[C_DQ + j] = x[5 + j]
+                record[i, C_Q + j] = x[j]
+                record[i, C_DQ + j] = x[5 + j]
             for j in range(3):
-                row[C_TARGET + j] = target[j]
-                row[C_FORCE + j] = force[j]
+                record[i, C_TARGET + j] = target[j]
+                record[i, C_FORCE + j] = force[j]
             for j in range(4):
-                row[C_EST + j] = shown[j]
-            row[C_TILT] = tilt
-            row[C_AT_LIMIT] = 1.0 if at_limit else 0.0
-            row[C_TENSION] = tension
-            row[C_SLACK] = 1.0 if slack else 0.0
+                record[i, C_EST + j] = shown[j]
+            record[i, C_TILT] = tilt if lag else math.acos(tilt_cos)
+            record[i, C_AT_LIMIT] = 1.0 if at_limit else 0.0
+            record[i, C_TENSION] = tension
+            record[i, C_SLACK] = 1.0 if slack else 0.0
         if i < n_ticks:
             if rich:
                 xh, _impulse, _loss, _jerks = hybrid_advance(
@@ -294,11 +312,11 @@ def fly(
                     x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
                 )
             else:
-                x = payload_advance_from(x, a1, applied, plant, dt, physics_dt)
+                x = payload_advance_from(x, trig, a1, applied, plant, dt, physics_dt)
     finish(acc, t0, t_end, summary)
     summary[R_MP_HAT_FINAL] = mp_final
     summary[R_MAX_SWING_DEG] = max_swing
-    summary[R_MAX_TILT_DEG] = max_tilt * DEG
+    summary[R_MAX_TILT_DEG] = max(max_tilt, math.acos(min_tilt_cos)) * DEG
     summary[R_LIMIT_FRACTION] = at_limit_ticks / (n_ticks + 1)
     summary[R_OK] = 1.0 if ok and max_swing < SWING_LIMIT_DEG else 0.0
     summary[R_SLACK_FRACTION] = slack_ticks / (n_ticks + 1)

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 
-from core.kernels.jit import kernel
+from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import Record
-from core.kernels.model import Acc5, accelerations
+from core.kernels.model import Acc5, accelerations_trig, shifted
 from core.kernels.quat import (
     matrix_from_quat,
     quat_conjugate,
@@ -25,25 +25,45 @@ from core.kernels.quat import (
 State10 = tuple[float, float, float, float, float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
+Trig4 = tuple[float, float, float, float]
 
 
-@kernel
-def rk4_step_from(x: State10, a1: Acc5, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float) -> State10:
-    """``rk4_step`` given its first stage ``a1 = accelerations(x, fa)`` (the caller may need it anyway)."""
+@inline_kernel
+def swing_trig(x: State10) -> Trig4:
+    """``(sin gamma_x, cos gamma_x, sin gamma_y, cos gamma_y)`` of the state ``x``."""
+    return math.sin(x[3]), math.cos(x[3]), math.sin(x[4]), math.cos(x[4])
+
+
+@inline_kernel
+def rk4_step_from(
+    x: State10, trig: Trig4, a1: Acc5, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float
+) -> State10:
+    """``rk4_step`` given ``trig = swing_trig(x)`` and its first stage ``a1 = accelerations(x, fa)`` (the
+    caller may need them anyway).
+
+    The swing angles of stages 2-4 are the start angles plus a small step: their sines and cosines come from
+    the start's by ``shifted`` instead of the maths library."""
     h2, h6 = 0.5 * dt, dt / 6.0
     x0, x1, x2, x3, x4, v0, v1, v2, v3, v4 = x
+    s3, c3, s4, c4 = trig
     b0, b1, b2, b3, b4 = v0 + h2 * a1[0], v1 + h2 * a1[1], v2 + h2 * a1[2], v3 + h2 * a1[3], v4 + h2 * a1[4]
-    a2 = accelerations(x3 + h2 * v3, x4 + h2 * v4, b0, b1, b2, b3, b4, fb[0], fb[1], fb[2], p)
-    c0, c1, c2, c3, c4 = v0 + h2 * a2[0], v1 + h2 * a2[1], v2 + h2 * a2[2], v3 + h2 * a2[3], v4 + h2 * a2[4]
-    a3 = accelerations(x3 + h2 * b3, x4 + h2 * b4, c0, c1, c2, c3, c4, fb[0], fb[1], fb[2], p)
+    sx, cx = shifted(s3, c3, x3, h2 * v3)
+    sy, cy = shifted(s4, c4, x4, h2 * v4)
+    a2 = accelerations_trig(sx, cx, sy, cy, b0, b1, b2, b3, b4, fb[0], fb[1], fb[2], p)
+    c0, c1, c2, c3_, c4_ = v0 + h2 * a2[0], v1 + h2 * a2[1], v2 + h2 * a2[2], v3 + h2 * a2[3], v4 + h2 * a2[4]
+    sx, cx = shifted(s3, c3, x3, h2 * b3)
+    sy, cy = shifted(s4, c4, x4, h2 * b4)
+    a3 = accelerations_trig(sx, cx, sy, cy, c0, c1, c2, c3_, c4_, fb[0], fb[1], fb[2], p)
     d0, d1, d2, d3, d4 = v0 + dt * a3[0], v1 + dt * a3[1], v2 + dt * a3[2], v3 + dt * a3[3], v4 + dt * a3[4]
-    a4 = accelerations(x3 + dt * c3, x4 + dt * c4, d0, d1, d2, d3, d4, fc[0], fc[1], fc[2], p)
+    sx, cx = shifted(s3, c3, x3, dt * c3_)
+    sy, cy = shifted(s4, c4, x4, dt * c4_)
+    a4 = accelerations_trig(sx, cx, sy, cy, d0, d1, d2, d3, d4, fc[0], fc[1], fc[2], p)
     return (
         x0 + h6 * (v0 + 2.0 * (b0 + c0) + d0),
         x1 + h6 * (v1 + 2.0 * (b1 + c1) + d1),
         x2 + h6 * (v2 + 2.0 * (b2 + c2) + d2),
-        x3 + h6 * (v3 + 2.0 * (b3 + c3) + d3),
-        x4 + h6 * (v4 + 2.0 * (b4 + c4) + d4),
+        x3 + h6 * (v3 + 2.0 * (b3 + c3_) + d3),
+        x4 + h6 * (v4 + 2.0 * (b4 + c4_) + d4),
         v0 + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0]),
         v1 + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1]),
         v2 + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]),
@@ -52,17 +72,20 @@ def rk4_step_from(x: State10, a1: Acc5, fa: Vec3, fb: Vec3, fc: Vec3, p: Record,
     )
 
 
-@kernel
-def state_accelerations(x: State10, f: Vec3, p: Record) -> Acc5:
-    """``accelerations`` at the state ``x`` under the world force ``f`` (N)."""
-    return accelerations(x[3], x[4], x[5], x[6], x[7], x[8], x[9], f[0], f[1], f[2], p)
+@inline_kernel
+def state_accelerations(x: State10, trig: Trig4, f: Vec3, p: Record) -> Acc5:
+    """``accelerations`` at the state ``x`` (``trig = swing_trig(x)``) under the world force ``f`` (N)."""
+    return accelerations_trig(
+        trig[0], trig[1], trig[2], trig[3], x[5], x[6], x[7], x[8], x[9], f[0], f[1], f[2], p
+    )
 
 
 @kernel
 def rk4_step(x: State10, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float) -> State10:
     """One RK4 step of ``dt`` s with the world force ``fa`` (N) at the start, ``fb`` at the midpoint (stages 2
     and 3) and ``fc`` at the end; ``p`` the plant record. The stage arithmetic of the textbook RK4."""
-    return rk4_step_from(x, state_accelerations(x, fa, p), fa, fb, fc, p, dt)
+    trig = swing_trig(x)
+    return rk4_step_from(x, trig, state_accelerations(x, trig, fa, p), fa, fb, fc, p, dt)
 
 
 @kernel
@@ -71,14 +94,15 @@ def substeps(duration: float, physics_dt: float) -> int:
     return max(1, math.ceil(duration / physics_dt - 1e-9))
 
 
-@kernel
+@inline_kernel
 def payload_advance_from(
-    x: State10, a1: Acc5, force: Vec3, p: Record, duration: float, physics_dt: float
+    x: State10, trig: Trig4, a1: Acc5, force: Vec3, p: Record, duration: float, physics_dt: float
 ) -> State10:
-    """``payload_advance`` given the accelerations ``a1`` at ``x`` under ``force`` (its first RK4 stage)."""
+    """``payload_advance`` given ``trig = swing_trig(x)`` and the accelerations ``a1`` at ``x`` under
+    ``force`` (its first RK4 stage)."""
     n = substeps(duration, physics_dt)
     h = duration / n
-    x = rk4_step_from(x, a1, force, force, force, p, h)
+    x = rk4_step_from(x, trig, a1, force, force, force, p, h)
     for _ in range(n - 1):
         x = rk4_step(x, force, force, force, p, h)
     return x
@@ -87,7 +111,10 @@ def payload_advance_from(
 @kernel
 def payload_advance(x: State10, force: Vec3, p: Record, duration: float, physics_dt: float) -> State10:
     """The payload plant over ``duration`` s with the world force ``force`` (N) held: equal RK4 substeps."""
-    return payload_advance_from(x, state_accelerations(x, force, p), force, p, duration, physics_dt)
+    trig = swing_trig(x)
+    return payload_advance_from(
+        x, trig, state_accelerations(x, trig, force, p), force, p, duration, physics_dt
+    )
 
 
 @kernel

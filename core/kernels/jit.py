@@ -47,12 +47,20 @@ prange = numba.prange
 
 def kernel(fn: F) -> F:
     """Compile ``fn`` with numba (nopython, cached, no fastmath); the type of ``fn`` is kept for pyright."""
-    return cast(F, numba.njit(cache=True, fastmath=False, nogil=True)(fn))
+    return cast(F, numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")(fn))
+
+
+def inline_kernel(fn: F) -> F:
+    """Like ``kernel``, inlined into its callers by numba (``inline="always"``): for the small functions of
+    the per-tick path, whose calls would otherwise pass tuples through memory and count array references."""
+    return cast(
+        F, numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")(fn)
+    )
 
 
 def parallel_kernel(fn: F) -> F:
     """Like ``kernel``, with ``prange`` loops run on numba's thread pool (only the batch loop uses it)."""
-    return cast(F, numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(fn))
+    return cast(F, numba.njit(cache=True, fastmath=False, nogil=True, parallel=True, error_model="numpy")(fn))
 
 
 def jit_enabled() -> bool:

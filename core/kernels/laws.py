@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from core.kernels.jit import kernel
+from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import (
     E_CX_HAT,
     E_CY_HAT,
@@ -47,7 +47,7 @@ Est4 = tuple[float, float, float, float]
 BARRIER_EDGE = 0.999
 
 
-@kernel
+@inline_kernel
 def rho(s: float) -> float:
     """The differentiable saturation of eq (22): ``sin(s)`` inside ``|s| <= pi/2``, ``+-1`` outside."""
     if s > 0.5 * math.pi:
@@ -57,7 +57,7 @@ def rho(s: float) -> float:
     return math.sin(s)
 
 
-@kernel
+@inline_kernel
 def error_barrier(e: float, eps: float) -> float:
     """``s = 2 eps^2 / (eps^2 - e^2)^2`` in 1/m^2, the gradient weight of ``e^2 / (eps^2 - e^2)``."""
     e_eff = min(abs(e), BARRIER_EDGE * eps)
@@ -76,7 +76,7 @@ def literal_barrier(pos: float, target: float, eps: float) -> float:
     return r * r
 
 
-@kernel
+@inline_kernel
 def adaptive_step(
     est: Est4,
     q: Vec5,

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from core.kernels.jit import kernel
+from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import (
     N_AXES,
     R_M_R,
@@ -47,35 +47,39 @@ def new_accumulators() -> np.ndarray:
     return np.zeros((N_AXES, N_ACCUMULATORS))
 
 
-@kernel
+@inline_kernel
 def add_tick(
     acc: np.ndarray, axis: int, t: float, signal: float, dev: float, band: float, in_tail: bool
 ) -> None:
     """Add one tick (``t`` s, ``t >= t0``) of ``axis``: its ``signal`` and deviation ``dev`` from target."""
-    a = acc[axis]
+    # Index the 2-D array directly: a row view per call would cost two atomic reference counts.
     mag = abs(dev)
     if mag > band:
-        a[A_EVER_OUT] = 1.0
-        a[A_N] = 0.0
-        a[A_MEAN] = 0.0
-        a[A_M2] = 0.0
-        a[A_MAX] = 0.0
+        acc[axis, A_EVER_OUT] = 1.0
+        acc[axis, A_N] = 0.0
+        acc[axis, A_MEAN] = 0.0
+        acc[axis, A_M2] = 0.0
+        acc[axis, A_MAX] = 0.0
     else:
-        if a[A_N] == 0.0:
-            a[A_T_S] = t
-        n = a[A_N] + 1.0
-        d = signal - a[A_MEAN]
-        a[A_MEAN] += d / n
-        a[A_M2] += d * (signal - a[A_MEAN])
-        a[A_N] = n
-        a[A_MAX] = max(a[A_MAX], mag)
+        if acc[axis, A_N] == 0.0:
+            acc[axis, A_T_S] = t
+        n = acc[axis, A_N] + 1.0
+        mean = acc[axis, A_MEAN]
+        d = signal - mean
+        mean += d / n
+        acc[axis, A_MEAN] = mean
+        acc[axis, A_M2] += d * (signal - mean)
+        acc[axis, A_N] = n
+        acc[axis, A_MAX] = max(acc[axis, A_MAX], mag)
     if in_tail:
-        n = a[A_TAIL_N] + 1.0
-        d = signal - a[A_TAIL_MEAN]
-        a[A_TAIL_MEAN] += d / n
-        a[A_TAIL_M2] += d * (signal - a[A_TAIL_MEAN])
-        a[A_TAIL_N] = n
-        a[A_TAIL_MAX] = max(a[A_TAIL_MAX], mag)
+        n = acc[axis, A_TAIL_N] + 1.0
+        mean = acc[axis, A_TAIL_MEAN]
+        d = signal - mean
+        mean += d / n
+        acc[axis, A_TAIL_MEAN] = mean
+        acc[axis, A_TAIL_M2] += d * (signal - mean)
+        acc[axis, A_TAIL_N] = n
+        acc[axis, A_TAIL_MAX] = max(acc[axis, A_TAIL_MAX], mag)
 
 
 @kernel

@@ -34,7 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.kernels.jit import kernel
-from core.kernels.layout import P_C_GX, P_C_GY, P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q
+from core.kernels.layout import P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q
+from core.kernels.model import accelerations_loaded
 from core.kernels.wind import wind_at
 
 Array = NDArray[np.float64]
@@ -47,57 +48,6 @@ TAUT = 0.0
 SLACK = 1.0
 #: The tension (as a fraction of the payload's weight) at or below which the cable counts as slack.
 SLACK_TENSION_FRACTION = 1e-9
-
-
-@kernel
-def accelerations_loaded(
-    gx: float,
-    gy: float,
-    xd: float,
-    yd: float,
-    zd: float,
-    gxd: float,
-    gyd: float,
-    fx: float,
-    fy: float,
-    fz: float,
-    fpx: float,
-    fpy: float,
-    fpz: float,
-    p: Array,
-) -> Acc5:
-    """``ddq`` of the 5-DOF model with the force ``f`` (N) on the quadrotor and ``fp`` (N) on the payload.
-
-    ``core.kernels.model.accelerations`` with the payload force's generalised forces added: ``fp`` on the
-    translational rows and ``l J^T fp`` on the swing rows (``J``: the cable direction's Jacobian). Returns
-    m/s^2 and rad/s^2.
-    """
-    sx, cx = math.sin(gx), math.cos(gx)
-    sy, cy = math.sin(gy), math.cos(gy)
-    m_p, l, g = p[P_M_P], p[P_L], p[P_G]
-    mt = p[P_M_Q] + m_p
-    gxd2, gyd2, gxy2 = gxd * gxd, gyd * gyd, 2.0 * gxd * gyd
-    wx = -sx * cy * (gxd2 + gyd2) - cx * sy * gxy2
-    wy = -sy * gyd2
-    wz = cx * cy * (gxd2 + gyd2) - sx * sy * gxy2
-    mpl = m_p * l
-    r1x = fx + fpx - p[P_C_X] * xd - mpl * wx
-    r1y = fy + fpy - p[P_C_Y] * yd - mpl * wy
-    r1z = fz + fpz - p[P_C_Z] * zd - mt * g - mpl * wz
-    j0x, j0z = cx * cy, sx * cy
-    j1x, j1y, j1z = -sx * sy, cy, cx * sy
-    lwz_g = l * wz + g
-    r2x = -mpl * (j0x * l * wx + j0z * lwz_g) - p[P_C_GX] * gxd + l * (j0x * fpx + j0z * fpz)
-    r2y = -mpl * (j1x * l * wx + j1y * l * wy + j1z * lwz_g) - p[P_C_GY] * gyd
-    r2y += l * (j1x * fpx + j1y * fpy + j1z * fpz)
-    k = mpl / mt
-    denom = m_p * l * l * (p[P_M_Q] / mt)
-    ggx = (r2x - k * (j0x * r1x + j0z * r1z)) / (denom * cy * cy)
-    ggy = (r2y - k * (j1x * r1x + j1y * r1y + j1z * r1z)) / denom
-    ax = (r1x - mpl * (j0x * ggx + j1x * ggy)) / mt
-    ay = (r1y - mpl * (j1y * ggy)) / mt
-    az = (r1z - mpl * (j0z * ggx + j1z * ggy)) / mt
-    return (ax, ay, az, ggx, ggy)
 
 
 @kernel
