@@ -44,9 +44,11 @@ class Run:
 
 def fly(case_number: int, controller: str, tau: float | None, duration: float | None = None) -> Run:
     """Case ``case_number`` on the point plant (``tau=None``) or the attitude-lag plant with ``tau`` s."""
-    overrides: dict[str, object] = {}
+    # The paper's unlimited command path throughout: the point plant is Remark 3's model, and the attitude
+    # plant's own tilt and thrust limits are then the only ones (the vehicle default would limit both).
+    overrides: dict[str, object] = {"scenario.limits": "paper"}
     if tau is not None:
-        overrides = {"scenario.plant_model": "attitude", "scenario.attitude_tau": tau}
+        overrides.update({"scenario.plant_model": "attitude", "scenario.attitude_tau": tau})
     if duration is not None:
         overrides["scenario.duration"] = duration
     sc = apply_overrides(case(case_number), overrides)
