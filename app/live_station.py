@@ -519,4 +519,6 @@ class LiveStation:
             message=message,
             message_seq=message_seq,
             autopilot=self.autopilot.status() if self.autopilot is not None else None,
+            # The estimator's reading of the measured quad-payload distance; the tension is not measured.
+            cable_slack=tick is not None and tracked and tick.cable_slack,
         )

@@ -43,6 +43,7 @@ from app.station.views import (
     Snapshot,
     TickStats,
 )
+from core.cable import cable_reading
 from core.controllers.base import Controller, Measurement
 from core.loop import LoopInput, LoopState, initial_loop_state, loop_step
 from core.metrics import MetricsError
@@ -119,6 +120,10 @@ class SimPort:
 
     def apply(self, force: Vec3, dt: float) -> None:
         self._state = self._plant.advance(self._state, force, dt)
+
+    def cable(self, force: Vec3) -> tuple[float, bool]:
+        """The cable's tension (N) and slack under ``force`` (N, world) now (``core.cable.cable_reading``)."""
+        return cable_reading(self._plant, self._state, force)
 
     def kick(self, dgamma_x: float, dgamma_y: float) -> bool:
         self._state = self._plant.kick(self._state, dgamma_x, dgamma_y)
@@ -767,6 +772,9 @@ class Session:
             tuple(float(v) for v in payload_position(q, plant)) if plant is not None else (math.nan,) * 3
         )
         flying = flight is not None
+        tension, slack = math.nan, False
+        if flight is not None and flight.last is not None:
+            tension, slack = (flight.sim.port if flight.sim is not None else port).cable(force)
         return Snapshot(
             phase=self._phase,
             mode=flight.loop.mode if flight is not None else "idle",
@@ -802,4 +810,6 @@ class Session:
             previous=self._previous,
             message=self._message,
             message_seq=self._message_seq,
+            cable_slack=slack,
+            cable_tension=tension,
         )

@@ -119,8 +119,23 @@ def status_html(v: SessionView) -> str:
         f'<span class="k">quad</span> <span data-testid="quad">{num(q[0], 3)}, {num(q[1], 3)}, {num(q[2], 3)}</span> m'
         f' &nbsp; <span class="k">swing</span> {num(math.degrees(q[3]), 1)}, {num(math.degrees(q[4]), 1)}&deg;'
         f' &nbsp; <span class="k">m&#770;<sub>p</sub></span> {num(v.mp_hat, 4)} kg'
+        f"{cable_html(v)}"
         "</div>"
     )
+
+
+def cable_html(v: SessionView) -> str:
+    """The cable's state: a red ``cable SLACK`` marker whenever it is slack; while the loop flies, else
+    ``taut`` with its tension (N) where known (the simulated plant)."""
+    if v.cable_slack:
+        return (
+            '<br><span data-testid="cable" data-slack="1" style="color:#e5484d;font-weight:700">'
+            "&#9888; cable SLACK</span>"
+        )
+    if v.phase != "flying" and v.mode == "idle":
+        return ""
+    tension = f" {num(v.cable_tension, 2)} N" if math.isfinite(v.cable_tension) else ""
+    return f'<br><span data-testid="cable" data-slack="0"><span class="k">cable</span> taut{tension}</span>'
 
 
 class FlightPanel:

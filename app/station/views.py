@@ -116,7 +116,9 @@ class Snapshot:
     last ticks' compute time, ``control_rate_hz`` ticks per wall second, ``sim_rate`` simulated s per wall s.
     ``message`` is the last notice for the operator (refusals, saves), numbered by ``message_seq``;
     ``reason`` why the loop is in its mode (live failsafes); ``autopilot`` the MAVLink link's status (None
-    without one).
+    without one). ``cable_slack``: the cable is slack now (simulated plant: its own state; live vehicle: the
+    measured quad-payload distance is shorter than ``l`` by more than 5 %); ``cable_tension`` its tension in
+    N where it is known (the simulated plant; NaN on a live vehicle or on the ground).
     """
 
     phase: str = "ready"
@@ -155,6 +157,8 @@ class Snapshot:
     message_seq: int = 0
     reason: str = ""
     autopilot: AutopilotStatus | None = None
+    cable_slack: bool = False
+    cable_tension: float = math.nan
 
 
 #: Writes one finished flight into ``folder``; returns its metrics object. ``app.commands.fly.write_flight``.
