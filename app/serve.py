@@ -154,7 +154,7 @@ def start_live_station(
         )  # fmt: skip
         notes = [f"live over zenoh: waiting for mocap on swingfree/{vehicle}/mocap"]
     else:
-        from app.mavlink_flight import open_mavlink_live
+        from app.station.mavlink_port import open_mavlink_live
 
         url, msettings = mavlink
         ml = open_mavlink_live(
@@ -232,7 +232,11 @@ def serve(args: argparse.Namespace) -> int:
     live = args.mocap in ("zenoh", "ros2") or args.mavlink
     make: Callable[[], GroundStation]
     if live:
-        from app.mavlink_flight import live_settings_for_mavlink, settings_from, split_mavlink_assignments
+        from app.station.mavlink_settings import (
+            live_settings_for_mavlink,
+            settings_from,
+            split_mavlink_assignments,
+        )
 
         rest, mav_overrides = split_mavlink_assignments(list(args.assignments))
         scenario = scenario_from(args, config, rest)

@@ -123,7 +123,8 @@ def raw_link(seconds: float, rate: float, via_mavproxy: bool) -> dict[str, str]:
 
 
 def closed_loop(seconds: float) -> dict[str, str]:
-    from app.mavlink_flight import MavlinkSettings, fly_mavlink, live_settings_for_mavlink
+    from app.station.mavlink_flight import fly_mavlink
+    from app.station.mavlink_settings import MavlinkSettings, live_settings_for_mavlink
     from core.scenarios import case
 
     port = free_port()

@@ -376,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     key = None
     if args.signing_key:
-        from transports.mavlink_link import load_signing_key
+        from transports.mavlink_signing import load_signing_key
 
         key = load_signing_key(args.signing_key)
     sc = case(args.case)

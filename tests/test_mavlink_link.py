@@ -36,7 +36,9 @@ from core.autopilot import (
 )
 from core.model import payload_position, payload_velocity
 from core.params import PlantParams
-from transports.mavlink_link import MavlinkLink, MavlinkLinkError, load_signing_key
+from transports.mavlink_link import MavlinkLink
+from transports.mavlink_protocol import MavlinkLinkError
+from transports.mavlink_signing import load_signing_key
 
 sys.path.insert(0, str(Path(__file__).parent))
 import itertools
@@ -408,7 +410,7 @@ def test_through_mavproxy(tmp_path: Path) -> None:
 
 def test_mavlink_settings_from_config_and_set() -> None:
     from app.errors import ConfigError
-    from app.mavlink_flight import MavlinkSettings, settings_from, split_mavlink_assignments
+    from app.station.mavlink_settings import MavlinkSettings, settings_from, split_mavlink_assignments
 
     rest, mav = split_mavlink_assignments(["gains.k_px=5", "mavlink.arm=true", "mavlink.wait_s=3"])
     assert rest == ["gains.k_px=5"] and mav == {"arm": "true", "wait_s": "3"}
@@ -459,7 +461,8 @@ def test_not_armed_in_time_is_a_one_line_error(tmp_path: Path, capsys: pytest.Ca
 
 
 def test_zenoh_mocap_is_forwarded_to_the_autopilot() -> None:
-    from app.mavlink_flight import GatedMailbox, MocapForwarder
+    from app.station.mailbox import GatedMailbox
+    from app.station.mavlink_mocap import MocapForwarder
     from core.estimation import MocapSample
     from transports.codec import encode_mocap
 
@@ -487,8 +490,9 @@ def test_zenoh_mocap_is_forwarded_to_the_autopilot() -> None:
 def test_link_loss_during_a_flight_holds_lands_and_recovers(tmp_path: Path) -> None:
     import threading
 
-    from app.mavlink_flight import MavlinkSettings, fly_mavlink, live_settings_for_mavlink
     from app.recording.recorder import FlightRecorder
+    from app.station.mavlink_flight import fly_mavlink
+    from app.station.mavlink_settings import MavlinkSettings, live_settings_for_mavlink
     from core.scenarios import apply_overrides, case
 
     port = free_port()

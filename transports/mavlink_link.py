@@ -1,7 +1,7 @@
-"""The MAVLink link to an autopilot (docs/interfaces.md section 5): the only module that imports pymavlink.
+"""The MAVLink link to an autopilot (docs/interfaces.md section 5).
 
 The ground station is a GCS (``MAV_TYPE_GCS``, system id 255, component ``MAV_COMP_ID_MISSIONPLANNER``)
-speaking MAVLink 2. It
+speaking MAVLink 2 (``transports.mavlink_protocol``, the only module that imports pymavlink). It
 
 - sends ``HEARTBEAT`` at 1 Hz (its own thread) and answers the autopilot's ``TIMESYNC`` requests;
 - sends ``SET_ATTITUDE_TARGET`` (type_mask 7: body rates ignored; NED/FRD quaternion; normalised thrust)
@@ -11,15 +11,15 @@ speaking MAVLink 2. It
 - arms and disarms with ``MAV_CMD_COMPONENT_ARM_DISARM`` (kill = forced disarm, param2 21196), switches to
   PX4 ``OFFBOARD`` (``MAV_CMD_DO_SET_MODE``, custom main mode 6) or ArduPilot ``GUIDED_NOGPS`` (mode 20),
   and to a landing mode (PX4 AUTO.LAND, ArduPilot LAND);
-- reads ``HEARTBEAT``, ``ATTITUDE``, ``SYS_STATUS``, ``COMMAND_ACK``, and for the measurement
-  "through MAVLink alone" ``LOCAL_POSITION_NED`` (the quadrotor) and ``ODOMETRY`` from the payload-tracker
-  component ``core.autopilot.PAYLOAD_COMPONENT_ID`` (the payload; see ``core.autopilot``);
+- reads what ``transports.mavlink_intake`` decodes: ``HEARTBEAT``, ``ATTITUDE``, ``SYS_STATUS``,
+  ``COMMAND_ACK``, and for the measurement "through MAVLink alone" ``LOCAL_POSITION_NED`` (the quadrotor)
+  and ``ODOMETRY`` from the payload-tracker component ``core.autopilot.PAYLOAD_COMPONENT_ID`` (the payload);
 - counts 2 s without an autopilot heartbeat as link loss (``AutopilotStatus.link_ok``), and recovers by
   itself when heartbeats return.
 
-With a signing key (``load_signing_key``: a file of 64 hex digits, 32 raw bytes, or a passphrase hashed
-with SHA-256 as MAVProxy's ``signing setup`` does) outgoing messages are signed and every unsigned or badly
-signed incoming message is rejected and counted.
+With a signing key (``transports.mavlink_signing.load_signing_key``: a file of 64 hex digits, 32 raw bytes,
+or a passphrase hashed with SHA-256 as MAVProxy's ``signing setup`` does) outgoing messages are signed and
+every unsigned or badly signed incoming message is rejected and counted.
 
 Threads: a receiver thread and a heartbeat thread. They only drop values into the mailbox (under one lock);
 the control loop reads snapshots (``status()``, ``bodies()``) and sends from its own thread. ``on_sample``,
@@ -32,117 +32,43 @@ Nothing here raises into the loop for bad data or a dead link: bad messages are 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import logging
 import math
-import os
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
-
-os.environ["MAVLINK20"] = "1"  # MAVLink 2 (signing, extensions); must be set before pymavlink is imported
-os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
-
-from pymavlink import mavutil
 
 from core.attitude import (
     euler_from_quat,
-    quat_from_euler,
     quat_is_valid,
-    quat_ned_to_world,
     quat_normalize,
     quat_world_to_ned,
-    vector_ned_to_world,
     vector_world_to_ned,
 )
 from core.autopilot import (
     LINK_TIMEOUT,
     PAYLOAD_COMPONENT_ID,
     AutopilotStatus,
-    BodyPairing,
     BodySample,
     Paired,
     is_offboard,
     link_ok,
-    pair_payload,
-    pair_quad,
+)
+from transports.mavlink_intake import MavlinkIntake
+from transports.mavlink_protocol import (
+    ARDUPILOT_MODE,
+    AUTOPILOTS,
+    FORCE_DISARM_MAGIC,
+    PX4_MAIN_MODE,
+    PX4_SUB_MODE,
+    TYPE_MASK_ATTITUDE_THRUST,
+    MavlinkLinkError,
+    mav,
+    mavutil,
 )
 
-if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "") != "2.0":  # imported before us without MAVLINK20
-    mavutil.set_dialect(mavutil.current_dialect)
-
 log = logging.getLogger("swingfree.mavlink")
-mav: Any = mavutil.mavlink
-
-#: ``SET_ATTITUDE_TARGET.type_mask``: ignore the three body rates, use attitude and thrust.
-TYPE_MASK_ATTITUDE_THRUST = 7
-#: ``MAV_CMD_COMPONENT_ARM_DISARM`` param2 that forces a disarm in flight (both PX4 and ArduPilot).
-FORCE_DISARM_MAGIC = 21196.0
-PX4_MAIN_MODE = {"offboard": 6, "land": 4, "hold": 4, "position": 3}
-PX4_SUB_MODE = {"offboard": 0, "land": 6, "hold": 3, "position": 0}
-ARDUPILOT_MODE = {"offboard": 20, "land": 9, "hold": 5, "position": 5}  # GUIDED_NOGPS, LAND, LOITER, LOITER
-AUTOPILOTS = ("auto", "px4", "ardupilot")
-
-
-class MavlinkLinkError(ConnectionError):
-    """A link that cannot be opened or a signing key that cannot be read (the CLI prints it on one line)."""
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """The 32-byte MAVLink 2 secret key in ``path``.
-
-    Accepted: 64 hexadecimal digits; exactly 32 bytes of binary; or any other text, taken as a passphrase and
-    hashed with SHA-256 (the key MAVProxy's ``signing setup PASSPHRASE`` installs on the vehicle).
-    """
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise MavlinkLinkError(f"cannot read signing key file {path}: {exc.strerror or exc}") from None
-    text = data.strip()
-    try:
-        if len(text) == 64:
-            return bytes.fromhex(text.decode("ascii"))
-    except (UnicodeDecodeError, ValueError):
-        pass
-    if len(data) == 32:
-        return data
-    if not text:
-        raise MavlinkLinkError(f"signing key file {path} is empty")
-    return hashlib.sha256(text).digest()
-
-
-def _autopilot_family(code: int) -> str:
-    if code == mav.MAV_AUTOPILOT_PX4:
-        return "px4"
-    if code == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return "ardupilot"
-    return "unknown"
-
-
-@dataclass(frozen=True, slots=True)
-class _Mailbox:
-    """Everything the receiver thread learns; replaced as a whole under the lock, read as a snapshot."""
-
-    first_heartbeat: float | None = None
-    last_heartbeat: float | None = None
-    heartbeats: int = 0
-    target_system: int | None = None
-    target_component: int = 1
-    autopilot: str = "unknown"
-    armed: bool = False
-    mode: str = ""
-    battery_voltage: float | None = None
-    battery_remaining: float | None = None
-    attitude: tuple[float, float, float, float] | None = None
-    attitude_t: float | None = None
-    quad: BodySample | None = None
-    payload: BodySample | None = None
-    last_ack: str | None = None
-    acks: tuple[tuple[int, int, float], ...] = ()
-    bad_messages: int = 0
 
 
 class MavlinkLink:
@@ -185,13 +111,16 @@ class MavlinkLink:
         self.mocap_period = 1.0 / mocap_rate if mocap_rate > 0 else math.inf
         self.payload_component = payload_component
         self.clock = clock
-        self.on_sample = on_sample
-        self._pairing = BodyPairing()
-        self._fixed_target = target_system
+        self._intake = MavlinkIntake(
+            autopilot=autopilot,
+            target_system=target_system,
+            payload_component=payload_component,
+            on_sample=on_sample,
+            on_timesync=self._answer_timesync,
+            clock=clock,
+        )
         self._conn: Any = None
         self._io = threading.Lock()
-        self._lock = threading.Lock()
-        self._box = _Mailbox(target_system=target_system)
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._t0 = clock()
@@ -259,7 +188,7 @@ class MavlinkLink:
                 with self._io:
                     msg = conn.recv_msg()
             except Exception as exc:  # a corrupt datagram or a closed socket must not kill the thread
-                self._count_bad(f"receive error: {exc}")
+                self._intake.count_bad(f"receive error: {exc}")
                 self._stop.wait(0.01)
                 continue
             if msg is None:
@@ -269,9 +198,9 @@ class MavlinkLink:
                     self._stop.wait(0.02)
                 continue
             try:
-                self._handle(msg)
+                self._intake.handle(msg)
             except Exception as exc:  # a message with values we cannot use
-                self._count_bad(f"bad {msg.get_type()}: {exc}")
+                self._intake.count_bad(f"bad {msg.get_type()}: {exc}")
 
     def _heartbeat_loop(self) -> None:
         while not self._stop.is_set():
@@ -282,11 +211,6 @@ class MavlinkLink:
             )
             self._heartbeats_sent += 1
             self._stop.wait(self.heartbeat_period)
-
-    def _count_bad(self, why: str) -> None:
-        with self._lock:
-            self._box = replace(self._box, bad_messages=self._box.bad_messages + 1)
-        log.debug("dropped MAVLink data: %s", why)
 
     def _send(self, fn: Callable[[Any], None]) -> bool:
         conn = self._conn
@@ -300,102 +224,17 @@ class MavlinkLink:
             log.warning("MAVLink send failed: %s", exc)
             return False
 
-    # ------------------------------------------------------------------------------------ message intake
-
-    def _handle(self, msg: Any) -> None:
-        kind = msg.get_type()
-        if kind == "BAD_DATA":
-            if "signature" in str(getattr(msg, "reason", "")).lower():
-                return  # counted by pymavlink's signing state
-            self._count_bad(str(getattr(msg, "reason", "bad data")))
-            return
-        now = self.clock()
-        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if kind == "TIMESYNC":
-            if msg.tc1 == 0:  # a request: answer with our clock in ns
-                now_ns = int((now - self._t0) * 1e9)
-                ts1 = int(msg.ts1)
-                self._send(lambda m: m.timesync_send(now_ns, ts1))
-            return
-        if kind == "HEARTBEAT":
-            self._on_heartbeat(msg, now, src_sys, src_comp)
-            return
-        box = self._box
-        if box.target_system is None or src_sys != box.target_system:
-            return
-        if kind == "ATTITUDE":
-            q = quat_ned_to_world(quat_from_euler(msg.roll, msg.pitch, msg.yaw))
-            if quat_is_valid(q):
-                self._update(attitude=q, attitude_t=now)
-        elif kind == "SYS_STATUS":
-            volts = msg.voltage_battery / 1000.0 if msg.voltage_battery not in (0, 65535) else None
-            rem = float(msg.battery_remaining) if msg.battery_remaining >= 0 else None
-            self._update(battery_voltage=volts, battery_remaining=rem)
-        elif kind == "LOCAL_POSITION_NED" and src_comp != self.payload_component:
-            body = _body(now, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
-            if body is not None:
-                self._update(quad=body)
-                self._pairing, out = pair_quad(self._pairing, msg.time_boot_ms / 1000.0, body)
-                self._emit(out)
-        elif kind == "ODOMETRY" and src_comp == self.payload_component:
-            if msg.frame_id != mav.MAV_FRAME_LOCAL_NED:
-                self._count_bad(f"payload ODOMETRY in frame {msg.frame_id}, expected MAV_FRAME_LOCAL_NED")
-                return
-            body = _body(now, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
-            if body is not None:
-                self._update(payload=body)
-                self._pairing, out = pair_payload(self._pairing, msg.time_usec / 1e6, body)
-                self._emit(out)
-        elif kind == "COMMAND_ACK":
-            text = f"{_enum_name('MAV_CMD', msg.command)}: {_enum_name('MAV_RESULT', msg.result)}"
-            acks = (*box.acks[-15:], (int(msg.command), int(msg.result), now))
-            self._update(last_ack=text, acks=acks)
-
-    def _emit(self, paired: Paired | None) -> None:
-        if paired is not None and self.on_sample is not None:
-            self.on_sample(paired)
-
-    def _on_heartbeat(self, msg: Any, now: float, src_sys: int, src_comp: int) -> None:
-        if msg.type == mav.MAV_TYPE_GCS or msg.autopilot == mav.MAV_AUTOPILOT_INVALID:
-            return  # another GCS (MAVProxy, QGroundControl) or a peripheral
-        box = self._box
-        if box.target_system is None:
-            if self._fixed_target is not None and src_sys != self._fixed_target:
-                return
-            box = replace(box, target_system=src_sys, target_component=src_comp)
-        elif src_sys != box.target_system or src_comp != box.target_component:
-            return
-        family = (
-            _autopilot_family(msg.autopilot) if self.autopilot_setting == "auto" else self.autopilot_setting
-        )
-        try:
-            mode = mavutil.mode_string_v10(msg)
-        except Exception:
-            mode = ""
-        with self._lock:
-            self._box = replace(
-                self._box,
-                target_system=box.target_system,
-                target_component=box.target_component,
-                first_heartbeat=self._box.first_heartbeat or now,
-                last_heartbeat=now,
-                heartbeats=self._box.heartbeats + 1,
-                autopilot=family,
-                armed=bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED),
-                mode=str(mode),
-            )
-
-    def _update(self, **changes: Any) -> None:
-        with self._lock:
-            self._box = replace(self._box, **changes)
+    def _answer_timesync(self, now: float, ts1: int) -> None:
+        """Answer a ``TIMESYNC`` request received at ``now`` (s) with our clock in ns (receiver thread)."""
+        now_ns = int((now - self._t0) * 1e9)
+        self._send(lambda m: m.timesync_send(now_ns, ts1))
 
     # ------------------------------------------------------------------------------------------ reading
 
     def status(self) -> AutopilotStatus:
         """A snapshot of what the link knows now (thread-safe; never raises)."""
         now = self.clock()
-        with self._lock:
-            b = self._box
+        b = self._intake.snapshot()
         signing = self._conn.mav.signing if self._conn is not None else None
         rejected = signing.reject_count if signing is not None else 0
         cmd = self._commanded
@@ -424,32 +263,29 @@ class MavlinkLink:
 
     def link_ok(self) -> bool:
         """An autopilot heartbeat arrived within the link timeout (thread-safe, cheap: the failsafe input)."""
-        with self._lock:
-            last = self._box.last_heartbeat
+        last = self._intake.snapshot().last_heartbeat
         return link_ok(last, self.clock(), self.link_timeout)
 
     def bodies(self) -> tuple[BodySample | None, BodySample | None]:
         """The latest quadrotor (``LOCAL_POSITION_NED``) and payload (``ODOMETRY``) samples, world frame."""
-        with self._lock:
-            return self._box.quad, self._box.payload
+        b = self._intake.snapshot()
+        return b.quad, b.payload
 
     def counters(self) -> dict[str, int]:
         """Message counters for benchmarks and the dashboard."""
-        with self._lock:
-            bad = self._box.bad_messages
+        bad = self._intake.snapshot().bad_messages
         return {
             "commands_sent": self._commands_sent,
             "heartbeats_sent": self._heartbeats_sent,
             "mocap_sent": self._mocap_sent,
             "mocap_dropped": self._mocap_dropped,
             "bad_messages": bad,
-            "heartbeats_received": self._box.heartbeats,
+            "heartbeats_received": self._intake.box.heartbeats,
         }
 
     def ack_since(self, command: int, since: float) -> int | None:
         """The result of the last ``COMMAND_ACK`` for ``command`` received after ``since`` (s), or None."""
-        with self._lock:
-            acks = self._box.acks
+        acks = self._intake.snapshot().acks
         for cmd, result, t in reversed(acks):
             if cmd == command and t >= since:
                 return result
@@ -459,10 +295,10 @@ class MavlinkLink:
         """Block up to ``timeout`` s (wall time) for the first autopilot heartbeat."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if self._box.first_heartbeat is not None:
+            if self._intake.box.first_heartbeat is not None:
                 return True
             time.sleep(0.02)
-        return self._box.first_heartbeat is not None
+        return self._intake.box.first_heartbeat is not None
 
     def time_boot_ms(self) -> int:
         """Milliseconds since the link started (our ``time_boot_ms``), wrapping at 2^32."""
@@ -471,7 +307,7 @@ class MavlinkLink:
     # ----------------------------------------------------------------------------------------- commands
 
     def _target(self) -> tuple[int, int] | None:
-        b = self._box
+        b = self._intake.box
         if b.target_system is None:
             return None
         return b.target_system, b.target_component
@@ -528,7 +364,7 @@ class MavlinkLink:
         q_ned = quat_world_to_ned(quat_normalize(q_world))
         usec = int(((now if t is None else t) - self._t0) * 1e6)
         cov = [math.nan] + [0.0] * 20  # "unknown": the autopilot uses its own noise parameters
-        if self._box.autopilot == "ardupilot":
+        if self._intake.box.autopilot == "ardupilot":
             ok = self._send(lambda m: m.att_pos_mocap_send(usec, [float(c) for c in q_ned], x, y, z, cov))
         else:
             roll, pitch, yaw = euler_from_quat(q_ned)
@@ -567,7 +403,7 @@ class MavlinkLink:
 
     def set_mode(self, name: str) -> float | None:
         """Request ``offboard`` (PX4 OFFBOARD / ArduPilot GUIDED_NOGPS), ``land``, ``hold`` or ``position``."""
-        family = self._box.autopilot if self.autopilot_setting == "auto" else self.autopilot_setting
+        family = self._intake.box.autopilot if self.autopilot_setting == "auto" else self.autopilot_setting
         flag = float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         if family == "ardupilot":
             if name not in ARDUPILOT_MODE:
@@ -578,14 +414,3 @@ class MavlinkLink:
         return self._command(
             mav.MAV_CMD_DO_SET_MODE, flag, float(PX4_MAIN_MODE[name]), float(PX4_SUB_MODE[name])
         )
-
-
-def _body(t: float, p_ned: Sequence[float], v_ned: Sequence[float]) -> BodySample | None:
-    if not all(math.isfinite(c) for c in (*p_ned, *v_ned)):
-        return None
-    return BodySample(t=t, p=vector_ned_to_world(p_ned), v=vector_ned_to_world(v_ned))
-
-
-def _enum_name(enum: str, value: int) -> str:
-    entry = mav.enums.get(enum, {}).get(value)
-    return entry.name if entry is not None else str(value)

@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             "--mocap ros2 does not combine with --mavlink: run mocap-bridge --mocap ros2 beside it"
         )
     if args.mavlink:  # a live flight through an autopilot (or the test emulator)
-        from app.mavlink_flight import run_fly_mavlink
+        from app.station.mavlink_flight import run_fly_mavlink
 
         return run_fly_mavlink(args)
     sc = scenario_from_args(args) if args.from_sweep is None else _sweep_row(args)
