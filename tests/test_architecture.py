@@ -86,6 +86,35 @@ def test_no_utils_modules() -> None:
     assert not names & {"utils", "helpers", "helper", "misc"}
 
 
+MAX_LINES = 500
+#: Files still over MAX_LINES while issue 10 splits them (each being split by another engineer); remove an
+#: entry as soon as its file is under the limit, so the check holds for every other file now.
+KNOWN_LONG_FILES: tuple[str, ...] = ("app/session.py", "app/live_station.py")
+
+
+def long_files(root: Path = ROOT) -> list[str]:
+    """The .py files of the layers with more than MAX_LINES lines, as ``path: lines``."""
+    found: list[str] = []
+    for layer in LAYERS:
+        for path in sorted((root / layer).rglob("*.py")):
+            lines = len(path.read_text().splitlines())
+            if lines > MAX_LINES:
+                found.append(f"{path.relative_to(root).as_posix()}: {lines}")
+    return found
+
+
+def test_no_file_over_500_lines() -> None:
+    over = [entry for entry in long_files() if entry.split(":")[0] not in KNOWN_LONG_FILES]
+    assert over == []
+
+
+def test_size_check_catches_a_long_file(tmp_path: Path) -> None:
+    (tmp_path / "web").mkdir()
+    (tmp_path / "web" / "long.py").write_text("x = 1\n" * (MAX_LINES + 1))
+    (tmp_path / "web" / "short.py").write_text("x = 1\n" * MAX_LINES)
+    assert long_files(tmp_path) == [f"web/long.py: {MAX_LINES + 1}"]
+
+
 def module_name(path: Path, root: Path) -> str:
     parts = path.relative_to(root).with_suffix("").parts
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
