@@ -163,3 +163,21 @@ def test_small_angle_swing_frequency_is_pendulum_on_free_mass(axis: int) -> None
     period = float(np.mean(np.diff(crossings)))
     omega_expected = math.sqrt((NO_DRAG.m_q + NO_DRAG.m_p) * NO_DRAG.g / (NO_DRAG.m_q * NO_DRAG.l))
     assert 2 * math.pi / period == pytest.approx(omega_expected, rel=2e-4)
+
+
+def test_angle_shift_of_the_rk4_stages_matches_the_maths_library() -> None:
+    """The RK4 stages take the sines and cosines of ``angle + step`` by angle addition from the start's
+    (``core.kernels.model.shifted``): within a few ulps of ``math.sin``/``math.cos`` for steps up to the
+    series' limit, and exactly the library's beyond it."""
+    from core.kernels.model import SHIFT_SERIES_MAX, shifted
+
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    angles = rng.uniform(-1.5, 1.5, 2000)
+    steps = rng.uniform(-SHIFT_SERIES_MAX, SHIFT_SERIES_MAX, 2000)
+    for a, d in zip(angles, steps, strict=True):
+        s, c = shifted(math.sin(a), math.cos(a), float(a), float(d))
+        worst = max(worst, abs(s - math.sin(a + d)), abs(c - math.cos(a + d)))
+    assert worst < 1e-15, worst
+    a, d = 0.3, 2.0 * SHIFT_SERIES_MAX
+    assert shifted(math.sin(a), math.cos(a), a, d) == (math.sin(a + d), math.cos(a + d))
