@@ -86,6 +86,18 @@ def test_no_utils_modules() -> None:
     assert not names & {"utils", "helpers", "helper", "misc"}
 
 
+def test_only_the_protocol_module_imports_pymavlink() -> None:
+    # MAVLINK20 must be set before pymavlink's first import: transports/mavlink_protocol.py does it
+    importers = {
+        path.relative_to(ROOT).as_posix()
+        for layer in LAYERS
+        for path in (ROOT / layer).rglob("*.py")
+        for _, module in imported_modules(path)
+        if module.split(".")[0] == "pymavlink"
+    }
+    assert importers == {"transports/mavlink_protocol.py"}
+
+
 MAX_LINES = 500
 #: Files still over MAX_LINES while issue 10 splits them (each being split by another engineer); remove an
 #: entry as soon as its file is under the limit, so the check holds for every other file now.
