@@ -2,8 +2,9 @@
 (a child process on a free port), opened in the Library tab of Debian's chromium through Playwright.
 
 The tests run in file order like an operator's session: open the flight, move the time slider and see the
-quadrotor where the log says it was then, play, jump to the disturbance, and go back to the live loop, which
-kept flying and recording meanwhile.
+quadrotor where the log says it was then, play, jump to the disturbance, a second browser that keeps the live
+view while the first plays back (playback is per browser), and go back to the live loop, which kept flying
+and recording meanwhile.
 """
 
 from __future__ import annotations
@@ -205,6 +206,69 @@ def test_play_runs_along_the_log_to_its_end(page: Any, recorded: tuple[Path, pd.
     set_time(page, 19.5)  # the disturbance (the "kick" mark)
     shown = wait_quad_moved(page, before)
     assert distance_to(logged_near(log, 19.5), shown) < 1e-4
+
+
+def open_second_browser(browser: Any, server: str) -> Any:
+    """Another browser (its own context, so its own viser client) on the same ground station."""
+    other = browser.new_page(viewport=VIEWPORT)
+    other.goto(server)
+    other.get_by_role("button", name="Start").wait_for(timeout=30_000)
+    other.wait_for_function("() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/quad']")
+    for close in other.locator(".mantine-Notification-closeButton").all():
+        close.click()
+    return other
+
+
+def loop_quad(page: Any) -> np.ndarray:
+    """Where the status bar says the loop's quadrotor is, m (3 decimals)."""
+    return np.array([float(v) for v in page.locator("[data-testid=quad]").inner_text().split(",")])
+
+
+def wait_quad_at(page: Any, where: Any, atol: float, timeout: float = 30.0) -> np.ndarray:
+    """The quad's scene position once it is within ``atol`` m of ``where()`` (read again each time)."""
+    end = time.monotonic() + timeout
+    while True:
+        shown, expected = quad_position(page), where()
+        if np.max(np.abs(shown - expected)) <= atol or time.monotonic() > end:
+            return shown
+        page.wait_for_timeout(100)
+
+
+def test_a_second_browser_keeps_the_live_view_while_the_first_plays_back(
+    browser: Any, server: str, page: Any, recorded: tuple[Path, pd.DataFrame]
+) -> None:
+    """Playback is per browser: B connects while A plays a flight back, A moves its slider, and B's quad
+    stays where the loop says (its status bar), not where the log says; B's Library tab has no playback."""
+    _, log = recorded
+    assert page.locator("[data-testid=playback]").is_visible()  # A is playing the flight back (paused)
+    other = open_second_browser(browser, server)
+    try:
+        assert other.locator("[data-testid=phase]").get_attribute("data-phase") == "flying"
+        shown = wait_quad_at(other, lambda: loop_quad(other), 5e-3)
+        assert np.allclose(shown, loop_quad(other), atol=5e-3), (shown, loop_quad(other))
+        other.get_by_role("tab", name="Library").click()
+        other.get_by_role("button", name="Open").wait_for(timeout=30_000)
+        assert not other.locator("[data-testid=playback]").is_visible()
+        assert other.locator("label", has_text="Time (s)").count() == 0  # A's slider is A's alone
+        # A moves its slider to the start of the recorded flight, far from where the loop flies now.
+        t = 1.0
+        before = quad_position(page)
+        set_time(page, t)
+        shown_a = wait_quad_moved(page, before)
+        assert distance_to(logged_near(log, t), shown_a) < 1e-4, (shown_a, logged_near(log, t))
+        shown_b = quad_position(other)
+        loop = loop_quad(other)
+        assert distance_to(logged_near(log, t), loop) > 0.3  # the two places are far apart
+        assert distance_to(logged_near(log, t), shown_b) > 0.3, shown_b
+        assert np.allclose(wait_quad_at(other, lambda: loop_quad(other), 5e-3), loop_quad(other), atol=5e-3)
+        # B's live view follows the loop: its clock moves on while A stays paused on the log.
+        t_loop = float(other.locator("[data-testid=t]").inner_text())
+        other.wait_for_function(
+            f"() => parseFloat(document.querySelector('[data-testid=t]').innerText) > {t_loop + 0.5}"
+        )
+        assert np.allclose(quad_position(page), shown_a, atol=1e-6)
+    finally:
+        other.close()
 
 
 def test_back_to_live_shows_the_loop_again_and_its_flight_joins_the_library(page: Any) -> None:

@@ -4,7 +4,8 @@
 ``FRAME_RATE`` Hz takes the loop's latest snapshot and new plot samples and updates the scene and the plots
 inside one ``server.atomic()`` block (panels and status at ``PANEL_RATE`` Hz). The publisher only reads what
 the loop published; the widgets' callbacks only post to the ``Operator``. All state lives on the server, so
-every browser sees the same page and a reload restores it.
+every browser sees the same page and a reload restores it. The Library tab is the exception: each browser
+has its own (``web.client_playback``), and a flight it plays back shows in its own 3D view only.
 
 Viewers and operators: every browser sees the flight; the flying controls are guarded by ``gate``
 (``web.operator_gate.OperatorGate``). In operator mode each browser gets its own ``Operator token`` field
@@ -23,6 +24,7 @@ import viser
 from core.params import as_dict
 from core.scenarios import Scenario, case
 from web.autopilot_panel import AutopilotPanel
+from web.client_playback import ClientPlaybacks
 from web.conditions_view import ConditionsView
 from web.flight_panel import FlightPanel, StatusBar
 from web.library_panel import LibraryPanel
@@ -49,7 +51,8 @@ class Dashboard:
     flies the simulated plant (False: a live vehicle; no Plant tab, KILL and Confirm instead of the kick);
     ``autopilot``: a MAVLink link is configured (the Autopilot panel, wired to the operator's arm, disarm
     and kill). ``gate``: who may fly (default: every browser, as on loopback without a token file).
-    ``library``: the flight library (a Library tab plays flights back in the 3D view; Re-fly is guarded)."""
+    ``library``: the flight library (a Library tab per browser plays flights back in that browser's 3D view;
+    Re-fly is guarded)."""
 
     def __init__(
         self,
@@ -79,7 +82,8 @@ class Dashboard:
         gui.main_panel.dock_left()
         gui.main_panel.set_width(MAIN_WIDTH)
         gui.add_html(PAGE_CSS)
-        self.scene = SceneView(server)
+        self.playbacks: ClientPlaybacks | None = None
+        self.scene = SceneView(server, cameras=self._live_clients)
         self.status = StatusBar(server)
         # Each browser's own sign-in folder, just below the status (before the tabs).
         self.login = OperatorLogin(server, self.gate, order=self.status.message.order + 0.5)
@@ -91,7 +95,7 @@ class Dashboard:
                 controllers,
                 speeds,
                 initial=initial if initial is not None else case(1),
-                on_camera=self.scene.set_preset,
+                on_camera=self._set_preset,
                 on_force_arrow=self._set_force_arrow,
                 on_refused=self._refused,
                 gate=self.gate,
@@ -121,23 +125,47 @@ class Dashboard:
         if simulated:
             with tabs.add_tab("Plant", viser.Icon.SCALE):
                 self.plant = PlantPanel(server, operator, self._refused, self.gate)
-        self.library: LibraryPanel | None = None
         if library is not None:
-            with tabs.add_tab("Library", viser.Icon.BOOKS):
-                self.library = LibraryPanel(
-                    server, library, lambda: as_dict(operator.snapshot().gains), self.gate.guard
-                )
+            library_tab = tabs.add_tab("Library", viser.Icon.BOOKS)
+
+            def make_panel(client: viser.ClientHandle) -> LibraryPanel:
+                with library_tab:  # the browser's own widgets, inside the shared tab
+                    return LibraryPanel(
+                        server, library, lambda: as_dict(operator.snapshot().gains), self.gate.guard, client
+                    )
+
+            self.playbacks = ClientPlaybacks(server, make_panel, self.scene)
         self.plots_panel.dock_right()
         self.plots_panel.set_width(PLOTS_WIDTH)
         server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self.scene.apply_camera([client])
+        if self.playbacks is not None:
+            self.playbacks.connect(client)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        if self.playbacks is not None:
+            self.playbacks.disconnect(client)
+
+    def _live_clients(self) -> list[viser.ClientHandle]:
+        """The browsers that show the live view (not playing a flight back)."""
+        if self.playbacks is None:
+            return list(self.server.get_clients().values())
+        return self.playbacks.live_clients()
+
+    def _set_preset(self, preset: str) -> None:
+        self.scene.set_preset(preset)
+        if self.playbacks is not None:
+            self.playbacks.set_preset(preset)
 
     def _set_force_arrow(self, show: bool) -> None:
         self.scene.show_force = show
+        if self.playbacks is not None:
+            self.playbacks.set_show_force(show)
 
     def _refused(self, message: str, client: viser.ClientHandle | None) -> None:
         self.status.show(message)
@@ -178,17 +206,14 @@ class Dashboard:
                 if self.autopilot is not None:
                     self.autopilot.update(view.autopilot)
                 self.review.render(view)
-                if self.library is not None:
-                    self.library.render(view.last.flight if view.last is not None else None)
+                if self.playbacks is not None:
+                    self.playbacks.render(view.last.flight if view.last is not None else None)
         self.server.flush()
         with self.server.atomic():
-            # An open flight of the Library tab replaces the loop's state in the 3D view (the loop flies on).
-            playback = self.library.step() if self.library is not None else None
-            if self.library is not None and self.library.active:
-                if playback is not None:
-                    self.scene.show(*playback)
-            else:
-                self.scene.render(view, samples)
+            self.scene.render(view, samples)
+        # A browser playing a flight back draws it into its own scene, which shadows the live one there only.
+        if self.playbacks is not None:
+            self.playbacks.draw()
         self.frames += 1
 
     def _run(self) -> None:

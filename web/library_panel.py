@@ -2,7 +2,8 @@
 
 The table lists every flight of the ``Library`` port (date, scenario, controller, source, duration, ``T_a``
 per axis in s) with each re-flown flight under its original. Opening a flight loads it in a worker thread
-(never in the publisher) and switches the 3D view to it: a time slider with the log's events as marks,
+(never in the publisher) and switches the 3D view to it (with ``client``: that browser's view only, see
+``web.client_playback``; other browsers keep theirs): a time slider with the log's events as marks,
 Play / Pause, a speed, the trail, and charts of the whole flight with a cursor at the slider's time. The
 loop keeps flying and recording meanwhile; ``Back to live`` returns the 3D view to it. ``Re-fly with
 current gains`` (an operator action, behind the ``guard``) runs the counterfactual replay of the flight with
@@ -133,7 +134,8 @@ def cursor_axis(t: float) -> dict[str, Any]:
 
 class LibraryPanel:
     """The Library tab's widgets, in the current GUI container. ``gains()`` gives the gains the loop flies
-    now (for Re-fly); ``guard`` wraps operator actions."""
+    now (for Re-fly); ``guard`` wraps operator actions. ``client``: the widgets and the overlay are that
+    browser's own (viser's per-client scope), so its playback is its alone; None: the server's, shared."""
 
     def __init__(
         self,
@@ -141,8 +143,10 @@ class LibraryPanel:
         library: Library,
         gains: Callable[[], Mapping[str, float]],
         guard: Guard = no_guard,
+        client: viser.ClientHandle | None = None,
     ) -> None:
         self.server = server
+        self.client = client
         self.library = library
         self._gains = gains
         self._guard = guard
@@ -157,7 +161,8 @@ class LibraryPanel:
         self._last_flight: int | None = None
         self._busy = False
         self.loads = 0
-        gui = server.gui
+        gui = client.gui if client is not None else server.gui
+        scene = client.scene if client is not None else server.scene
         self.table = gui.add_html(library_html([]))
         none: tuple[str, ...] = ("(none)",)
         self.choice: viser.GuiDropdownHandle[str] = gui.add_dropdown("Flight", none, initial_value=none[0])
@@ -222,7 +227,7 @@ class LibraryPanel:
         self.jump.on_update(self._on_jump)
         self.live_button.on_click(lambda e: self.back_to_live())
         self.refly_button.on_click(guard("re-fly with current gains", self._on_refly))
-        self.overlay = server.scene.add_line_segments(
+        self.overlay = scene.add_line_segments(
             "/playback/paths", points=np.zeros((1, 2, 3), np.float32), colors=ORIGINAL_PATH, thickness=0.006,
             visible=False,
         )  # fmt: skip

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,19 +157,34 @@ class ScenePose:
 
 class SceneView:
     """Scene nodes on a viser server, updated from snapshots by ``render`` (the live loop) or from a recorded
-    flight by ``show`` (playback)."""
+    flight by ``show`` (playback).
 
-    def __init__(self, server: viser.ViserServer) -> None:
+    ``scene`` None: the server's scene, which every browser sees (the live view; it also sets the lights and
+    the initial camera). A client's ``client.scene``: nodes of the same names that shadow the server's in
+    that one browser (viser's per-client scope) until ``remove()``, when that browser shows the server's
+    nodes again, in their latest state. ``cameras()`` gives the browsers whose cameras this view moves
+    (presets, follow, a new layout); default every connected one.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        scene: viser.SceneApi | None = None,
+        cameras: Callable[[], Iterable[viser.ClientHandle]] | None = None,
+    ) -> None:
         self.server = server
-        scene = server.scene
-        scene.set_up_direction("+z")
-        # Shadows and image-based lighting cost most of a frame in a software-rendered browser (a laptop
-        # without GPU, or CI): a hemisphere light and a key light without shadows look as good here.
-        scene.configure_default_lights(enabled=True, cast_shadow=False)
-        scene.configure_environment_map(None)
-        scene.add_light_hemisphere(
-            "/lights/sky", sky_color=(200, 210, 230), ground_color=(40, 40, 48), intensity=1.4
-        )
+        self.shared = scene is None
+        scene = server.scene if scene is None else scene
+        self._cameras = cameras if cameras is not None else lambda: server.get_clients().values()
+        if self.shared:
+            scene.set_up_direction("+z")
+            # Shadows and image-based lighting cost most of a frame in a software-rendered browser (a laptop
+            # without GPU, or CI): a hemisphere light and a key light without shadows look as good here.
+            scene.configure_default_lights(enabled=True, cast_shadow=False)
+            scene.configure_environment_map(None)
+            scene.add_light_hemisphere(
+                "/lights/sky", sky_color=(200, 210, 230), ground_color=(40, 40, 48), intensity=1.4
+            )
         self.preset = "overview"
         self._flight = -1
         self._layout: tuple[Vec3, Vec3, float] | None = None
@@ -220,6 +235,15 @@ class SceneView:
             head_length=0.06,
         )
         self.show_force = True
+        self._nodes: tuple[viser.SceneNodeHandle, ...] = (
+            self.grid, self.target, self.target_axes, self.barrier_edges, self.start_marker, self.quad,
+            self.cable, self.payload, self.quad_trail_node, self.payload_trail_node, self.force_arrow,
+        )  # fmt: skip
+
+    def remove(self) -> None:
+        """Remove this view's nodes (a client's view: that browser shows the server's nodes again)."""
+        for node in self._nodes:
+            node.remove()  # the quadrotor's parts go with ``/quad``
 
     def _build_quadrotor(self, scene: viser.SceneApi) -> None:
         scene.add_box("/quad/body", color=QUAD_COLOR, dimensions=(0.14, 0.14, 0.05))
@@ -268,7 +292,7 @@ class SceneView:
         if preset not in CAMERA_PRESETS:
             return
         self.preset = preset
-        self.apply_camera(self.server.get_clients().values())
+        self.apply_camera(self._cameras())
 
     def _layout_changed(self, start: Vec3, target: Vec3, cable: float) -> None:
         layout = (start, target, cable)
@@ -281,10 +305,13 @@ class SceneView:
         self.target_axes.position = target
         self.barrier_edges.position = target
         self.start_marker.position = start
-        self.server.initial_camera.position = tuple(camera_pose("overview", self._center, self._center)[0])
-        self.server.initial_camera.look_at = tuple(self._center)
+        if self.shared:
+            self.server.initial_camera.position = tuple(
+                camera_pose("overview", self._center, self._center)[0]
+            )
+            self.server.initial_camera.look_at = tuple(self._center)
         if self.preset != "follow":
-            self.apply_camera(self.server.get_clients().values())
+            self.apply_camera(self._cameras())
 
     def render(self, view: SessionView, samples: Sequence[SampleView]) -> None:
         """Update every node from ``view`` and the new ``samples``; call inside ``server.atomic()``."""
@@ -356,7 +383,7 @@ class SceneView:
         self._last_quad = quad
 
     def _follow(self, delta: np.ndarray, quad: np.ndarray) -> None:
-        for client in self.server.get_clients().values():
+        for client in self._cameras():
             cam = client.camera
             with client.atomic():
                 cam.position = tuple(np.asarray(cam.position) + delta)
