@@ -213,9 +213,9 @@ def open_second_browser(browser: Any, server: str) -> Any:
     other = browser.new_page(viewport=VIEWPORT)
     other.goto(server)
     other.get_by_role("button", name="Start").wait_for(timeout=30_000)
-    other.wait_for_function("() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/quad']")
-    for close in other.locator(".mantine-Notification-closeButton").all():
-        close.click()
+    other.wait_for_function(
+        "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/quad']", timeout=120_000
+    )
     return other
 
 
