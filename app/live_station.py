@@ -5,8 +5,8 @@ zenoh`` / ``fly --mavlink`` (estimator, failsafes, recorder, events), run in a t
 is only the adapter between that loop and ``web.ports.Operator``: every operator command becomes one of the
 loop's thread-safe requests (``begin_flight``, ``end_flight``, ``set_gains``, ``configure``, ``kill``,
 ``confirm``: each only posts to the loop's mailbox), and ``snapshot()`` builds the dashboard's view from the
-loop's latest immutable ``StationTick``. ``on_tick`` (the loop's thread) only appends decimated plot samples,
-counts, and turns mode transitions into operator notices; it never blocks.
+loop's latest immutable ``StationTick`` (``app.station.live_view``). ``on_tick`` (the loop's thread) only
+appends decimated plot samples, counts, and turns mode transitions into operator notices; it never blocks.
 
 Flights: Start opens the mocap gate (zenoh: before it the loop sees no mocap, stays ``idle`` and commands
 zero thrust, so ``mocap-sim`` stays on its stand; MAVLink: the bridge opens it once the autopilot is armed in
@@ -34,6 +34,7 @@ from typing import Any
 
 from app.flight import CONTROLLERS, FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
+from app.station.live_view import LiveFacts, live_snapshot, mocap_preview
 from app.station.mailbox import GatedMailbox
 from app.station.settings import LiveSettings
 from app.station.station import Station, StationTick
@@ -48,12 +49,9 @@ from app.station.views import (
 )
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
-from core.estimation import swing_angles
 from core.metrics import MetricsError
-from core.model import Vec5, payload_position
 from core.params import Gains, ParameterError, as_dict, check_value
 from core.scenarios import Scenario
-from transports.codec import DecodeError, decode_mocap
 
 log = logging.getLogger("swingfree.live")
 
@@ -443,82 +441,21 @@ class LiveStation:
     def drain_samples(self) -> list[Sample]:
         return self._samples.drain()
 
-    def _preview(self) -> tuple[Vec5, Vec3] | None:
-        """Where mocap sees the vehicle while the gate is closed: ``(q, payload position)``, or None."""
-        item = self.mailbox.latest
-        if item is None:
-            return None
-        try:
-            s = decode_mocap(item[1])
-        except DecodeError:
-            return None
-        if not s.quad_valid:
-            return None
-        p = s.quad_p
-        swing = swing_angles(p, s.payload_p) if s.payload_valid else None
-        gx, gy = (swing[0], swing[1]) if swing is not None else (0.0, 0.0)
-        nan3: Vec3 = (math.nan, math.nan, math.nan)
-        return (p[0], p[1], p[2], gx, gy), s.payload_p if s.payload_valid else nan3
-
     def snapshot(self) -> Snapshot:
+        """The dashboard's view (``app.station.live_view.live_snapshot``); any thread."""
         tick = self.loop.latest
+        # The loop thread's figures and the autopilot's status are read outside the lock the loop takes.
+        tick_ms = self._stats.percentiles_ms()
+        autopilot = self.autopilot.status() if self.autopilot is not None else None
         with self._lock:
-            sc, controller = self._scenario, self._controller
-            flying, number, count = self._flying, self._flight_number, self._flight_count
-            start_q, start_gains = self._start_q, self._start_gains
-            last, previous, saving = self._last, self._previous, self._saving
-            message, message_seq, ever = self._message, self._message_seq, self._ever_flown
-        plant = self.loop.scenario.plant
-        zero5: Vec5 = (0.0, 0.0, 0.0, 0.0, 0.0)
-        q, dq, payload = zero5, zero5, (math.nan, math.nan, math.nan)
+            facts = LiveFacts(
+                scenario=self._scenario, controller=self._controller, flying=self._flying,
+                flight_number=self._flight_number, flight_count=self._flight_count,
+                ever_flown=self._ever_flown, start_q=self._start_q, start_gains=self._start_gains,
+                last=self._last, previous=self._previous, saving=self._saving, message=self._message,
+                message_seq=self._message_seq, plant=self.loop.scenario.plant, source=self.source,
+                tick_ms=tick_ms, rate_hz=self._rate, recorded=self._recorded, gains_seq=self._gains_seq,
+                t_shown=self._t_shown, autopilot=autopilot,
+            )  # fmt: skip
         tracked = tick is not None and math.isfinite(tick.mocap_age)
-        if tick is not None and tracked:
-            q, dq = tick.meas.q, tick.meas.dq
-            payload = tuple(float(v) for v in payload_position(q, plant))
-        else:
-            preview = self._preview()
-            if preview is not None:
-                q, payload = preview
-        recording = tick is not None and tick.recorded
-        p50, p99 = self._stats.percentiles_ms()
-        start = start_q if start_q is not None else (q[0], q[1], q[2])
-        target = tick.target if tick is not None else sc.target
-        return Snapshot(
-            phase="flying" if flying else ("finished" if ever else "ready"),
-            mode=tick.output.mode if tick is not None else "idle",
-            reason=tick.output.reason if tick is not None else "",
-            source=self.source,
-            scenario=sc.name,
-            scenario_notes=sc.notes,
-            controller=controller,
-            speed="real time",
-            flight=number if recording or ever else count,
-            t=self._t_shown if (recording or ever) else 0.0,
-            duration=sc.duration,
-            q=q,
-            dq=dq,
-            force=tick.cmd.force if tick is not None else (0.0, 0.0, 0.0),
-            target=target,
-            start=start,
-            payload=payload,  # type: ignore[arg-type]
-            initial_error=(start[0] - target[0], start[1] - target[1], start[2] - target[2]),
-            plant=None,
-            gains=tick.gains if tick is not None else sc.gains,
-            gains_seq=self._gains_seq,
-            start_gains=start_gains,
-            mp_hat=tick.estimates.m_p_hat if tick is not None else math.nan,
-            control_rate_hz=self._rate,
-            sim_rate=1.0 if tick is not None else 0.0,
-            tick_p50_ms=p50,
-            tick_p99_ms=p99,
-            recording=recording,
-            recorded_ticks=self._recorded if recording else 0,
-            saving=saving,
-            last=last,
-            previous=previous,
-            message=message,
-            message_seq=message_seq,
-            autopilot=self.autopilot.status() if self.autopilot is not None else None,
-            # The estimator's reading of the measured quad-payload distance; the tension is not measured.
-            cable_slack=tick is not None and tracked and tick.cable_slack,
-        )
+        return live_snapshot(tick, facts, None if tracked else mocap_preview(self.mailbox.latest))

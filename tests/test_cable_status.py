@@ -25,7 +25,9 @@ from app.station.station import Station
 from app.station.views import Snapshot
 from core.cable import LIVE_SLACK_FRACTION
 from core.estimation import MocapSample
+from core.model import payload_position
 from core.scenarios import case
+from transports.codec import encode_mocap
 from web.flight_panel import status_html
 
 #: Mocap period of the stepped live station, s.
@@ -88,6 +90,29 @@ def test_a_live_station_shows_a_short_measured_cable_as_slack() -> None:
     assert "cable SLACK" in page and 'data-slack="1"' in page
     back = rig.hang(l, 1)
     assert not back.cable_slack and "cable SLACK" not in status_html(back)
+
+
+def test_with_the_gate_closed_the_view_shows_where_mocap_sees_the_vehicle_and_no_slack() -> None:
+    """Before Start the loop sees no mocap (``idle``): the snapshot places the vehicle from the latest raw
+    sample of the gated mailbox, swing angles included; a short cable there is not read as slack."""
+    rig = SteppedLive()
+    l = rig.scenario.plant.l
+    quad = (0.2, -0.1, 0.3)
+    rig.station.step(0.01)
+    payload = (quad[0] + 0.3 * l, quad[1], quad[2] - 0.7 * l)  # 0.76 l away: short
+    sample = MocapSample(t=0.01, seq=1, quad_p=quad, quad_valid=True, payload_p=payload, payload_valid=True)
+    rig.live.mailbox.put_mocap(0.01, encode_mocap(sample))
+    v = rig.live.snapshot()
+    assert v.mode == "idle" and v.phase == "ready" and not rig.live.mailbox.gate.is_set()
+    assert v.q[:3] == quad and v.payload == payload
+    gx, gy = v.q[3], v.q[4]
+    # The swing angles are the ones that put the payload where mocap saw it, at the measured distance.
+    along = np.subtract(payload, quad) / np.linalg.norm(np.subtract(payload, quad))
+    unit = np.subtract(payload_position((0.0, 0.0, 0.0, gx, gy), rig.scenario.plant), 0.0) / l
+    assert np.allclose(unit, along, atol=1e-9) and gy == 0.0
+    assert not v.cable_slack and "cable" not in status_html(v)
+    rig.live.mailbox.put_mocap(0.02, b"not json")
+    assert rig.live.snapshot().q == (0.0, 0.0, 0.0, 0.0, 0.0)  # an undecodable sample places nothing
 
 
 class FakeClock:
