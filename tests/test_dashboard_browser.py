@@ -123,6 +123,13 @@ def test_start_moves_the_quad_and_plots_stream(page: Any, station: GroundStation
     assert max(abs(a - b) for a, b in zip(after, before, strict=True)) > 0.05, (before, after)
     snap = station.session.snapshot()
     assert after == pytest.approx(list(snap.q[:3]), abs=0.3)  # what the browser shows is the loop's state
+    # The status bar shows the simulated cable taut, with the plant's tension in N (the payload's weight
+    # and its swing: about m_p g = 0.75 N for case 1).
+    cable = page.locator("[data-testid=cable]")
+    assert cable.get_attribute("data-slack") == "0"
+    text = cable.inner_text()
+    assert "taut" in text and text.endswith(" N") and "SLACK" not in text, text
+    assert 0.1 < float(text.split()[-2]) < 5.0, text
     # Plot updates per second: pushed by the server, and applied by the browser (distinct data arrays of
     # the error chart). A software-rendered browser on a busy machine applies fewer than a real one.
     dash = station.dashboard
