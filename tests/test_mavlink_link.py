@@ -390,9 +390,13 @@ def test_through_mavproxy(tmp_path: Path) -> None:
             assert link.wait_heartbeat(15.0), "no heartbeat through MAVProxy"
             assert link.status().autopilot == "px4"
             assert wait_for(lambda: link.bodies()[1] is not None, 2.0)  # the payload component too
-            stream(link, 1.3)
-            n = len(emu.stats.attitude_targets)
-            assert n > 60  # the commands cross MAVProxy back to the autopilot
+            for _ in range(100):  # a fixed count, not a time window: a loaded machine sends fewer per second
+                link.send_attitude_target((1.0, 0.0, 0.0, 0.0), 0.5)
+                time.sleep(0.01)
+            # The commands cross MAVProxy back to the autopilot (most of them: UDP may drop a few).
+            assert wait_for(lambda: len(emu.stats.attitude_targets) > 60, 10.0), len(
+                emu.stats.attitude_targets
+            )
             t = link.set_mode("offboard")
             assert t is not None
             assert wait_for(lambda: link.ack_since(176, t) == 0, 2.0)

@@ -222,12 +222,14 @@ def _direct_faults(run: FaultRun, session: Any, vehicle: str) -> None:
             put("seq", dup)  # the same seq again (a duplicate)
             put("seq", json.dumps({**m, "seq": seq - 20, "t": t - 0.1}).encode())  # out of order
             p = m["quad"]["p"]
-            # Three periods ahead, so that it reaches the gate before the real sample of that seq does.
+            # 24 periods (0.1 s) ahead, so that it reaches the gate before the real sample of that seq does
+            # even when this process runs late (3 periods were overtaken on a loaded machine and counted as
+            # "seq"), and 30 m away: beyond the 0.5 m per period that the gate allows over 24 periods.
             jump = {
                 **m,
-                "seq": seq + 3,
-                "t": t + 3 / 240,
-                "quad": {"p": [p[0] + 3.0, p[1], p[2]], "valid": True},
+                "seq": seq + 24,
+                "t": t + 24 / 240,
+                "quad": {"p": [p[0] + 30.0, p[1], p[2]], "valid": True},
             }
             put("jump", json.dumps(jump).encode())
             time.sleep(0.05)
@@ -348,10 +350,6 @@ def test_mocap_sim_and_fly_converge_to_the_target(runs: Runs) -> None:
     assert meta["q0"][:3] == pytest.approx([0.2, -0.7, -1.65], abs=0.005)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="open (issue 10): one of the three injected position jumps is not counted as rejected by reason (seen 2 of 3); the injected burst may be dropped by the bounded mailbox before the gate counts it. Assertions unchanged",
-)
 def test_faults_are_dropped_counted_and_failsafes_act_in_time(runs: Runs) -> None:
     run = runs.faults
     text = _finish(run.fly, run.sim, run.fly_log)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as dt
 import sys
 import time
@@ -116,14 +117,20 @@ def run(args: argparse.Namespace) -> int:
         return _report(
             args, sc, folder, fly_in_engine(folder, sc, args.controller, started_at, not args.no_report)
         )
+    settings = None
+    if sc.limits == "vehicle":  # supervised: the station's limits, modes, failsafes and command
+        from app.station.settings import live_settings_from_config
+        from app.station.sim_port import fly_supervised
+
+        settings = live_settings_from_config(load_config(args.config, args.assignments))
+        if args.realtime:  # load the compiled kernels first (seconds in a new process): t = 0 is started_at
+            warm = dataclasses.replace(sc, duration=2.0 / sc.control_rate, disturbance=None, t0=0.0)
+            fly_supervised(warm, args.controller, settings, FlightRecorder(with_truth=True), None)
+            started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
     rec = start_recorder(folder, flight_metadata(sc, args.controller, "sim", started_at))
     pace = wall_clock_pacer() if args.realtime else None
     try:
-        if sc.limits == "vehicle":  # supervised: the station's limits, modes, failsafes and command
-            from app.station.settings import live_settings_from_config
-            from app.station.sim_port import fly_supervised
-
-            settings = live_settings_from_config(load_config(args.config, args.assignments))
+        if settings is not None:
             result = fly_supervised(sc, args.controller, settings, rec, pace)
         else:
             result = fly_sim(sc, args.controller, rec, pace=pace)
