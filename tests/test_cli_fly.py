@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from cli_process import run_cli
+from cli_process import run_cli, run_cli_in_process
 
 from app.cli import main
 from app.flight import fly_sim
@@ -160,7 +160,8 @@ def test_mocap_loss_on_the_simulated_plant_holds_then_lands_as_live(tmp_path: Pa
     ],
 )
 def test_bad_faults_give_one_line_and_status_2(assignment: str) -> None:
-    res = run_cli("fly", "--duration", "1", "--set", assignment, cwd=ROOT)
+    # In this process (the real-process path of a bad --set is test_faults_need_the_supervised_model's).
+    res = run_cli_in_process("fly", "--duration", "1", "--set", assignment, cwd=ROOT)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
 
 

@@ -161,6 +161,8 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(tmp_path: Path) -> None:
         str(tmp_path / "x"),
         cwd=ROOT,
         timeout=180,
+        env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"},  # Dask's own setting, honoured
     )
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "scheduler" in r.stderr
+    assert "after 2 s" in r.stderr

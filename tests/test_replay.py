@@ -15,7 +15,7 @@ from app.recording.logfile import read_log, read_metadata
 from app.replay.closed_loop import recorded_scenario, replay_flight
 from core.scenario_record import scenario_from_record, scenario_record
 from core.scenarios import CASES, apply_overrides
-from tests.cli_process import run_cli
+from tests.cli_process import run_cli, run_cli_in_process
 
 LONG = 900  # s: an upper bound for a hang on a busy machine, not a speed requirement
 
@@ -137,12 +137,20 @@ def test_replay_of_a_flight_with_another_plant_file(library: Path, tmp_path: Pat
 
 def test_bad_replay_input_is_one_line(library: Path, tmp_path: Path) -> None:
     orig = original(library)
-    for args in (
-        ("--controller", "pid"),
-        ("--set", "gains.k_px=-1"),
-        ("--plant", str(tmp_path / "missing.toml")),
-        ("--open-loop", "--set", "plant.m_p=0.2"),
+    for i, args in enumerate(
+        (
+            ("--controller", "pid"),
+            ("--set", "gains.k_px=-1"),
+            ("--plant", str(tmp_path / "missing.toml")),
+            ("--open-loop", "--set", "plant.m_p=0.2"),
+        )
     ):
-        result = run_cli("replay", str(orig), *args, "--out", str(tmp_path / "x"), cwd=tmp_path, timeout=LONG)
+        replay = ("replay", str(orig), *args, "--out", str(tmp_path / "x"))
+        # One real process; the rest in this one, without an interpreter's start-up each.
+        result = (
+            run_cli(*replay, cwd=tmp_path, timeout=LONG)
+            if i == 0
+            else run_cli_in_process(*replay, cwd=tmp_path)
+        )
         assert result.returncode == 2, (args, result.stderr)
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr

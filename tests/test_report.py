@@ -13,7 +13,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from chromium import CHROMIUM, CHROMIUM_ARGS, require_chromium
-from cli_process import run_cli
+from cli_process import run_cli, run_cli_in_process
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -274,16 +274,18 @@ def test_bad_files_give_one_line_and_status_2(flights: dict[str, Path], tmp_path
         "not-numbers": "not numbers",
         "no-such-file": "no such file",
     }
-    for name, path in cases.items():
-        res = run_cli("report", str(path), "--out", str(tmp_path / "r.html"), cwd=tmp_path)
+    for i, (name, path) in enumerate(cases.items()):
+        run = run_cli if i == 0 else run_cli_in_process  # one real process; the rest without its start-up
+        res = run("report", str(path), "--out", str(tmp_path / "r.html"), cwd=tmp_path)
         lines = res.stderr.strip().splitlines()
         assert res.returncode == 2, (name, res.stderr)
         assert len(lines) == 1 and "Traceback" not in res.stderr, (name, res.stderr)
         assert lines[0].startswith("swingfree report: error: ") and path.name in lines[0], name
         assert messages.get(name, "") in lines[0], (name, lines[0])
         assert not (tmp_path / "r.html").exists()
-    for name in ("truncated", "missing-columns", "not-numbers"):
-        res = run_cli("export", str(cases[name]), "--format", "mcap", cwd=tmp_path)
+    for i, name in enumerate(("truncated", "missing-columns", "not-numbers")):
+        run = run_cli if i == 0 else run_cli_in_process
+        res = run("export", str(cases[name]), "--format", "mcap", cwd=tmp_path)
         assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, (name, res.stderr)
 
 

@@ -25,7 +25,6 @@ ENGINES = ("local", "dask")
 #: few thousand so that each task is worth shipping.
 LOCAL_CHUNK = 256
 DASK_CHUNK = 2000
-CONNECT_TIMEOUT_S = 20.0
 
 
 def cpu_count() -> int:
@@ -101,10 +100,15 @@ class DaskEngine:
     client: Any = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        import dask.config
+        from dask.utils import parse_timedelta
         from distributed import Client
 
+        # How long to try: Dask's own setting (30 s unless its config files or the environment, e.g.
+        # DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT=5s, say otherwise).
+        timeout = parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), default="s")
         try:
-            self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+            self.client = Client(self.scheduler, timeout=timeout, set_as_default=False)
         except (OSError, TimeoutError) as exc:
             raise ConfigError(f"cannot reach the Dask scheduler at {self.scheduler}: {exc}") from None
 
