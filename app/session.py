@@ -464,7 +464,15 @@ class Session:
         out, flight.loop = loop_step(flight.controller, flight.loop, LoopInput(t, reading.meas), flight.dt)
         loop = flight.loop
         flight.recorder.append(
-            t, reading.meas, loop.target, out.control, out.mode, loop.gains, reading.truth, reading.true_m_p
+            t,
+            reading.meas,
+            loop.target,
+            out.control,
+            out.mode,
+            loop.gains,
+            reading.truth,
+            reading.true_m_p,
+            port.cable(out.force),  # the log's tension and slack, as fly records them
         )
         flight.last = reading
         flight.force = out.force

@@ -80,9 +80,11 @@ def test_a_session_flight_is_the_reference_flight(session: Session) -> None:
         else:
             ref = fly_sim(flown, "adaptive").recorder.frame()
         assert len(df) == len(ref) == 2001
-        for col in ("x", "y", "z", "gamma_x", "gamma_y", "f_x", "f_z", "mp_hat", "true_m_p", "true_x"):
+        cols = ("x", "y", "z", "gamma_x", "gamma_y", "f_x", "f_z", "mp_hat", "true_m_p", "true_x", "tension")
+        for col in cols:
             np.testing.assert_allclose(df[col].to_numpy(), ref[col].to_numpy(), rtol=0, atol=1e-12)
-        assert list(df["mode"]) == list(ref["mode"])
+        assert np.all(np.isfinite(df["tension"])), flown.limits  # the cable's state is recorded in both
+        assert list(df["mode"]) == list(ref["mode"]) and list(df["slack"]) == list(ref["slack"])
         assert meta["ended"] == "complete" and meta["source"] == "sim" and meta["scenario"] == "case1"
         assert snap.last.metrics["scenario"] == "case1"
 
