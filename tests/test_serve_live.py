@@ -84,7 +84,7 @@ def zenoh_station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Gr
 
 @pytest.mark.xfail(
     strict=False,
-    reason="open (issue 10): the rate is real, not a figure wrong: with a browser and no slider it holds 240 Hz; ten gain-slider steps make web/conditions_view.py evaluate the paper's conditions (0.1-0.5 s of CPU in a thread, holding the interpreter lock), the live loop misses mocap for over 100 ms and drops to hold at the watchdog rate. A worker process instead moved the contention to the 2 cores. Assertions unchanged",
+    reason="open (issue 10): the rate is real (with a browser and no slider step it holds 240 Hz). Likely cause, not yet proven: ten gain-slider steps make web/conditions_view.py evaluate the paper's conditions (0.1-0.5 s of CPU in a thread, holding the interpreter lock), the live loop misses mocap for over 100 ms and drops to hold (reproduced once outside the test, where it recovered within 1 s; in the test it stays at 22-24 Hz). A worker process instead moved the contention to the 2 cores. Assertions unchanged",
 )
 def test_serve_mocap_zenoh_flies_tunes_failsafes_and_records(
     browser: Any, zenoh_station: tuple[GroundStation, Path]
