@@ -34,7 +34,7 @@ from typing import Literal
 
 import numpy as np
 
-from core.model import mass_matrix
+from core.model import mass_matrices
 from core.params import Gains, ParameterError, PlantParams
 
 Relation = Literal[">", "<", "="]
@@ -173,7 +173,8 @@ def inertia_bounds(
 
     def eigenvalues(m_p: float) -> np.ndarray:
         p = dataclasses.replace(plant, m_p=m_p)
-        stack = np.array([mass_matrix((0.0, 0.0, 0.0, gx, gy), p) for gx in angles for gy in angles])
+        gx, gy = np.meshgrid(angles, angles, indexing="ij")  # row-major: index i = i_x * n + i_y
+        stack = mass_matrices(gx.ravel(), gy.ravel(), p)
         return np.linalg.eigvalsh(stack)  # ascending per matrix
 
     low = eigenvalues(prior.m_p_min)[:, 0]

@@ -31,19 +31,25 @@ _accelerations = FastCall(_kernels.accelerations, *([0.0] * 10), plant_record(Pl
 
 def mass_matrix(q: Sequence[float], p: PlantParams) -> Array:
     """Inertia matrix ``M_c(q)`` of eq (2), 5x5, in kg, kg m and kg m^2."""
-    sx, cx = math.sin(q[3]), math.cos(q[3])
-    sy, cy = math.sin(q[4]), math.cos(q[4])
+    return mass_matrices(np.array([q[3]]), np.array([q[4]]), p)[0]
+
+
+def mass_matrices(gamma_x: Array, gamma_y: Array, p: PlantParams) -> Array:
+    """``M_c`` of eq (2) at each pair of swing angles ``gamma_x[i], gamma_y[i]`` (rad): shape (N, 5, 5), in
+    kg, kg m and kg m^2 (``M_c`` depends on no other coordinate)."""
+    sx, cx = np.sin(gamma_x), np.cos(gamma_x)
+    sy, cy = np.sin(gamma_y), np.cos(gamma_y)
     mt = p.m_q + p.m_p
     ml = p.m_p * p.l
-    m = np.zeros((5, 5))
-    m[0, 0] = m[1, 1] = m[2, 2] = mt
-    m[3, 3] = ml * p.l * cy * cy
-    m[4, 4] = ml * p.l
-    m[0, 3] = m[3, 0] = ml * cx * cy
-    m[0, 4] = m[4, 0] = -ml * sx * sy
-    m[1, 4] = m[4, 1] = ml * cy
-    m[2, 3] = m[3, 2] = ml * sx * cy
-    m[2, 4] = m[4, 2] = ml * cx * sy
+    m = np.zeros((len(gamma_x), 5, 5))
+    m[:, 0, 0] = m[:, 1, 1] = m[:, 2, 2] = mt
+    m[:, 3, 3] = ml * p.l * cy * cy
+    m[:, 4, 4] = ml * p.l
+    m[:, 0, 3] = m[:, 3, 0] = ml * cx * cy
+    m[:, 0, 4] = m[:, 4, 0] = -ml * sx * sy
+    m[:, 1, 4] = m[:, 4, 1] = ml * cy
+    m[:, 2, 3] = m[:, 3, 2] = ml * sx * cy
+    m[:, 2, 4] = m[:, 4, 2] = ml * cx * sy
     return m
 
 
