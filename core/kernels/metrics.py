@@ -63,23 +63,31 @@ def add_tick(
     else:
         if acc[axis, A_N] == 0.0:
             acc[axis, A_T_S] = t
-        n = acc[axis, A_N] + 1.0
-        mean = acc[axis, A_MEAN]
-        d = signal - mean
-        mean += d / n
-        acc[axis, A_MEAN] = mean
-        acc[axis, A_M2] += d * (signal - mean)
-        acc[axis, A_N] = n
-        acc[axis, A_MAX] = max(acc[axis, A_MAX], mag)
+        _welford(acc, axis, A_N, A_MEAN, A_M2, A_MAX, signal, mag)
     if in_tail:
-        n = acc[axis, A_TAIL_N] + 1.0
-        mean = acc[axis, A_TAIL_MEAN]
-        d = signal - mean
-        mean += d / n
-        acc[axis, A_TAIL_MEAN] = mean
-        acc[axis, A_TAIL_M2] += d * (signal - mean)
-        acc[axis, A_TAIL_N] = n
-        acc[axis, A_TAIL_MAX] = max(acc[axis, A_TAIL_MAX], mag)
+        _welford(acc, axis, A_TAIL_N, A_TAIL_MEAN, A_TAIL_M2, A_TAIL_MAX, signal, mag)
+
+
+@inline_kernel
+def _welford(
+    acc: np.ndarray,
+    axis: int,
+    n_col: int,
+    mean_col: int,
+    m2_col: int,
+    max_col: int,
+    signal: float,
+    mag: float,
+) -> None:
+    """Welford's update of one window's count, mean, sum of squared deviations and largest ``|dev|``."""
+    n = acc[axis, n_col] + 1.0
+    mean = acc[axis, mean_col]
+    d = signal - mean
+    mean += d / n
+    acc[axis, mean_col] = mean
+    acc[axis, m2_col] += d * (signal - mean)
+    acc[axis, n_col] = n
+    acc[axis, max_col] = max(acc[axis, max_col], mag)
 
 
 @kernel
