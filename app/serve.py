@@ -1,9 +1,9 @@
 """The ground station: a control loop wired to the browser dashboard (``web.dashboard``).
 
-This is the composition root of ``swingfree serve``: it picks the loop (``app.session.Session`` on the
-simulated plant; ``app.station.station.Station`` behind ``app.live_station.LiveStation`` for a live vehicle, with mocap
-over zenoh and/or an autopilot over MAVLink), the flight library, the scenario (``--case``, ``--set``,
-config: target, gains, plant), and the viser server.
+This is the composition root of ``swingfree serve``: it picks the loop (``app.station.sim_session.Session``
+on the simulated plant; ``app.live_station.LiveStation`` for a live vehicle, with mocap over zenoh and/or an
+autopilot over MAVLink; both fly ``app.station.station.Station``), the flight library, the scenario
+(``--case``, ``--set``, config: target, gains, plant), and the viser server.
 """
 
 from __future__ import annotations
@@ -22,15 +22,16 @@ from typing import Any
 import viser
 
 from app.config import load_config, overrides_from
-from app.flight import CONTROLLERS, make_plant
+from app.flight import CONTROLLERS
 from app.lab.ros2_in import mocap_source_from_args
 from app.live_station import AutopilotHooks, LiveStation
 from app.recording.library import flight_folder, flights_root
 from app.recording.library_port import FlightLibrary
 from app.recording.writing import write_flight
-from app.session import SPEEDS, Session, SimPort
 from app.station.mailbox import GatedMailbox
+from app.station.session_requests import SPEEDS
 from app.station.settings import LiveSettings, live_settings_from_config
+from app.station.sim_session import Session
 from app.station.station import StationTick
 from app.station.zenoh_port import open_live
 from core.params import ParameterError
@@ -81,9 +82,7 @@ def start_ground_station(
     """Start the loop on the simulated plant and the dashboard on ``host:port`` (0: any free port); ``gate``:
     who may fly (default: every browser); ``settings``: the supervision (``[live]``) of its flights."""
     sc = scenario if scenario is not None else case(1)
-    session = Session(
-        SimPort(make_plant), flights, write_flight, flight_folder, scenario=sc, speed=speed, settings=settings
-    )
+    session = Session(flights, write_flight, flight_folder, scenario=sc, speed=speed, settings=settings)
     server = viser.ViserServer(host=host, port=port, label="swingfree", verbose=False)
     try:
         dashboard = Dashboard(

@@ -99,9 +99,6 @@ def test_only_the_protocol_module_imports_pymavlink() -> None:
 
 
 MAX_LINES = 500
-#: Files still over MAX_LINES, tracked by issue 10 (the dashboard session's loop, not yet merged into the
-#: station). The check fails when one of them is back under the limit too, so the entry cannot outlive it.
-KNOWN_LONG_FILES: tuple[str, ...] = ("app/session.py",)
 
 
 def long_files(root: Path = ROOT) -> list[str]:
@@ -116,11 +113,7 @@ def long_files(root: Path = ROOT) -> list[str]:
 
 
 def test_no_file_over_500_lines() -> None:
-    found = long_files()
-    over = [entry for entry in found if entry.split(":")[0] not in KNOWN_LONG_FILES]
-    assert over == []
-    stale = set(KNOWN_LONG_FILES) - {entry.split(":")[0] for entry in found}
-    assert not stale, f"under {MAX_LINES} lines now: remove from KNOWN_LONG_FILES: {sorted(stale)}"
+    assert long_files() == []
 
 
 def test_size_check_catches_a_long_file(tmp_path: Path) -> None:

@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.flight import FlightResult, fly_sim, make_plant
+from app.flight import FlightResult, fly_sim
 from app.live_station import LiveStation
 from app.recording.library import flight_folder
 from app.recording.writing import write_flight
-from app.session import Session, SimPort
 from app.station.mailbox import GatedMailbox
 from app.station.settings import LiveSettings
+from app.station.sim_session import Session
 from app.station.station import Station
 from app.station.views import Snapshot
 from core.cable import LIVE_SLACK_FRACTION
@@ -142,7 +142,7 @@ def test_the_simulated_slack_case_shows_its_slack_cable_during_the_thrust_cut(tm
     sc = case("slack")
     fake = FakeClock()
     session = Session(
-        SimPort(make_plant), tmp_path, _write, flight_folder, scenario=sc, speed="real time",
+        tmp_path, _write, flight_folder, scenario=sc, speed="real time",
         clock=fake.clock, sleep=fake.sleep,
     )  # fmt: skip
     fake.session = session

@@ -1,4 +1,4 @@
-"""The ground station's control loop thread (app/session.py): flights, live gains, refusals, pacing, saving."""
+"""The ground station's control loop thread (app/station/sim_session.py): flights, live gains, refusals, pacing, saving."""
 
 from __future__ import annotations
 
@@ -15,13 +15,14 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from app.flight import FlightResult, fly_sim, make_plant
+from app.flight import FlightResult, fly_sim
 from app.recording.library import flight_folder
 from app.recording.recorder import FlightRecorder
 from app.recording.writing import write_flight
-from app.session import KICK, SPEEDS, Session, SimPort
+from app.station.session_requests import KICK, SPEEDS
 from app.station.settings import LiveSettings
 from app.station.sim_port import fly_station
+from app.station.sim_session import Session
 from app.station.views import Snapshot
 from core.params import Gains
 from core.scenarios import case
@@ -33,7 +34,7 @@ def _write(folder: Path, result: FlightResult, controller: str) -> dict[str, Any
 
 @pytest.fixture
 def session(tmp_path: Path) -> Iterator[Session]:
-    s = Session(SimPort(make_plant), tmp_path, _write, flight_folder, speed="as fast as possible")
+    s = Session(tmp_path, _write, flight_folder, speed="as fast as possible")
     s.run_in_thread()
     yield s
     s.close()
@@ -199,7 +200,7 @@ def test_prepare_is_refused_in_flight_and_reset_returns_to_start(session: Sessio
 def test_real_time_pacing_never_runs_ahead_of_the_wall_clock(tmp_path: Path) -> None:
     """Paced flights never fly faster than the chosen speed (upper bounds only: a busy machine may be
     slower, and then counts overruns, but a pacer that lets the flight run ahead is broken)."""
-    with Session(SimPort(make_plant), tmp_path, _write, flight_folder, speed="real time") as s:
+    with Session(tmp_path, _write, flight_folder, speed="real time") as s:
         s.prepare(dataclasses.replace(case(1), duration=600.0), "adaptive")
         s.start_flight()
         wait_for(lambda v: v.phase == "flying" and v.t > 0.0, s)

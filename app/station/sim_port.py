@@ -59,6 +59,7 @@ class SimPlantPort:
         self._seq = 0
         self.active = False
         self.t_sim = 0.0
+        self._steps = 0
         self._kicked = sc.disturbance is None
         self.frames_lost = 0
 
@@ -100,7 +101,7 @@ class SimPlantPort:
         sc = self.scenario
         self._state = self._plant.initial_state(sc.q0, sc.dq0)
         self._pending.clear()
-        self.active, self.t_sim, self._kicked = False, 0.0, sc.disturbance is None
+        self.active, self.t_sim, self._steps, self._kicked = False, 0.0, 0, sc.disturbance is None
 
     # -- measurement in ---------------------------------------------------------------------------------
     def new_feed(self, settings: LiveSettings) -> Feed:
@@ -165,7 +166,8 @@ class SimPlantPort:
         if not self.active:
             return None
         self._state = self._plant.advance(self._state, tick.output.force, dt)
-        self.t_sim += dt
+        self._steps += 1
+        self.t_sim = self._steps * dt  # counted, not summed: the disturbance falls on its tick exactly
         d = self.scenario.disturbance
         if not self._kicked and d is not None and self.t_sim >= d.t - 1e-12:
             self._state = self._plant.kick(self._state, d.dgamma_x, d.dgamma_y)
@@ -179,7 +181,8 @@ class SimStation:
     then ``actuate(dt)`` once per control period (``fly_station``, the dashboard's session).
 
     The station's clock is the driver's ``now`` (s); the flight's ``t = 0`` is the first measurement the
-    station accepts, which it records into ``recorder``. One thread at a time.
+    station accepts, which it records into ``recorder``. ``supervised=False``: the paper's unlimited model
+    (``scenario.limits=paper``; ``Station``). One thread at a time.
     """
 
     def __init__(
@@ -191,6 +194,7 @@ class SimStation:
         *,
         mocap: bool = False,
         seed: int = 0,
+        supervised: bool = True,
     ) -> None:
         self.port = SimPlantPort(sc, seed, mocap=mocap)
         self.recorder = recorder
@@ -206,6 +210,7 @@ class SimStation:
             feed=self.port.new_feed(settings),
             truth=self.port.truth,
             cable=self.port.cable,
+            supervised=supervised,
         )
 
     def measure_and_step(self, now: float) -> StationTick | None:

@@ -32,6 +32,7 @@ from app.station.ticks import (
     RecorderFactory,
     StationTick,
     barrier_warnings,
+    cable_length_line,
     command_of,
     next_deadline,
     state_message,
@@ -39,7 +40,7 @@ from app.station.ticks import (
 )
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
-from core.loop import LoopState, initial_loop_state, loop_step
+from core.loop import LoopConfig, LoopState, initial_loop_state, loop_step
 from core.params import ParameterError, with_values
 from core.safety import Transition
 from core.scenarios import Scenario
@@ -68,6 +69,8 @@ class Station:
     ``latest`` is the last ``StationTick`` (an immutable value, safe to read from any thread).
     ``autopilot_ok`` (optional) is asked at every tick whether the autopilot link is up (the MAVLink link's
     ``link_ok``); a lost link is a failsafe input (``core.safety``: hold, then land).
+    ``supervised=False`` (only the simulated plant under ``scenario.limits=paper``): the law alone, without
+    limits, modes or failsafes, ticked one control period at a time, as ``app.flight.fly_sim`` flies it.
     """
 
     def __init__(
@@ -86,8 +89,10 @@ class Station:
         feed: Feed | None = None,
         truth: Callable[[], tuple[Measurement, float]] | None = None,
         cable: Callable[[Vec3], tuple[float, bool]] | None = None,
+        supervised: bool = True,
     ) -> None:
         self.scenario = sc
+        self.supervised = supervised
         self._autopilot_ok = autopilot_ok
         self.controller_name = controller_name
         self.settings = settings
@@ -100,7 +105,7 @@ class Station:
         self._clock = clock
         self._controller = make_controller(controller_name, sc)
         self._loop: LoopState = initial_loop_state(
-            self._controller, sc.gains, sc.target, config=settings.loop_config(sc)
+            self._controller, sc.gains, sc.target, config=self._loop_config(sc)
         )
         warm_kernels(self._controller, self._loop)
         self.feed: Feed = feed if feed is not None else MocapFeed(sc.plant.l, settings)
@@ -161,6 +166,10 @@ class Station:
         done: Future[FlightRecorder | None] = Future()
         self.mailbox.put_local(("end", done))
         return done
+
+    def _loop_config(self, sc: Scenario) -> LoopConfig | None:
+        """The supervision of ``sc``; None for an unsupervised station (the law alone)."""
+        return self.settings.loop_config(sc) if self.supervised else None
 
     @property
     def loop_state(self) -> LoopState:
@@ -282,7 +291,7 @@ class Station:
             return
         try:
             controller = make_controller(controller_name, sc)
-            config = self.settings.loop_config(sc)
+            config = self._loop_config(sc)
         except ParameterError as exc:
             done.set_result(str(exc))
             return
@@ -385,14 +394,9 @@ class Station:
             self._start_flight(arrival)
 
     def _cable_warning(self) -> None:
-        l_conf = self.scenario.plant.l
-        est = self.feed.estimate
-        tol = 100 * self.settings.estimator.length_tolerance
+        l_conf, est = self.scenario.plant.l, self.feed.estimate
         log.warning(
-            f"measured cable length {est.length:.3f} m differs from the configured l = {l_conf:.3f} m by more "
-            f"than {tol:.0f} %"
-            if not est.length_ok
-            else f"measured cable length {est.length:.3f} m agrees with l = {l_conf:.3f} m again"
+            cable_length_line(est.length, est.length_ok, l_conf, self.settings.estimator.length_tolerance)
         )
         self._event("cable_length", {"measured": est.length, "configured": l_conf, "ok": est.length_ok})
 
@@ -416,11 +420,8 @@ class Station:
             return
         self.first_sample = meas
         target = self._loop.target
-        log.info(
-            "first mocap: quadrotor at (%.3f, %.3f, %.3f) m; target (%.3f, %.3f, %.3f) m",
-            *meas.q[:3],
-            *target,
-        )
+        where = "first mocap: quadrotor at (%.3f, %.3f, %.3f) m; target (%.3f, %.3f, %.3f) m"
+        log.info(where, *meas.q[:3], *target)
         if self.scenario.barrier == "error":
             for line in barrier_warnings(meas, target, self._loop.gains):
                 log.warning(line)
@@ -433,8 +434,12 @@ class Station:
         if self._land:
             inp = dataclasses.replace(inp, land=True)
         self._kill = self._confirm = self._land = False
-        dt = now - self._last_tick if math.isfinite(self._last_tick) else 0.0
-        out, self._loop = loop_step(self._controller, self._loop, inp, min(max(dt, 0.0), 0.1))
+        if self.supervised:
+            dt = now - self._last_tick if math.isfinite(self._last_tick) else 0.0
+            dt = min(max(dt, 0.0), 0.1)
+        else:  # the paper's model in simulated time: every tick, the first too, is one control period
+            dt = 1.0 / self.scenario.control_rate
+        out, self._loop = loop_step(self._controller, self._loop, inp, dt)
         self._last_tick = now
         cmd = command_of(out, t_loop, self._cmd_seq, mocap_seq)
         if self._publish_cmd is not None:  # None: the port takes the command from ``latest``
@@ -484,13 +489,8 @@ class Station:
 
     def _transition(self, tr: Transition) -> None:
         calm = tr.to_mode in ("track", "degraded") and tr.from_mode != "kill"
-        log.log(
-            logging.INFO if calm else logging.WARNING,
-            "mode %s -> %s: %s",
-            tr.from_mode,
-            tr.to_mode,
-            tr.reason,
-        )
+        level = logging.INFO if calm else logging.WARNING
+        log.log(level, "mode %s -> %s: %s", tr.from_mode, tr.to_mode, tr.reason)
         self._event("failsafe", {"from": tr.from_mode, "to": tr.to_mode, "reason": tr.reason}, t_loop=tr.t)
 
     def _event(self, kind: str, details: dict[str, Any], t_loop: float | None = None) -> None:

@@ -144,6 +144,17 @@ def barrier_warnings(meas: Measurement, target: Vec3, gains: Gains) -> list[str]
     return lines
 
 
+def cable_length_line(length: float, ok: bool, configured: float, tolerance: float) -> str:
+    """The operator's line when the measured cable ``length`` (m) leaves (``ok`` False) or re-enters the
+    ``tolerance`` (fraction) band about the ``configured`` ``l`` (m)."""
+    if ok:
+        return f"measured cable length {length:.3f} m agrees with l = {configured:.3f} m again"
+    return (
+        f"measured cable length {length:.3f} m differs from the configured l = {configured:.3f} m by more "
+        f"than {100 * tolerance:.0f} %"
+    )
+
+
 def warm_kernels(controller: Any, loop: LoopState) -> None:
     """Run the law and one supervised tick once on a throwaway state, results discarded.
 

@@ -1,0 +1,145 @@
+"""The flight in the air of the dashboard session: its station on the simulated plant, its record, and
+what the dashboard shows of it (loop thread only). Units: SI, world frame z up; times in s."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from app.flight import flight_metadata
+from app.recording.recorder import FlightRecorder
+from app.station.session_requests import SAMPLE_RATE
+from app.station.settings import LiveSettings
+from app.station.sim_port import SimStation
+from app.station.views import PlotSamples
+from core.controllers.base import Measurement
+from core.model import payload_position
+from core.params import PlantParams
+from core.scenarios import Scenario
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(slots=True)
+class Flight:
+    """A flight in the air: its scenario, its station on the simulated plant, its record. Loop thread only.
+
+    ``meas`` is what the station measured at the last tick (m, rad; world frame), ``truth`` the plant's true
+    state then and ``true_m_p`` its payload mass (kg); ``force`` the command (N, world); ``mp_hat`` the law's
+    mass estimate (kg). ``tick`` counts control periods of ``dt`` s from the flight's start.
+    """
+
+    number: int
+    scenario: Scenario
+    controller_name: str
+    sim: SimStation
+    recorder: FlightRecorder
+    metadata: dict[str, Any]
+    folder: Path
+    dt: float
+    n_ticks: int
+    tick: int = 0
+    sample_every: int = 1
+    meas: Measurement | None = None
+    truth: Measurement | None = None
+    true_m_p: float = math.nan
+    force: Vec3 = (0.0, 0.0, 0.0)
+    mp_hat: float = math.nan
+
+    @property
+    def t(self) -> float:
+        """Flight time, s."""
+        return self.tick * self.dt
+
+    @property
+    def supervised(self) -> bool:
+        """Limits, modes and failsafes act (``scenario.limits=vehicle``)."""
+        return self.sim.station.supervised
+
+    def step(self, samples: PlotSamples) -> bool:
+        """The station's tick at the flight's time: measure, law, record, command; a plot sample every
+        ``sample_every`` ticks into ``samples``. False while the station has no tick to show."""
+        sim = self.sim
+        tick = sim.measure_and_step(self.t)
+        if tick is None:
+            return False
+        self.meas = tick.meas
+        self.truth, self.true_m_p = sim.port.truth()
+        self.force = tick.output.force
+        self.mp_hat = tick.estimates.m_p_hat
+        if self.tick % self.sample_every == 0:
+            target = sim.station.loop_state.target
+            samples.add(
+                self.number,
+                self.t,
+                tick.meas.q,
+                target,
+                self.force,
+                self.mp_hat,
+                self.true_m_p,
+                sim.port.plant,
+            )
+        return True
+
+
+def new_flight(number: int, sc: Scenario, controller: str, settings: LiveSettings, folder: Path) -> Flight:
+    """Flight ``number`` of a session: ``sc`` (its gains and plant final) flown by ``controller`` into a
+    crash-safe journal in ``folder``; supervised by ``settings`` under ``scenario.limits=vehicle`` (mocap and
+    estimator as live), the paper's model (the law alone, as ``app.flight.fly_sim``) under ``paper``."""
+    metadata = flight_metadata(sc, controller, "sim")
+    metadata["session_flight"] = number
+    recorder = FlightRecorder(with_truth=True, journal=folder, metadata=metadata)
+    supervised = sc.limits == "vehicle"
+    sim = SimStation(sc, controller, settings, recorder, mocap=supervised, supervised=supervised)
+    if supervised:
+        metadata["live"] = {"settings": settings.describe(), "faults": sc.faults.describe()}
+    return Flight(
+        number=number,
+        scenario=sc,
+        controller_name=controller,
+        sim=sim,
+        recorder=recorder,
+        metadata=metadata,
+        folder=folder,
+        dt=1.0 / sc.control_rate,
+        n_ticks=math.floor(sc.duration * sc.control_rate + 1e-9),
+        sample_every=max(1, round(sc.control_rate / SAMPLE_RATE)),
+    )
+
+
+def vehicle_fields(
+    flight: Flight | None, ended: Flight | None, sc: Scenario, plant: PlantParams
+) -> dict[str, Any]:
+    """The ``Snapshot`` fields of the vehicle: the ``flight`` in the air, else where the ``ended`` one
+    stopped, else on the stand at the start of the prepared ``sc`` with ``plant``."""
+    shown = flight if flight is not None else ended
+    tension, slack = math.nan, False
+    if shown is not None and shown.meas is not None:
+        meas, force, mp_hat, t = shown.meas, shown.force, shown.mp_hat, shown.t
+        plant = shown.sim.port.plant
+        if flight is not None:
+            tension, slack = flight.sim.port.cable(force)
+    else:
+        meas, force, mp_hat, t = Measurement(sc.q0, sc.dq0), (0.0, 0.0, 0.0), math.nan, 0.0
+    return {
+        "mode": flight.sim.station.loop_state.mode if flight is not None else "idle",
+        "scenario": sc.name,
+        "scenario_notes": sc.notes,
+        "t": t,
+        "duration": sc.duration,
+        "q": meas.q,
+        "dq": meas.dq,
+        "force": force,
+        "target": sc.target,
+        "start": (sc.q0[0], sc.q0[1], sc.q0[2]),
+        "payload": tuple(float(v) for v in payload_position(meas.q, plant)),
+        "initial_error": sc.initial_error(),
+        "plant": plant,
+        "mp_hat": mp_hat,
+        "recording": flight is not None,
+        "recorded_ticks": len(flight.recorder) if flight is not None else 0,
+        "cable_slack": slack,
+        "cable_tension": tension,
+    }
