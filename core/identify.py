@@ -19,10 +19,15 @@ Newey-West (Bartlett, one window of lags) sandwich ``(J^T J)^-1 S (J^T J)^-1`` r
 
 A parameter is *not identifiable* when the flight does not excite it: its 95 % interval is wider than
 ``REL_CI_LIMIT`` of its value, or the normal matrix (columns normalised) is singular in a direction it loads.
+
+The attitude lag ``attitude_tau`` (s), when asked for: the force on the model is ``T b3(t)`` of
+``core.identify_lag``; the residual, linearised in ``tau`` about the current estimate, is fitted with the
+others, and linearised again at the new estimate until ``tau`` moves less than ``LAG_TOL``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -31,6 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
+
+from core.identify_lag import LAG_ITERATIONS, LAG_NAME, LAG_RANGE, LAG_TOL, LagModel, lag_force_and_slope
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -93,13 +100,15 @@ class ParameterEstimate:
 
 @dataclass(frozen=True, slots=True)
 class Identification:
-    """The result of ``identify``: the estimates, the residual RMS per axis (N or N m) and the fit setup."""
+    """The result of ``identify``: the estimates, the residual RMS per axis (N or N m) and the fit setup;
+    ``lag``: the attitude lag ``attitude_tau`` (s), None when it was not asked for."""
 
     estimates: tuple[ParameterEstimate, ...]
     residual_rms: dict[str, float]
     samples: int
     window: int
     sample_rate: float
+    lag: ParameterEstimate | None = None
 
     def estimate(self, name: str) -> ParameterEstimate:
         for e in self.estimates:
@@ -148,7 +157,9 @@ class _Kinematics:
     dgam: Array  # (n, 2) swing rates, rad/s
     jac: Array  # (n, 2, 3) J_k = du/dgamma_k
     u_acc: Array  # (n, 3) J ddgamma + w = d^2u/dt^2, 1/s^2
-    force: Array  # (n, 3) smoothed force, N
+    force: Array  # (n, 3) smoothed force, N (with a lag: the one the lag tau0 applies)
+    dforce: Array  # (n, 3) d force / d tau at tau0, N/s (zero without a lag)
+    tau0: Array  # (n,) the lag (s) the force was computed at
 
 
 def _smooth(x: Array, window: int, deriv: int, h: float) -> Array:
@@ -169,15 +180,36 @@ def _smooth(x: Array, window: int, deriv: int, h: float) -> Array:
     return out + line[1] if deriv == 1 else out
 
 
+def _held(force: Array) -> Array:
+    # Each force is held from its sample to the next: the mean force over the half-samples around t_i is
+    # the mean of f_(i-1) and f_i (without this the force leads the motion by half a sample).
+    return np.vstack([force[:1], 0.5 * (force[:-1] + force[1:])])
+
+
+def _lag_forces(seg: FlightSegment, window: int, lag: LagModel, tau0: float) -> tuple[Array, Array]:
+    """The smoothed force (N) of the lag ``tau0`` and its derivative in ``tau`` (N/s), trimmed as
+    ``_kinematics`` trims."""
+    h = float(seg.t[1] - seg.t[0])
+    force, diff = lag_force_and_slope(np.ascontiguousarray(seg.force, dtype=np.float64), h, lag, tau0)
+    keep = slice(window // 2, len(seg.t) - window // 2)
+    return _smooth(_held(force), window, 0, h)[keep], _smooth(_held(diff), window, 0, h)[keep]
+
+
+def _relinearised(
+    k: _Kinematics, segs: Sequence[FlightSegment], window: int, lag: LagModel, tau: float
+) -> _Kinematics:
+    """``k`` (the stacked kinematics of ``segs``) with the force of the lag ``tau`` and its derivative."""
+    parts = [_lag_forces(s, window, lag, tau) for s in segs]
+    force, dforce = np.concatenate([f for f, _ in parts]), np.concatenate([d for _, d in parts])
+    return dataclasses.replace(k, force=force, dforce=dforce, tau0=np.full(len(force), tau))
+
+
 def _kinematics(seg: FlightSegment, window: int, g: float) -> _Kinematics:
     h = float(seg.t[1] - seg.t[0])
     q = _smooth(seg.q, window, 0, h)
     dq = _smooth(seg.q, window, 1, h)
     ddq = _smooth(seg.q, window, 2, h)
-    # Each force is held from its sample to the next: the mean force over the half-samples around t_i is
-    # the mean of f_(i-1) and f_i (without this the force leads the motion by half a sample).
-    held = np.vstack([seg.force[:1], 0.5 * (seg.force[:-1] + seg.force[1:])])
-    force = _smooth(held, window, 0, h)
+    force = _smooth(_held(np.asarray(seg.force, dtype=np.float64)), window, 0, h)
     half = window // 2  # the filter's edges are fits to half a window: left out
     keep = slice(half, len(seg.t) - half)
     q, dq, ddq, force = q[keep], dq[keep], ddq[keep], force[keep]
@@ -197,24 +229,31 @@ def _kinematics(seg: FlightSegment, window: int, g: float) -> _Kinematics:
         jac=np.stack([j0, j1], axis=1),
         u_acc=u_acc,
         force=force,
+        dforce=np.zeros_like(force),
+        tau0=np.zeros(len(q)),
     )
 
 
 def _residuals(theta: Array, k: _Kinematics, m_q: float) -> Array:
-    """Equation residuals (n, 5): left side minus right side, N and N m."""
+    """Equation residuals (n, 5): left side minus right side, N and N m (``theta[7]``: the lag, s, if any)."""
     m_p, l = theta[0], theta[1]
     c, cg = theta[2:5], theta[5:7]
-    trans = (m_q + m_p) * k.acc_g + m_p * l * k.u_acc + c * k.dr - k.force
+    force = k.force
+    if theta.size > len(FIT_NAMES):
+        force = force + (theta[7] - k.tau0)[:, None] * k.dforce
+    trans = (m_q + m_p) * k.acc_g + m_p * l * k.u_acc + c * k.dr - force
     pa = k.acc_g + l * k.u_acc  # p_ddot + g e_z
     swing = m_p * l * np.einsum("nkj,nj->nk", k.jac, pa) + cg * k.dgam
     return np.column_stack([trans, swing])
 
 
 def _jacobian(theta: Array, k: _Kinematics) -> Array:
-    """d residual / d theta, (n, 5, 7)."""
+    """d residual / d theta, (n, 5, len(theta))."""
     m_p, l = theta[0], theta[1]
     n = k.dr.shape[0]
-    jac = np.zeros((n, 5, 7))
+    jac = np.zeros((n, 5, theta.size))
+    if theta.size > len(FIT_NAMES):
+        jac[:, :3, 7] = -k.dforce
     pa = k.acc_g + l * k.u_acc
     j_pa = np.einsum("nkj,nj->nk", k.jac, pa)
     j_ua = np.einsum("nkj,nj->nk", k.jac, k.u_acc)
@@ -299,9 +338,10 @@ def _fit(k: _Kinematics, m_q: float, theta: Array, free: Mask) -> tuple[Array, A
     weights = np.ones(5)
     idx = np.flatnonzero(free)
     lo, hi = np.full(idx.size, -np.inf), np.full(idx.size, np.inf)
-    if free[1]:
-        j = int(np.searchsorted(idx, 1))
-        lo[j], hi[j] = L_RANGE
+    for i, bounds in ((1, L_RANGE), (7, LAG_RANGE)):
+        if i < free.size and free[i]:
+            j = int(np.searchsorted(idx, i))
+            lo[j], hi[j] = bounds
     for _ in range(2):  # weight the axes by their residual RMS, then fit again
         r0 = _residuals(theta, k, m_q)
         rms = np.sqrt(np.mean(r0 * r0, axis=0))
@@ -325,19 +365,48 @@ def _fit(k: _Kinematics, m_q: float, theta: Array, free: Mask) -> tuple[Array, A
     return theta, weights
 
 
+def _fit_lagged(
+    k: _Kinematics,
+    segs: Sequence[FlightSegment],
+    window: int,
+    lag: LagModel | None,
+    m_q: float,
+    theta: Array,
+    free: Mask,
+) -> tuple[Array, Array, _Kinematics]:
+    """``_fit`` on ``k`` (the kinematics of ``segs``); with a lag, at the force of ``theta[7]``, re-linearised
+    at each new ``tau`` until it settles. Returns the parameters, the axis weights and the kinematics at the
+    final ``tau``."""
+    if lag is None:
+        return (*_fit(k, m_q, theta, free), k)
+    tau = float(theta[7])
+    k = _relinearised(k, segs, window, lag, tau)
+    theta, weights = _fit(k, m_q, theta, free)
+    for _ in range(LAG_ITERATIONS if free[7] else 0):
+        moved = abs(float(theta[7]) - tau)
+        tau = float(theta[7])
+        k = _relinearised(k, segs, window, lag, tau)
+        if moved < LAG_TOL:
+            break
+        theta, weights = _fit(k, m_q, theta, free)
+    return theta, weights, k
+
+
 def identify(
     segments: Sequence[FlightSegment],
     m_q: float,
     g: float,
     nominal: Mapping[str, float],
     rel_ci_limit: float = REL_CI_LIMIT,
+    lag: LagModel | None = None,
 ) -> Identification:
-    """Fit ``FIT_NAMES`` to ``segments`` (quad mass ``m_q`` kg and gravity ``g`` m/s^2 known).
+    """Fit ``FIT_NAMES`` (and the attitude lag ``LAG_NAME`` when ``lag`` is given) to ``segments`` (quad mass
+    ``m_q`` kg and gravity ``g`` m/s^2 known).
 
     ``nominal`` holds a prior value of every parameter (the log's plant, SI units): it starts the search for
     ``l``, scales the excitation test, and is where a parameter the flight does not excite is held while the
-    others are fitted. Segments shorter than two filter windows are skipped. ``IdentificationError`` when
-    fewer than 20 samples remain or the data are not finite.
+    others are fitted; the lag's prior is ``lag.tau``. Segments shorter than two filter windows are skipped.
+    ``IdentificationError`` when fewer than 20 samples remain or the data are not finite.
     """
     spans = [(len(s.t) - 1, float(s.t[-1] - s.t[0])) for s in segments if len(s.t) > 1 and s.t[-1] > s.t[0]]
     if not spans:
@@ -351,34 +420,37 @@ def identify(
             f"the flights are too short to fit: each stretch needs at least {2 * wide} samples "
             f"({2 * wide / rate:.2f} s at {rate:.0f} Hz)"
         )
+    names = FIT_NAMES if lag is None else (*FIT_NAMES, LAG_NAME)
+    prior = np.array([float(nominal[name]) for name in FIT_NAMES] + ([] if lag is None else [lag.tau]))
     k = _stack([_kinematics(s, window, g) for s in usable])
     k_wide = _stack([_kinematics(s, wide, g) for s in usable])
+    if lag is not None:
+        k = _relinearised(k, usable, window, lag, lag.tau)
     n = k.dr.shape[0]
     if n < 20:
         raise IdentificationError(f"only {n} samples left to fit (at least 20 needed)")
     if not all(np.isfinite(getattr(k, f)).all() for f in _Kinematics.__slots__):
         raise IdentificationError("the flights hold non-finite positions or forces")
-    prior = np.array([float(nominal[name]) for name in FIT_NAMES])
-    reasons = [""] * len(FIT_NAMES)
+    reasons = [""] * len(names)
     excitation = _excitation(k, m_q, prior, g)
     for i, e in enumerate(excitation):
         if not e >= EXCITATION_MIN:
             reasons[i] = f"not excited: explains {e:.1e} of the weight (below {EXCITATION_MIN:g})"
     theta, weights = prior.copy(), np.ones(5)
-    halves = np.zeros(len(FIT_NAMES))
-    for _ in range(len(FIT_NAMES)):  # drop what the intervals reject, refit; at most once per parameter
+    halves = np.zeros(len(names))
+    for _ in range(len(names)):  # drop what the intervals reject, refit; at most once per parameter
         free = np.array([not r for r in reasons])
         if not free.any():
             break
-        theta, weights = _fit(k, m_q, np.where(free, theta, prior), free)
+        theta, weights, k = _fit_lagged(k, usable, window, lag, m_q, np.where(free, theta, prior), free)
         res = _residuals(theta, k, m_q) * weights
         jac = (_jacobian(theta, k) * weights[None, :, None])[:, :, free]
         cov_free, normal = _hac_covariance(jac, res, lags=window)
         # The differentiation error: how far the estimate moves with a filter window 1.5 times as long.
-        theta_wide, _ = _fit(k_wide, m_q, theta, free)
-        halves = np.zeros(len(FIT_NAMES))
+        theta_wide, _, _ = _fit_lagged(k_wide, usable, wide, lag, m_q, theta, free)
+        halves = np.zeros(len(names))
         halves[free] = np.hypot(Z95 * np.sqrt(np.maximum(np.diag(cov_free), 0.0)), (theta - theta_wide)[free])
-        loadings = np.zeros(len(FIT_NAMES))
+        loadings = np.zeros(len(names))
         loadings[free] = _singular_loadings(normal)
         changed = False
         for i in np.flatnonzero(free):
@@ -387,24 +459,28 @@ def identify(
                 reasons[i] = "the flight does not excite it (singular normal matrix)"
             elif not math.isfinite(half) or half > rel_ci_limit * abs(theta[i]):
                 reasons[i] = f"95 % interval wider than {100 * rel_ci_limit:.0f} % of the value"
-            elif FIT_NAMES[i] == "l" and not L_RANGE[0] < theta[i] < L_RANGE[1]:
+            elif names[i] == "l" and not L_RANGE[0] < theta[i] < L_RANGE[1]:
                 reasons[i] = "the fit ran to the edge of the admissible range"
             changed |= bool(reasons[i])
         if not changed:
             break
     estimates = []
-    for i, name in enumerate(FIT_NAMES):
+    for i, name in enumerate(names):
         if reasons[i]:
             estimates.append(ParameterEstimate(name, None, None, False, reasons[i]))
             continue
         value, half = float(theta[i]), float(halves[i])
         estimates.append(ParameterEstimate(name, value, (value - half, value + half), True))
-    res = _residuals(np.where([not r for r in reasons], theta, prior), k, m_q)
+    final = np.where([not r for r in reasons], theta, prior)
+    if lag is not None and reasons[7]:  # the lag held at its prior: the force at that lag
+        k = _relinearised(k, usable, window, lag, float(prior[7]))
+    res = _residuals(final, k, m_q)
     rms = np.sqrt(np.mean(res * res, axis=0))
     return Identification(
-        estimates=tuple(estimates),
+        estimates=tuple(estimates[: len(FIT_NAMES)]),
         residual_rms={a: float(v) for a, v in zip(AXIS_NAMES, rms, strict=True)},
         samples=n,
         window=window,
         sample_rate=rate,
+        lag=estimates[7] if lag is not None else None,
     )

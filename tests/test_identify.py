@@ -25,6 +25,9 @@ from core.scenarios import apply_overrides, case
 from tests.cli_process import run_cli
 
 TRUTH = {"m_p": 0.12, "l": 0.9, "c_x": 0.35, "c_y": 0.25, "c_z": 0.4, "c_gx": 0.012, "c_gy": 0.008}
+#: The attitude lag (s) of the attitude-lag flights: not the 0.05 s the fit starts from.
+TRUE_TAU = 0.12
+ATTITUDE = ("--set", "scenario.plant_model=attitude", "--set", f"scenario.attitude_tau={TRUE_TAU}")
 NOISE_M = 5e-4
 
 
@@ -116,7 +119,10 @@ def test_text_output_has_intervals_and_the_residual_per_axis(swing_flight: Path,
     for name in FIT_NAMES:
         row = next(line for line in lines if line.startswith(f"{name} "))
         assert "[" in row and "]" in row and "not identifiable" not in row
-    assert "attitude lag: not fitted (the logs have no attitude columns)" in result.stdout
+    # The point plant applies the force at once: no lag to fit, and no number printed for it.
+    lag_row = next(line for line in lines if line.startswith("attitude lag"))
+    assert "not fitted" in lag_row and not any(ch.isdigit() for ch in lag_row)
+    assert "attitude_tau" not in result.stdout
     for axis, unit in zip(AXIS_NAMES, ("N", "N", "N", "N m", "N m"), strict=True):
         row = next(line for line in lines if line.strip().startswith(axis + " "))
         value, got_unit = row.split()[1], " ".join(row.split()[2:])
@@ -157,3 +163,51 @@ def test_short_flight_and_bad_input_are_one_line_errors(tmp_path: Path) -> None:
     (tmp_path / "junk.parquet").write_text("not parquet")
     result = run_cli("identify", str(tmp_path / "junk.parquet"), cwd=tmp_path)
     assert result.returncode == 2 and result.stderr.count("\n") == 1
+
+
+@pytest.fixture(scope="module")
+def lag_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Case 3 on the TRUTH plant behind an attitude lag of ``TRUE_TAU`` s, with mocap noise."""
+    tmp = tmp_path_factory.mktemp("identify_lag")
+    sets = [a for name, v in TRUTH.items() for a in ("--set", f"plant.{name}={v}")]
+    clean = fly(tmp, "case3_lag", "--case", "3", *sets, *ATTITUDE)
+    return noisy_copy(clean, tmp / "case3_lag_noisy", seed=11)
+
+
+def test_noisy_attitude_lag_flight_recovers_the_lag_within_its_interval(
+    lag_flight: Path, tmp_path: Path
+) -> None:
+    result = run_cli("identify", str(lag_flight), "--json", "--out", str(tmp_path), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    fit = json.loads(result.stdout)
+    assert list(fit) == [*FIT_NAMES, "attitude_tau"]
+    tau = fit["attitude_tau"]
+    assert tau["identifiable"] is True
+    lo, hi = tau["ci"]
+    assert lo <= TRUE_TAU <= hi, f"tau: {TRUE_TAU} outside [{lo}, {hi}]"
+    assert hi - lo < 0.25 * TRUE_TAU, f"tau interval [{lo}, {hi}] too wide to be a measurement"
+    for name in ("m_p", "l", "c_gx", "c_gy"):  # fitted jointly with the lag, still within their intervals
+        lo, hi = fit[name]["ci"]
+        assert lo <= TRUTH[name] <= hi, f"{name}: {TRUTH[name]} outside [{lo}, {hi}]"
+    config = tomllib.loads((tmp_path / "plant.toml").read_text())
+    assert config["scenario"] == {"plant_model": "attitude", "attitude_tau": pytest.approx(tau["value"])}
+    sc = apply_overrides(case(1), overrides_from(config, []))  # what --config does with it
+    assert sc.plant_model == "attitude" and sc.attitude_tau == pytest.approx(tau["value"])
+
+
+def test_still_attitude_lag_flight_says_the_lag_is_not_identifiable(tmp_path: Path) -> None:
+    still = fly(
+        tmp_path,
+        "still_lag",
+        "--duration",
+        "8",
+        *ATTITUDE,
+        *("--set", "scenario.x0=0.5", "--set", "scenario.y0=-1.0", "--set", "scenario.z0=-1.7"),
+    )
+    result = run_cli("identify", str(still), "--out", str(tmp_path), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    row = next(line for line in result.stdout.splitlines() if line.startswith("attitude_tau "))
+    assert "not identifiable" in row
+    assert not any(ch.isdigit() for ch in row.split("(")[0])  # never a number for it
+    config = tomllib.loads((tmp_path / "plant.toml").read_text())
+    assert "scenario" not in config

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 NAME = "identify"
-HELP = "fit m_p, l and the drag coefficients to recorded flights; writes plant.toml"
+HELP = "fit m_p, l, the drag coefficients (and the attitude lag) to recorded flights; writes plant.toml"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -19,22 +19,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.replay.identified import (
-        identification_json,
-        identification_table,
-        identify_paths,
-        plant_toml,
-    )
+    from app.recording.logfile import read_log
+    from app.replay.identified import identification_json, identification_table, plant_toml
+    from app.replay.identified_lag import identify_with_lag, lag_json, lag_note, lag_toml
 
-    logs, ident = identify_paths(args.logs)
+    logs = [read_log(p) for p in args.logs]
+    ident = identify_with_lag(logs)
     out = Path(args.out) if args.out else Path.cwd()
     out.mkdir(parents=True, exist_ok=True)
     target = out / "plant.toml"
-    target.write_text(plant_toml(ident, [str(log.path) for log in logs]), encoding="utf-8")
+    target.write_text(plant_toml(ident, [str(log.path) for log in logs]) + lag_toml(ident), encoding="utf-8")
     if args.json:
-        print(json.dumps(identification_json(ident)))
+        print(json.dumps(identification_json(ident) | lag_json(ident)))
         return 0
-    # The lag needs the measured attitude; flight.parquet (core.log_schema) records none today.
-    print(identification_table(ident, "attitude lag: not fitted (the logs have no attitude columns)"))
+    print(identification_table(ident, lag_note(ident)))
     print(f"plant: {target}")
     return 0

@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+from numpy.typing import NDArray
+
+from core.kernels.attitude import attitude_from_force
 from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import Record
 from core.kernels.model import Acc5, accelerations_trig, shifted
 from core.kernels.quat import (
+    level_attitude,
     matrix_from_quat,
     quat_conjugate,
     quat_from_axis_angle,
@@ -26,6 +31,7 @@ State10 = tuple[float, float, float, float, float, float, float, float, float, f
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 Trig4 = tuple[float, float, float, float]
+Array = NDArray[np.float64]
 
 
 @inline_kernel
@@ -118,7 +124,7 @@ def payload_advance(x: State10, force: Vec3, p: Record, duration: float, physics
 
 
 @kernel
-def _lag_force(s: float, t_cmd: float, angle: float, u: Vec3, r: tuple[Vec3, Vec3, Vec3], tau: float) -> Vec3:
+def lag_force(s: float, t_cmd: float, angle: float, u: Vec3, r: tuple[Vec3, Vec3, Vec3], tau: float) -> Vec3:
     """``T b3`` (N, world) ``s`` s into the step: the body z axis turned by ``angle (1 - exp(-s/tau))``
     about the body axis ``u`` (Rodrigues), expressed in the world by the start attitude ``r``."""
     frac = 1.0 if tau <= 0.0 else 1.0 - math.exp(-s / tau)
@@ -132,6 +138,29 @@ def _lag_force(s: float, t_cmd: float, angle: float, u: Vec3, r: tuple[Vec3, Vec
         t_cmd * (r[1][0] * vx + r[1][1] * vy + r[1][2] * vz),
         t_cmd * (r[2][0] * vx + r[2][1] * vy + r[2][2] * vz),
     )
+
+
+@kernel
+def lag_geodesic(
+    q0: Quat, q_sp: Quat, thrust: float, thrust_max: float
+) -> tuple[float, float, Vec3, tuple[Vec3, Vec3, Vec3]]:
+    """``(t_cmd, angle, u, r)`` of one held setpoint of the attitude lag: the thrust applied (N, clipped to
+    ``[0, thrust_max]``, 0 when not finite), the geodesic from ``q0`` to ``q_sp`` as an angle (rad) about the
+    body axis ``u`` of ``q0``, and the rotation matrix ``r`` of ``q0`` (body to world)."""
+    t_cmd = min(thrust_max, max(0.0, thrust)) if math.isfinite(thrust) else 0.0
+    q_target = quat_normalize(q_sp)
+    # The geodesic from q0 to q_target, as a rotation vector in the body frame of q0.
+    rv = quat_to_rotvec(quat_multiply(quat_conjugate(q0), q_target))
+    angle = math.sqrt(rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2])
+    u = (rv[0] / angle, rv[1] / angle, rv[2] / angle) if angle > 1e-12 else (0.0, 0.0, 1.0)
+    return t_cmd, angle, u, matrix_from_quat(q0)
+
+
+@kernel
+def lag_end(q0: Quat, angle: float, u: Vec3, tau: float, duration: float) -> Quat:
+    """The attitude ``duration`` s along the geodesic ``(angle, u)`` from ``q0`` (``lag_geodesic``)."""
+    frac = 1.0 if tau <= 0.0 else 1.0 - math.exp(-duration / tau)
+    return quat_normalize(quat_multiply(q0, quat_from_axis_angle(u, angle * frac)))
 
 
 @kernel
@@ -152,23 +181,45 @@ def attitude_lag_advance(
     The attitude moves along the geodesic to ``q_sp``, the remaining angle decaying as ``exp(-t / tau)``;
     the force on the model is ``T b3(t)``. Returns the state, the attitude at the end and the thrust applied.
     """
-    t_cmd = min(thrust_max, max(0.0, thrust)) if math.isfinite(thrust) else 0.0
-    q_target = quat_normalize(q_sp)
-    # The geodesic from q0 to q_target, as a rotation vector in the body frame of q0.
-    rv = quat_to_rotvec(quat_multiply(quat_conjugate(q0), q_target))
-    angle = math.sqrt(rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2])
-    u = (rv[0] / angle, rv[1] / angle, rv[2] / angle) if angle > 1e-12 else (0.0, 0.0, 1.0)
-    r = matrix_from_quat(q0)
+    t_cmd, angle, u, r = lag_geodesic(q0, q_sp, thrust, thrust_max)
     n = substeps(duration, physics_dt)
     h = duration / n
     h2, h6 = 0.5 * h, h / 6.0
     s = 0.0  # time into the step, integrated like a state (ds/dt = 1) as the generic RK4 does
     for _ in range(n):
-        fa = _lag_force(s, t_cmd, angle, u, r, tau)
-        fb = _lag_force(s + h2 * 1.0, t_cmd, angle, u, r, tau)
-        fc = _lag_force(s + h * 1.0, t_cmd, angle, u, r, tau)
+        fa = lag_force(s, t_cmd, angle, u, r, tau)
+        fb = lag_force(s + h2 * 1.0, t_cmd, angle, u, r, tau)
+        fc = lag_force(s + h * 1.0, t_cmd, angle, u, r, tau)
         x = rk4_step(x, fa, fb, fc, p, h)
         s = s + h6 * (1.0 + 2.0 * (1.0 + 1.0) + 1.0)
-    frac = 1.0 if tau <= 0.0 else 1.0 - math.exp(-duration / tau)
-    q_end = quat_normalize(quat_multiply(q0, quat_from_axis_angle(u, angle * frac)))
-    return x, q_end, t_cmd
+    return x, lag_end(q0, angle, u, tau, duration), t_cmd
+
+
+@kernel
+def lag_force_series(
+    force: Array, h: float, tau: float, yaw: float, tilt_max: float, thrust_max: float
+) -> Array:
+    """The mean force ``T b3`` (N, world) the attitude-lag plant applies over each sample interval of ``h`` s
+    when the commanded force is ``force[k]`` (N, world, ``(n, 3)``, held from sample to sample), shape
+    ``(n, 3)``. The setpoint of each sample is ``attitude_from_force`` (yaw ``yaw`` rad, the tilt and
+    thrust limits, rad and N); the attitude starts at the first setpoint. The mean over the interval is
+    Simpson's rule on the lag's own ``lag_force`` (what identification compares the motion with)."""
+    n = force.shape[0]
+    out = np.empty((n, 3))
+    q = level_attitude(yaw)
+    for k in range(n):
+        valid, q_sp, thrust, _f, _sat, _tilt = attitude_from_force(
+            force[k, 0], force[k, 1], force[k, 2], yaw, tilt_max, 0.0, thrust_max
+        )
+        if not valid:  # hold the attitude, no thrust (as the plant does)
+            q_sp, thrust = q, 0.0
+        if k == 0:
+            q = q_sp
+        t_cmd, angle, u, r = lag_geodesic(q, q_sp, thrust, thrust_max)
+        fa = lag_force(0.0, t_cmd, angle, u, r, tau)
+        fb = lag_force(0.5 * h, t_cmd, angle, u, r, tau)
+        fc = lag_force(h, t_cmd, angle, u, r, tau)
+        for j in range(3):
+            out[k, j] = (fa[j] + 4.0 * fb[j] + fc[j]) / 6.0
+        q = lag_end(q, angle, u, tau, h)
+    return out
