@@ -21,6 +21,7 @@ from core.metrics import THRESHOLDS
 from core.params import GAIN_NAMES, as_dict
 from core.plant import PayloadPlant, Plant
 from core.plant_attitude import AttitudeLagPlant, default_limits
+from core.plant_attitude_cable import attitude_cable_plant
 from core.scenario_record import scenario_record
 from core.scenarios import Disturbance, Scenario, validate
 
@@ -36,12 +37,15 @@ def make_plant(sc: Scenario) -> Plant[Any]:
     """The simulated plant of ``sc`` (``sc.plant_model``: ``point`` or ``attitude``).
 
     The attitude plant tilts at most 35 deg, or ``sc.max_tilt_deg`` under ``scenario.limits=vehicle``.
-    Wind, ``scenario.cable=hybrid`` or a thrust cut give the richer plant (``core.cable.cable_plant``).
+    Wind, ``scenario.cable=hybrid`` or a thrust cut give the richer plant (``core.cable.cable_plant``; behind
+    the attitude lag, ``core.plant_attitude_cable.attitude_cable_plant``).
     """
+    tilt = vehicle_limits(sc).tilt_max if sc.limits == "vehicle" else None
     if is_richer(sc):
+        if sc.plant_model == "attitude":
+            return attitude_cable_plant(sc, default_limits(sc.plant, tilt))
         return cable_plant(sc)
     if sc.plant_model == "attitude":
-        tilt = vehicle_limits(sc).tilt_max if sc.limits == "vehicle" else None
         return AttitudeLagPlant(
             params=sc.plant,
             tau=sc.attitude_tau,

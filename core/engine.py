@@ -181,9 +181,7 @@ def setup_record(sc: Scenario, controller: str) -> Array:
             "the compiled engine does not fly mocap faults yet (scenario.mocap_*, payload_loss): "
             "fly them one at a time with swingfree fly"
         )
-    if is_richer(sc):
-        if sc.plant_model != "point":
-            raise ParameterError("wind and scenario.cable=hybrid need scenario.plant_model=point for now")
+    if is_richer(sc):  # on either plant model: the attitude lag drives the richer plant too
         s[lay.S_RICH] = 1.0
         s[lay.S_HYBRID] = 1.0 if sc.cable == "hybrid" else 0.0
         s[lay.S_WIND : lay.S_WIND + N_WIND] = wind_record(scenario_wind(sc))

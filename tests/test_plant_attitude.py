@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -148,3 +149,51 @@ def test_case1_converges_on_the_attitude_plant() -> None:
     assert abs(last["x"] - 0.5) < 0.05 and abs(last["y"] + 1.0) < 0.05 and abs(last["z"] + 1.7) < 0.05
     m = compute_metrics(df, t0=0.0)
     assert m["axes"]["x"]["T_a"] is not None and m["axes"]["y"]["T_a"] is not None
+
+
+def test_wind_or_a_hybrid_cable_give_the_attitude_lag_plant_in_the_richer_plant() -> None:
+    from core.cable import cable_reading
+    from core.plant_attitude_cable import AttitudeCablePlant
+
+    sc = apply_overrides(
+        case(1),
+        {"scenario.plant_model": "attitude", "scenario.attitude_tau": "0.1", "scenario.wind": "1,0,0"},
+    )
+    plant = make_plant(sc)
+    assert isinstance(plant, AttitudeCablePlant) and plant.tau == 0.1 and plant.cable == "rigid"
+    hover = (0.0, 0.0, W)
+    s0 = plant.initial_state((0.0, 0.0, -1.6, 0.0, 0.0), (0.0,) * 5)  # at rest, level
+    s = plant.advance(s0, hover, 0.5)
+    assert s.t == 0.5 and s.thrust == pytest.approx(W)
+    assert plant.coordinates(s).dq[0] > 0.0  # the wind pushes along +x
+    # The tension is read under T b3 of the present attitude (level at rest: the hover force itself).
+    tension, slack = cable_reading(plant, s0, hover)
+    assert not slack and tension == pytest.approx(P.m_p * P.g, rel=1e-6)
+    kicked = plant.kick(s, 1.0, -2.0)
+    assert kicked.q == s.q and plant.coordinates(kicked).dq[3] == pytest.approx(
+        plant.coordinates(s).dq[3] + 1.0
+    )
+    assert plant.advance(s, (math.nan, 0.0, 1.0), 0.01).thrust == 0.0  # a bad force: no thrust
+    with pytest.raises(ParameterError):
+        AttitudeCablePlant(tau=-1.0)
+
+
+def test_fly_takes_wind_and_the_hybrid_cable_on_the_attitude_lag_plant(tmp_path: Path) -> None:
+    from tests.cli_process import run_cli
+
+    out = tmp_path / "windy"
+    args = ("--set", "scenario.plant_model=attitude", "--set", "scenario.wind=1,0,0")
+    r = run_cli(
+        "fly",
+        "--duration",
+        "2",
+        "--no-report",
+        "--out",
+        str(out),
+        *args,
+        "--set",
+        "scenario.cable=hybrid",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    assert (out / "flight.parquet").exists()

@@ -77,10 +77,71 @@ def test_wind_in_a_batch_is_seeded_per_flight_and_pushes_downwind() -> None:
     assert run_flight(specs[2]).summary["mean.x"] == pytest.approx(mean_x[2], rel=0, abs=1e-12)
 
 
-def test_the_richer_plant_refuses_the_attitude_lag_for_now() -> None:
-    sc = apply_overrides(case(1), {"scenario.cable": "hybrid", "scenario.plant_model": "attitude"})
-    with pytest.raises(ParameterError):
-        run_flight(FlightSpec(sc, "adaptive"))
+ATTITUDE = {"scenario.plant_model": "attitude"}
+
+
+def test_a_taut_hybrid_attitude_flight_in_still_air_is_the_plain_attitude_flight() -> None:
+    plain = run_flight(FlightSpec(apply_overrides(case(4), ATTITUDE), "adaptive"))
+    hybrid = run_flight(
+        FlightSpec(apply_overrides(case(4), ATTITUDE | {"scenario.cable": "hybrid"}), "adaptive")
+    )
+    assert not hybrid.slack.any()
+    np.testing.assert_allclose(hybrid.q, plain.q, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(hybrid.dq, plain.dq, rtol=0.0, atol=1e-9)
+    # The step-by-step simulator's plant for it (core.plant_attitude_cable) is the plain attitude flight too.
+    short = {"scenario.duration": 3}
+    sc = apply_overrides(case(3), ATTITUDE | short | {"scenario.cable": "hybrid"})
+    ref = run_flight(FlightSpec(apply_overrides(case(3), ATTITUDE | short), "adaptive"))
+    frame = fly_sim(sc, "adaptive").recorder.frame()
+    assert not frame["slack"].any()
+    q = frame[["x", "y", "z", "gamma_x", "gamma_y"]].to_numpy()
+    np.testing.assert_allclose(q, ref.q, rtol=0.0, atol=1e-9)
+
+
+def test_the_engine_flies_the_step_by_step_attitude_lag_plant_in_wind_with_a_slack_cable() -> None:
+    sc = apply_overrides(
+        case("slack"),
+        ATTITUDE
+        | {
+            "scenario.wind": "0.8,-0.4,0",
+            "scenario.turbulence": "0.3",
+            "scenario.gust": "1:0.5:1,0.5,0",
+            "scenario.seed": "5",
+            "scenario.duration": 3,
+        },
+    )
+    a = run_flight(FlightSpec(sc, "adaptive"))
+    frame = fly_sim(sc, "adaptive").recorder.frame()
+    q = frame[["x", "y", "z", "gamma_x", "gamma_y"]].to_numpy()
+    np.testing.assert_allclose(q, a.q, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(frame["tension"].to_numpy(), a.tension, rtol=0.0, atol=1e-9)
+    np.testing.assert_array_equal(frame["slack"].to_numpy(), a.slack)
+    assert a.slack.any()  # the thrust cut slackens the cable behind the lag too
+    # The lag is there: the same flight on the point plant goes elsewhere.
+    point = run_flight(FlightSpec(apply_overrides(sc, {"scenario.plant_model": "point"}), "adaptive"))
+    assert np.abs(point.q - a.q).max() > 1e-3
+
+
+def test_the_attitude_lag_plant_drifts_downwind_as_the_point_plant_does() -> None:
+    offsets = {}
+    for model in ("point", "attitude"):
+        specs = [
+            FlightSpec(
+                apply_overrides(
+                    case(1), {"scenario.duration": 10, "scenario.wind_x": w, "scenario.plant_model": model}
+                ),
+                "adaptive",
+            )
+            for w in (-2.0, 0.0, 2.0)
+        ]
+        batch = run_batch(specs)
+        assert batch.columns["ok"].all()
+        tail_x = batch.columns["tail.mean.x"]
+        offsets[model] = tail_x - tail_x[1]  # the steady offset the wind makes, m
+    for model, off in offsets.items():
+        assert off[0] < -0.01 and off[2] > 0.01, (model, off)  # downwind, both ways
+    ratio = offsets["attitude"][[0, 2]] / offsets["point"][[0, 2]]
+    assert np.all((ratio > 0.8) & (ratio < 1.25)), ratio  # the lag barely changes the steady offset
 
 
 def test_the_log_columns_tension_and_slack_agree_between_the_engine_and_the_simulator() -> None:

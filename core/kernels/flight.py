@@ -15,6 +15,8 @@ import numpy as np
 from core.kernels.attitude import attitude_from_force, limit_force
 from core.kernels.integrate import (
     attitude_lag_advance,
+    lag_force,
+    lag_geodesic,
     payload_advance_from,
     state_accelerations,
     substeps,
@@ -87,6 +89,7 @@ from core.kernels.slack import (
     hybrid_advance,
     hybrid_coordinates,
     hybrid_kick,
+    hybrid_lag_advance,
     thrust_cut,
 )
 from core.kernels.wind import N_WIND, wind_at, wind_series
@@ -228,8 +231,22 @@ def fly(
             else:
                 ok = False
         applied = force
-        if rich and setup[S_CUT_ON] != 0.0 and thrust_cut(t, setup[S_CUT_T], setup[S_CUT_D]):
+        cut = rich and setup[S_CUT_ON] != 0.0 and thrust_cut(t, setup[S_CUT_T], setup[S_CUT_D])
+        if cut:
             applied = (0.0, 0.0, 0.0)  # the plant loses its thrust; the log keeps the command
+        q_sp, thrust = attitude, 0.0
+        if lag:  # the attitude plant realises the force as T b3 within its own limits
+            valid, q_sp, thrust, _f_plant, saturated, tilt = attitude_from_force(
+                force[0], force[1], force[2], yaw, plant_tilt, 0.0, plant_thrust
+            )
+            at_limit = at_limit or saturated
+            if not valid:  # hold the attitude, no thrust
+                q_sp, thrust = attitude, 0.0
+            if cut:
+                thrust = 0.0
+            if rich:  # what the lag applies at the start of the tick: T b3 of the present attitude
+                t_cmd, angle, axis, rot = lag_geodesic(attitude, q_sp, thrust, plant_thrust)
+                applied = lag_force(0.0, t_cmd, angle, axis, rot, tau)
         a1 = (0.0, 0.0, 0.0, 0.0, 0.0)
         trig = (0.0, 1.0, 0.0, 1.0)
         if rich:
@@ -246,14 +263,6 @@ def fly(
             slack = tension < 0.0
         if slack:
             slack_ticks += 1
-        q_sp, thrust = attitude, 0.0
-        if lag:  # the attitude plant realises the force as T b3 within its own limits
-            valid, q_sp, thrust, _f_plant, saturated, tilt = attitude_from_force(
-                force[0], force[1], force[2], yaw, plant_tilt, 0.0, plant_thrust
-            )
-            at_limit = at_limit or saturated
-            if not valid:  # hold the attitude, no thrust
-                q_sp, thrust = attitude, 0.0
         # Book-keeping of the tick.
         if not (math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(force[2])):
             ok = False
@@ -292,7 +301,26 @@ def fly(
             record[i, C_TENSION] = tension
             record[i, C_SLACK] = 1.0 if slack else 0.0
         if i < n_ticks:
-            if rich:
+            if rich and lag:
+                xh, attitude, _t_applied, _impulse, _loss, _jerks = hybrid_lag_advance(
+                    xh,
+                    attitude,
+                    q_sp,
+                    thrust,
+                    tau,
+                    plant_thrust,
+                    series,
+                    wind_dt,
+                    t,
+                    plant,
+                    plant[P_C_P],
+                    plant[P_CABLE_E],
+                    hybrid,
+                    dt / n_sub,
+                    n_sub,
+                )
+                x = hybrid_coordinates(xh)
+            elif rich:
                 xh, _impulse, _loss, _jerks = hybrid_advance(
                     xh,
                     applied,

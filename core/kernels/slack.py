@@ -33,6 +33,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from core.kernels.integrate import lag_end, lag_force, lag_geodesic
 from core.kernels.jit import kernel
 from core.kernels.layout import P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q
 from core.kernels.model import accelerations_loaded
@@ -41,6 +42,7 @@ from core.kernels.wind import wind_at
 Array = NDArray[np.float64]
 Acc5 = tuple[float, float, float, float, float]
 Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
 
 X_MODE = 12
 N_HYBRID = 13
@@ -127,30 +129,32 @@ def _taut_rk4(
     x: Array,
     s0: tuple[float, float, float, float, float, float, float, float, float, float],
     k1: tuple[float, float, float, float, float, float, float, float, float, float],
-    f: Vec3,
+    fb: Vec3,
+    fc: Vec3,
     w: Vec3,
     p: Array,
     c_p: float,
     h: float,
 ) -> None:
-    """One RK4 step of ``h`` s of the taut model from ``s0 = x[0:10]`` into ``x``, ``f`` and ``w`` held;
-    ``k1``: the rates at ``s0`` (the caller computed them with the tension)."""
+    """One RK4 step of ``h`` s of the taut model from ``s0 = x[0:10]`` into ``x``, ``w`` held, the force ``fb``
+    (N) at the midpoint and ``fc`` at the end; ``k1``: the rates at ``s0`` under the force at the start (the
+    caller computed them with the tension)."""
     h2 = 0.5 * h
     s1 = (
         s0[0] + h2 * k1[0], s0[1] + h2 * k1[1], s0[2] + h2 * k1[2], s0[3] + h2 * k1[3], s0[4] + h2 * k1[4],
         s0[5] + h2 * k1[5], s0[6] + h2 * k1[6], s0[7] + h2 * k1[7], s0[8] + h2 * k1[8], s0[9] + h2 * k1[9],
     )  # fmt: skip
-    k2 = taut_rates(s1, f, w, p, c_p)[0]
+    k2 = taut_rates(s1, fb, w, p, c_p)[0]
     s2 = (
         s0[0] + h2 * k2[0], s0[1] + h2 * k2[1], s0[2] + h2 * k2[2], s0[3] + h2 * k2[3], s0[4] + h2 * k2[4],
         s0[5] + h2 * k2[5], s0[6] + h2 * k2[6], s0[7] + h2 * k2[7], s0[8] + h2 * k2[8], s0[9] + h2 * k2[9],
     )  # fmt: skip
-    k3 = taut_rates(s2, f, w, p, c_p)[0]
+    k3 = taut_rates(s2, fb, w, p, c_p)[0]
     s3 = (
         s0[0] + h * k3[0], s0[1] + h * k3[1], s0[2] + h * k3[2], s0[3] + h * k3[3], s0[4] + h * k3[4],
         s0[5] + h * k3[5], s0[6] + h * k3[6], s0[7] + h * k3[7], s0[8] + h * k3[8], s0[9] + h * k3[9],
     )  # fmt: skip
-    k4 = taut_rates(s3, f, w, p, c_p)[0]
+    k4 = taut_rates(s3, fc, w, p, c_p)[0]
     h6 = h / 6.0
     for i in range(10):
         x[i] = s0[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
@@ -172,19 +176,20 @@ def _free_rates(s: Array, f: Vec3, w: Vec3, p: Array, c_p: float, out: Array) ->
 
 
 @kernel
-def _free_rk4(x: Array, f: Vec3, w: Vec3, p: Array, c_p: float, h: float) -> None:
-    """One RK4 step of ``h`` s of the two free masses on ``x[0:12]``, in place."""
+def _free_rk4(x: Array, fa: Vec3, fb: Vec3, fc: Vec3, w: Vec3, p: Array, c_p: float, h: float) -> None:
+    """One RK4 step of ``h`` s of the two free masses on ``x[0:12]``, in place; the force (N) on the
+    quadrotor ``fa`` at the start, ``fb`` at the midpoint, ``fc`` at the end."""
     k1, k2, k3, k4, s = np.empty(12), np.empty(12), np.empty(12), np.empty(12), np.empty(12)
-    _free_rates(x, f, w, p, c_p, k1)
+    _free_rates(x, fa, w, p, c_p, k1)
     for i in range(12):
         s[i] = x[i] + 0.5 * h * k1[i]
-    _free_rates(s, f, w, p, c_p, k2)
+    _free_rates(s, fb, w, p, c_p, k2)
     for i in range(12):
         s[i] = x[i] + 0.5 * h * k2[i]
-    _free_rates(s, f, w, p, c_p, k3)
+    _free_rates(s, fb, w, p, c_p, k3)
     for i in range(12):
         s[i] = x[i] + h * k3[i]
-    _free_rates(s, f, w, p, c_p, k4)
+    _free_rates(s, fc, w, p, c_p, k4)
     for i in range(12):
         x[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
 
@@ -279,26 +284,73 @@ def hybrid_advance(
     y = x.copy()
     impulse = loss = 0.0
     jerks = 0
-    threshold = SLACK_TENSION_FRACTION * p[P_M_P] * p[P_G]
     for k in range(n):
         w = wind_at(series, dt_w, t0 + (k + 0.5) * h)
-        stepped = False
-        if y[X_MODE] == TAUT:
-            s0 = (y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7], y[8], y[9])
-            k1, tension = taut_rates(s0, f, w, p, c_p)
-            if hybrid and tension <= threshold:
-                taut_to_free(y, p[P_L])
-            else:
-                _taut_rk4(y, s0, k1, f, w, p, c_p, h)
-                stepped = True
-        if not stepped:
-            _free_rk4(y, f, w, p, c_p, h)
-            j, de = jerk(y, p, e, h)
-            if j > 0.0:
-                impulse += j
-                loss += de
-                jerks += 1
+        j, de = hybrid_step(y, f, f, f, w, p, c_p, e, hybrid, h)
+        if j > 0.0:
+            impulse += j
+            loss += de
+            jerks += 1
     return y, impulse, loss, jerks
+
+
+@kernel
+def hybrid_step(
+    y: Array, fa: Vec3, fb: Vec3, fc: Vec3, w: Vec3, p: Array, c_p: float, e: float, hybrid: bool, h: float
+) -> tuple[float, float]:
+    """One physics step of ``h`` s of the hybrid state ``y`` in place, in the wind ``w`` (m/s) held, with the
+    force (N, world) ``fa`` at the start, ``fb`` at the midpoint and ``fc`` at the end (the attitude lag turns
+    it within the step). Switches as the module says; returns the jerk's impulse (N s) and energy lost (J)."""
+    if y[X_MODE] == TAUT:
+        s0 = (y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7], y[8], y[9])
+        k1, tension = taut_rates(s0, fa, w, p, c_p)
+        if not (hybrid and tension <= SLACK_TENSION_FRACTION * p[P_M_P] * p[P_G]):
+            _taut_rk4(y, s0, k1, fb, fc, w, p, c_p, h)
+            return 0.0, 0.0
+        taut_to_free(y, p[P_L])
+    _free_rk4(y, fa, fb, fc, w, p, c_p, h)
+    return jerk(y, p, e, h)
+
+
+@kernel
+def hybrid_lag_advance(
+    x: Array,
+    q0: Quat,
+    q_sp: Quat,
+    thrust: float,
+    tau: float,
+    thrust_max: float,
+    series: Array,
+    dt_w: float,
+    t0: float,
+    p: Array,
+    c_p: float,
+    e: float,
+    hybrid: bool,
+    h: float,
+    n: int,
+) -> tuple[Array, Quat, float, float, float, int]:
+    """``hybrid_advance`` behind the attitude lag of ``core.kernels.integrate.attitude_lag_advance``: from the
+    attitude ``q0`` toward ``q_sp`` (body FLU to world) with the lag ``tau`` (s) and the thrust ``thrust``
+    (N, clipped to ``[0, thrust_max]``) held, the force ``T b3(t)`` at each RK4 stage's time. Returns the
+    state, the attitude at the end, the thrust applied, the jerks' impulse (N s), energy lost (J), count."""
+    t_cmd, angle, u, r = lag_geodesic(q0, q_sp, thrust, thrust_max)
+    y = x.copy()
+    impulse = loss = 0.0
+    jerks = 0
+    s = 0.0  # time into the tick, summed as attitude_lag_advance sums it
+    for k in range(n):
+        w = wind_at(series, dt_w, t0 + (k + 0.5) * h)
+        fa = lag_force(s, t_cmd, angle, u, r, tau)
+        fb = lag_force(s + 0.5 * h * 1.0, t_cmd, angle, u, r, tau)
+        fc = lag_force(s + h * 1.0, t_cmd, angle, u, r, tau)
+        j, de = hybrid_step(y, fa, fb, fc, w, p, c_p, e, hybrid, h)
+        if j > 0.0:
+            impulse += j
+            loss += de
+            jerks += 1
+        s = s + h / 6.0 * (1.0 + 2.0 * (1.0 + 1.0) + 1.0)
+    return y, lag_end(q0, angle, u, tau, n * h), t_cmd, impulse, loss, jerks
 
 
 @kernel
