@@ -6,7 +6,8 @@ it to zenoh to receiving the ``cmd`` that answers it (same ``mocap_seq``) is mea
 clock. In the same run, beside each sample, a bare ping goes to an echo process that republishes it from
 its zenoh callback: the echo round trip is what zenoh and Python cost with no control loop at all.
 
-Target: p50 at most 0.3 ms above the echo's p50, p99 at most 2 ms, no command lost. Prints the figures.
+Target (issue 10): p50 at most 0.2 ms above the echo's p50, p99 at most 1 ms on the normal scheduler, no
+command lost. Prints the figures.
 On a busy machine the normal scheduler can hold any process back for tens of ms (echo included), which
 shows in p99 and max; ``--rt 10`` runs everything under ``SCHED_FIFO`` as a ground station would
 (``[live] realtime_priority`` in the config file does it for ``fly``).
@@ -189,10 +190,10 @@ def main() -> int:
     print(row("mocap -> cmd (mocap_seq)", lat, len(lost)))
     print(row("bare zenoh echo round trip", rtt, echo_lost))
     p50_excess = percentile(lat, 50) - percentile(rtt, 50)
-    ok = [p50_excess <= 0.3, percentile(lat, 99) <= 2.0, not lost]
+    ok = [p50_excess <= 0.2, percentile(lat, 99) <= 1.0, not lost]
     print(
-        f"p50 above the echo: {p50_excess:.3f} ms (target <= 0.3): {'ok' if ok[0] else 'MISSED'}; "
-        f"p99 {percentile(lat, 99):.3f} ms (target <= 2): {'ok' if ok[1] else 'MISSED'}; "
+        f"p50 above the echo: {p50_excess:.3f} ms (target <= 0.2): {'ok' if ok[0] else 'MISSED'}; "
+        f"p99 {percentile(lat, 99):.3f} ms (target <= 1): {'ok' if ok[1] else 'MISSED'}; "
         f"commands lost: {len(lost)} (target 0): {'ok' if ok[2] else 'MISSED'}"
     )
     sched = f"SCHED_FIFO {args.rt}" if args.rt else "normal scheduler"

@@ -189,9 +189,12 @@ def wind_seed(scenario_seed: int, flight_seed: int = 0) -> int:
 
 
 def cable_plant(sc: Scenario, flight_seed: int = 0) -> CablePlant:
-    """The richer plant of ``sc`` (``ParameterError`` with the attitude-lag plant, which it does not model)."""
+    """The richer point plant of ``sc``; the attitude-lag plant's is ``core.plant_attitude_cable``
+    (``ParameterError`` for that model here)."""
     if sc.plant_model != "point":
-        raise ParameterError("wind and scenario.cable=hybrid need scenario.plant_model=point for now")
+        raise ParameterError(
+            "cable_plant builds the point plant: use attitude_cable_plant for plant_model=attitude"
+        )
     series = wind_series(scenario_wind(sc), wind_seed(sc.seed, flight_seed), sc.duration)
     return CablePlant(
         sc.plant, cable=sc.cable, wind=series, physics_dt=1.0 / sc.physics_rate, thrust_cut=sc.thrust_cut

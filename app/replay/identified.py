@@ -22,6 +22,7 @@ from core.identify import (
     identify,
     uniform_segment,
 )
+from core.identify_lag import LagModel
 from core.log_schema import FORCE_COLUMNS
 from core.params import PlantParams, field_meta
 
@@ -69,8 +70,9 @@ def log_segments(log: FlightLog) -> list[FlightSegment]:
     return segments
 
 
-def identify_logs(logs: Sequence[FlightLog]) -> Identification:
-    """Fit the plant to ``logs`` together; ``m_q``, ``g`` and the starting ``l`` from the first log's plant."""
+def identify_logs(logs: Sequence[FlightLog], lag: LagModel | None = None) -> Identification:
+    """Fit the plant to ``logs`` together; ``m_q``, ``g`` and the starting ``l`` from the first log's plant;
+    with ``lag`` (the logs' attitude model, ``app.replay.identified_lag.lag_model``) the attitude lag too."""
     plants = [log.metadata.get("plant") or {} for log in logs]
     base = PlantParams()
     m_q = float(plants[0].get("m_q", base.m_q))
@@ -83,7 +85,7 @@ def identify_logs(logs: Sequence[FlightLog]) -> Identification:
         raise LogError("no flown samples in the logs (every tick idle or killed)")
     try:
         nominal = {name: float(plants[0].get(name, getattr(base, name))) for name in FIT_NAMES}
-        return identify(segments, m_q=m_q, g=g, nominal=nominal)
+        return identify(segments, m_q=m_q, g=g, nominal=nominal, lag=lag)
     except IdentificationError as exc:
         raise LogError(str(exc)) from None
 

@@ -16,9 +16,9 @@ from typing import Any
 
 from app.errors import LogError
 from app.recording.logfile import FlightLog
-from app.replay.identified import identify_logs, log_segments
+from app.replay.identified import identify_logs
 from core.attitude import DEFAULT_TILT_MAX
-from core.identify import FIT_NAMES, Identification, IdentificationError, identify
+from core.identify import Identification
 from core.identify_lag import LAG_NAME, LagModel
 from core.params import PlantParams
 
@@ -46,25 +46,7 @@ def lag_model(logs: Sequence[FlightLog]) -> LagModel | None:
 
 def identify_with_lag(logs: Sequence[FlightLog]) -> Identification:
     """``app.replay.identified.identify_logs``, with the attitude lag fitted jointly when the logs have one."""
-    lag = lag_model(logs)
-    if lag is None:
-        return identify_logs(logs)
-    # As identify_logs, which takes no lag: one vehicle (m_q, g) over all the logs.
-    plants = [log.metadata.get("plant") or {} for log in logs]
-    base = PlantParams()
-    m_q = float(plants[0].get("m_q", base.m_q))
-    g = float(plants[0].get("g", base.g))
-    for log, plant in zip(logs, plants, strict=True):
-        if float(plant.get("m_q", base.m_q)) != m_q or float(plant.get("g", base.g)) != g:
-            raise LogError(f"{log.path}: m_q or g differs from the first log's; fit one vehicle at a time")
-    segments = [s for log in logs for s in log_segments(log)]
-    if not segments:
-        raise LogError("no flown samples in the logs (every tick idle or killed)")
-    nominal = {name: float(plants[0].get(name, getattr(base, name))) for name in FIT_NAMES}
-    try:
-        return identify(segments, m_q=m_q, g=g, nominal=nominal, lag=lag)
-    except IdentificationError as exc:
-        raise LogError(str(exc)) from None
+    return identify_logs(logs, lag=lag_model(logs))
 
 
 def lag_json(ident: Identification) -> dict[str, Any]:
