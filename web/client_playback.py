@@ -5,7 +5,8 @@ shared Library tab): its flight choice, time slider, Play / Pause and charts are
 adds a ``SceneView`` on that browser's ``client.scene``: nodes named like the live ones, which shadow the
 live nodes in that browser only, so every other browser keeps the live view and the loop is never touched.
 ``Back to live`` removes them; the browser then shows the server's live nodes again, in their latest state,
-and gets the live camera back.
+and gets the live camera back. The camera preset and the force arrow of a browser's playback are that
+browser's own choices (``web.client_view``).
 
 Threads: viser's connect and disconnect callbacks and the dashboard's publisher share the table of browsers
 under ``_lock``; only the publisher calls ``render`` and ``draw`` (and so creates and removes the views).
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 
 import viser
 
+from web.client_view import ClientViews
 from web.library_panel import LibraryPanel
 from web.scene import SceneView
 
@@ -34,16 +36,19 @@ class _Browser:
 
 class ClientPlaybacks:
     """The per-browser Library panels of a dashboard. ``make_panel(client)`` builds a browser's panel (in the
-    Library tab); ``live`` is the shared live view, whose camera a browser gets back after playback."""
+    Library tab); ``live`` is the shared live view, whose camera a browser gets back after playback;
+    ``views``: each browser's camera preset and force arrow."""
 
     def __init__(
         self,
         server: viser.ViserServer,
         make_panel: Callable[[viser.ClientHandle], LibraryPanel],
         live: SceneView,
+        views: ClientViews,
     ) -> None:
         self.server = server
         self.live = live
+        self.views = views
         self._make_panel = make_panel
         self._lock = threading.Lock()
         self._browsers: dict[int, _Browser] = {}
@@ -73,6 +78,16 @@ class ClientPlaybacks:
         """Ids of the browsers that have a flight open."""
         return {b.client.client_id for b in self._all() if b.panel.active}
 
+    def view(self, client_id: int) -> SceneView | None:
+        """The scene of its own that the browser ``client_id`` draws its playback into (None: live)."""
+        with self._lock:
+            browser = self._browsers.get(client_id)
+        return browser.view if browser is not None else None
+
+    def own_scenes(self) -> set[int]:
+        """Ids of the browsers that draw a scene of their own (publisher)."""
+        return {b.client.client_id for b in self._all() if b.view is not None}
+
     def live_clients(self) -> list[viser.ClientHandle]:
         """The connected browsers that show the live view (whose cameras the live view moves)."""
         playing = self.playing()
@@ -90,10 +105,19 @@ class ClientPlaybacks:
             pose = b.panel.step()
             client = b.client
             if b.panel.active:
+                show_force = self.views.show_force(client.client_id)
                 if b.view is None:
-                    b.view = SceneView(self.server, scene=client.scene, cameras=lambda c=client: [c])
-                    b.view.preset = self.live.preset
-                    b.view.show_force = self.live.show_force
+                    self.views.release(client.client_id)  # its own arrow takes the name of the shadow
+                    b.view = SceneView(
+                        self.server,
+                        scene=client.scene,
+                        cameras=lambda c=client: [c],
+                        presets=self.views.preset,
+                    )
+                    b.view.show_force = show_force
+                elif b.view.show_force != show_force:
+                    with client.atomic():
+                        b.view.set_show_force(show_force)
                 if pose is not None:
                     with client.atomic():
                         b.view.show(*pose)
@@ -102,14 +126,3 @@ class ClientPlaybacks:
                     b.view.remove()
                 b.view = None
                 self.live.apply_camera([client])
-
-    def set_preset(self, preset: str) -> None:
-        """A camera preset for the browsers that play a flight back (each follows its own quadrotor)."""
-        for b in self._all():
-            if b.view is not None:
-                b.view.set_preset(preset)
-
-    def set_show_force(self, show: bool) -> None:
-        for b in self._all():
-            if b.view is not None:
-                b.view.show_force = show

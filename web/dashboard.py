@@ -2,10 +2,12 @@
 
 ``Dashboard(server, operator, ...)`` builds the page; ``start()`` runs its publisher thread, which at
 ``FRAME_RATE`` Hz takes the loop's latest snapshot and new plot samples and updates the scene and the plots
-inside one ``server.atomic()`` block (panels and status at ``PANEL_RATE`` Hz). The publisher only reads what
-the loop published; the widgets' callbacks only post to the ``Operator``. All state lives on the server, so
-every browser sees the same page and a reload restores it. The Library tab is the exception: each browser
-has its own (``web.client_playback``), and a flight it plays back shows in its own 3D view only.
+inside one ``server.atomic()`` block (panels and status at ``PANEL_RATE`` Hz; the status's slack latch looks
+at every frame). The publisher only reads what the loop published; the widgets' callbacks only post to the
+``Operator``. The flight's state lives on the server, so every browser sees the same flight and gains and a
+reload restores them. How a browser looks is its own: its camera preset and force arrow
+(``web.client_view``), and its Library tab (``web.client_playback``): a flight it plays back shows in its
+own 3D view only.
 
 Viewers and operators: every browser sees the flight; the flying controls are guarded by ``gate``
 (``web.operator_gate.OperatorGate``). In operator mode each browser gets its own ``Operator token`` field
@@ -25,6 +27,7 @@ from core.params import as_dict
 from core.scenarios import Scenario, case
 from web.autopilot_panel import AutopilotPanel
 from web.client_playback import ClientPlaybacks
+from web.client_view import ClientViews
 from web.conditions_view import ConditionsView
 from web.flight_panel import FlightPanel, StatusBar
 from web.library_panel import LibraryPanel
@@ -33,7 +36,7 @@ from web.operator_gate import OperatorGate, OperatorLogin
 from web.plots import LivePlots
 from web.ports import Library, Operator
 from web.review import ReviewPanel
-from web.scene import SceneView
+from web.scene import CAMERA_PRESETS, SceneView
 from web.style import BRAND, PAGE_CSS
 from web.tuning import GainsPanel, PlantPanel
 
@@ -83,20 +86,20 @@ class Dashboard:
         gui.main_panel.set_width(MAIN_WIDTH)
         gui.add_html(PAGE_CSS)
         self.playbacks: ClientPlaybacks | None = None
-        self.scene = SceneView(server, cameras=self._live_clients)
+        self.views: ClientViews | None = None
+        self.scene = SceneView(server, cameras=self._live_clients, presets=self._preset)
         self.status = StatusBar(server)
         # Each browser's own sign-in folder, just below the status (before the tabs).
         self.login = OperatorLogin(server, self.gate, order=self.status.message.order + 0.5)
         tabs = gui.add_tab_group()
-        with tabs.add_tab("Flight", viser.Icon.DRONE):
+        flight_tab = tabs.add_tab("Flight", viser.Icon.DRONE)
+        with flight_tab:
             self.flight = FlightPanel(
                 server,
                 operator,
                 controllers,
                 speeds,
                 initial=initial if initial is not None else case(1),
-                on_camera=self._set_preset,
-                on_force_arrow=self._set_force_arrow,
                 on_refused=self._refused,
                 gate=self.gate,
             )
@@ -114,6 +117,8 @@ class Dashboard:
             )
             with gui.add_folder("After the flight", expand_by_default=True):
                 self.review = ReviewPanel(server)
+        views = ClientViews(flight_tab, self.flight.view_order, self._apply_preset)
+        self.views = views
         self.plots_panel = gui.add_panel()
         with self.plots_panel.add_tab("Live plots (last 20 s)", viser.Icon.CHART_LINE):
             self.plots = LivePlots(server)
@@ -134,7 +139,7 @@ class Dashboard:
                         server, library, lambda: as_dict(operator.snapshot().gains), self.gate.guard, client
                     )
 
-            self.playbacks = ClientPlaybacks(server, make_panel, self.scene)
+            self.playbacks = ClientPlaybacks(server, make_panel, self.scene, views)
         self.plots_panel.dock_right()
         self.plots_panel.set_width(PLOTS_WIDTH)
         server.on_client_connect(self._on_connect)
@@ -143,11 +148,15 @@ class Dashboard:
         self._thread: threading.Thread | None = None
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        if self.views is not None:
+            self.views.connect(client)
         self.scene.apply_camera([client])
         if self.playbacks is not None:
             self.playbacks.connect(client)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        if self.views is not None:
+            self.views.disconnect(client)
         if self.playbacks is not None:
             self.playbacks.disconnect(client)
 
@@ -157,15 +166,13 @@ class Dashboard:
             return list(self.server.get_clients().values())
         return self.playbacks.live_clients()
 
-    def _set_preset(self, preset: str) -> None:
-        self.scene.set_preset(preset)
-        if self.playbacks is not None:
-            self.playbacks.set_preset(preset)
+    def _preset(self, client: viser.ClientHandle) -> str:
+        return self.views.preset(client) if self.views is not None else CAMERA_PRESETS[0]
 
-    def _set_force_arrow(self, show: bool) -> None:
-        self.scene.show_force = show
-        if self.playbacks is not None:
-            self.playbacks.set_show_force(show)
+    def _apply_preset(self, client: viser.ClientHandle) -> None:
+        """``client`` chose a camera preset: move its camera in the view it shows (live or its playback)."""
+        own = self.playbacks.view(client.client_id) if self.playbacks is not None else None
+        (own if own is not None else self.scene).apply_camera([client])
 
     def _refused(self, message: str, client: viser.ClientHandle | None) -> None:
         self.status.show(message)
@@ -190,6 +197,7 @@ class Dashboard:
         """One frame: scene and plots from what the loop published; panels too if ``panels``."""
         view = self.operator.snapshot()
         samples = self.operator.drain_samples()
+        self.status.observe(view)  # every frame: a short slack interval is latched between panel renders
         # GUI first, in a batch of its own: the browser applies a batch without 3D content at once, while a
         # batch with scene updates waits for the next rendered frame (slow in a software-rendered browser).
         with self.server.atomic():
@@ -214,6 +222,10 @@ class Dashboard:
         # A browser playing a flight back draws it into its own scene, which shadows the live one there only.
         if self.playbacks is not None:
             self.playbacks.draw()
+        if self.views is not None:
+            own = self.playbacks.own_scenes() if self.playbacks is not None else set()
+            with self.server.atomic():
+                self.views.sync(own)
         self.frames += 1
 
     def _run(self) -> None:

@@ -2,8 +2,10 @@
 
 Every control only posts to the ``Operator`` (the loop's mailbox), and only for an operator: each flying
 control is registered through ``gate.guard`` (``web.operator_gate``); a viewer's edit of a shared field is
-put back to what the loop reports. Camera and force arrow are views, open to everyone. The status line shows what the loop
-publishes: phase and mode, flight time, control rate and tick time, and whether the flight is recorded.
+put back to what the loop reports. Camera and force arrow are views, each browser's own (``web.client_view``,
+placed at ``FlightPanel.view_order``). The status line shows what the loop publishes: phase and mode, flight
+time, control rate and tick time, whether the flight is recorded, and the cable (with the slack intervals
+of this flight latched by ``web.slack_latch``).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from core.params import ParameterError
 from core.scenarios import CASES, Scenario, apply_overrides, case
 from web.operator_gate import OperatorGate
 from web.ports import Operator, SessionView
-from web.scene import CAMERA_PRESETS
+from web.slack_latch import SlackLatch
 from web.style import num
 
 CUSTOM = "Custom start and target"
@@ -86,8 +88,9 @@ def build_scenario(
     return apply_overrides(dataclasses.replace(chosen, **carried), overrides)
 
 
-def status_html(v: SessionView) -> str:
-    """The status line: phase pill, mode, time, control rate, tick time, recording state."""
+def status_html(v: SessionView, latch: SlackLatch | None = None) -> str:
+    """The status line: phase pill, mode, time, control rate, tick time, recording state, cable (``latch``:
+    the slack intervals seen in this flight)."""
     label, bg, fg = PHASE_STYLE.get(v.phase, (v.phase.upper(), "#3f3f46", "#e4e4e7"))
     pill = f'<span class="sf-pill" data-testid="phase" data-phase="{v.phase}" style="background:{bg};color:{fg}">{label}</span>'
     rate = f"{v.control_rate_hz:,.0f} Hz ({v.sim_rate:.2f}&times;)" if v.phase == "flying" else "&ndash;"
@@ -119,23 +122,27 @@ def status_html(v: SessionView) -> str:
         f'<span class="k">quad</span> <span data-testid="quad">{num(q[0], 3)}, {num(q[1], 3)}, {num(q[2], 3)}</span> m'
         f' &nbsp; <span class="k">swing</span> {num(math.degrees(q[3]), 1)}, {num(math.degrees(q[4]), 1)}&deg;'
         f' &nbsp; <span class="k">m&#770;<sub>p</sub></span> {num(v.mp_hat, 4)} kg'
-        f"{cable_html(v)}"
+        f"{cable_html(v, latch)}"
         "</div>"
     )
 
 
-def cable_html(v: SessionView) -> str:
+def cable_html(v: SessionView, latch: SlackLatch | None = None) -> str:
     """The cable's state: a red ``cable SLACK`` marker whenever it is slack; while the loop flies, else
-    ``taut`` with its tension (N) where known (the simulated plant)."""
+    ``taut`` with its tension (N) where known (the simulated plant). ``latch``: the slack intervals seen in
+    this flight, shown until the next flight starts (on the ground too)."""
+    latched = latch.html() if latch is not None else ""
     if v.cable_slack:
+        more = f" &middot; {latched}" if latched else ""
         return (
             '<br><span data-testid="cable" data-slack="1" style="color:#e5484d;font-weight:700">'
-            "&#9888; cable SLACK</span>"
+            f"&#9888; cable SLACK</span>{more}"
         )
     if v.phase != "flying" and v.mode == "idle":
-        return ""
+        return f"<br>{latched}" if latched else ""
     tension = f" {num(v.cable_tension, 2)} N" if math.isfinite(v.cable_tension) else ""
-    return f'<br><span data-testid="cable" data-slack="0"><span class="k">cable</span> taut{tension}</span>'
+    more = f"<br>{latched}" if latched else ""
+    return f'<br><span data-testid="cable" data-slack="0"><span class="k">cable</span> taut{tension}</span>{more}'
 
 
 class FlightPanel:
@@ -148,8 +155,6 @@ class FlightPanel:
         controllers: Sequence[str],
         speeds: Sequence[str],
         initial: Scenario,
-        on_camera: Callable[[str], None],
-        on_force_arrow: Callable[[bool], None],
         on_refused: Callable[[str, viser.ClientHandle | None], None],
         gate: OperatorGate,
     ) -> None:
@@ -178,8 +183,8 @@ class FlightPanel:
             "Kick payload", color="orange", icon=viser.Icon.BOLT, disabled=True,
             hint="the case-4 disturbance now: swing rates jump by 1.723, 1.730 rad/s",
         )  # fmt: skip
-        self.camera = gui.add_dropdown("Camera", CAMERA_PRESETS, initial_value=CAMERA_PRESETS[0])
-        self.force_arrow = gui.add_checkbox("Force arrow", True, hint="commanded force, 0.04 m per N")
+        # Where each browser's own Camera and Force arrow go (between the kick and what follows).
+        self.view_order = self.kick.order + 0.25
         self._ours: dict[int, float] = {}
         self._layout_inputs = (self.scenario, self.start_pos, self.target, self.duration, self.controller)
 
@@ -193,8 +198,6 @@ class FlightPanel:
         self.speed.on_update(
             guard("speed", lambda e: self._op.set_speed(self.speed.value), undo=self._restore)
         )
-        self.camera.on_update(lambda e: on_camera(self.camera.value))
-        self.force_arrow.on_update(lambda e: on_force_arrow(bool(self.force_arrow.value)))
 
     def _prepare(self, event: viser.GuiEvent[Any]) -> None:
         if event.client is None:
@@ -275,7 +278,8 @@ def message_html(text: str) -> str:
 
 
 class StatusBar:
-    """The status line and the last notice, above the tabs so every tab shows them."""
+    """The status line and the last notice, above the tabs so every tab shows them. ``observe`` (every
+    frame) feeds the slack latch; ``render`` (panel rate) draws."""
 
     def __init__(self, server: viser.ViserServer) -> None:
         self.status = server.gui.add_html(
@@ -283,13 +287,19 @@ class StatusBar:
         )
         self.message = server.gui.add_html("")
         self._message_seq = -1
+        self.slack = SlackLatch()
+
+    def observe(self, v: SessionView) -> None:
+        """One look at the snapshot, every frame: a short slack interval is latched even between renders."""
+        self.slack.observe(v)
 
     def show(self, text: str) -> None:
         """Show a notice now (a refusal made in the dashboard itself)."""
         self.message.content = message_html(text)
 
     def render(self, v: SessionView) -> None:
-        self.status.content = status_html(v)
+        self.slack.observe(v)  # the same snapshot twice is one look
+        self.status.content = status_html(v, self.slack)
         if v.message_seq != self._message_seq:
             self._message_seq = v.message_seq
             self.message.content = message_html(v.message)

@@ -46,7 +46,7 @@ TRAIL_RATE = 10.0
 FORCE_SCALE = 0.04
 #: Arm half-span (centre to rotor), m; a ~1 kg quadrotor is about 0.45 m across its rotors.
 ARM = 0.23
-CAMERA_PRESETS = ("overview", "follow", "top", "side")
+CAMERA_PRESETS: tuple[str, ...] = ("overview", "follow", "top", "side")
 
 
 def thrust_attitude(force: Sequence[float]) -> tuple[float, float, float, float]:
@@ -163,7 +163,9 @@ class SceneView:
     the initial camera). A client's ``client.scene``: nodes of the same names that shadow the server's in
     that one browser (viser's per-client scope) until ``remove()``, when that browser shows the server's
     nodes again, in their latest state. ``cameras()`` gives the browsers whose cameras this view moves
-    (presets, follow, a new layout); default every connected one.
+    (presets, follow, a new layout); default every connected one. ``presets(client)`` is that browser's own
+    camera preset (``web.client_view``; default ``overview`` for all). ``show_force``: draw the force arrow
+    (the live view always does; a browser that hides it shadows it, ``web.client_view``).
     """
 
     def __init__(
@@ -171,6 +173,7 @@ class SceneView:
         server: viser.ViserServer,
         scene: viser.SceneApi | None = None,
         cameras: Callable[[], Iterable[viser.ClientHandle]] | None = None,
+        presets: Callable[[viser.ClientHandle], str] | None = None,
     ) -> None:
         self.server = server
         self.shared = scene is None
@@ -185,7 +188,8 @@ class SceneView:
             scene.add_light_hemisphere(
                 "/lights/sky", sky_color=(200, 210, 230), ground_color=(40, 40, 48), intensity=1.4
             )
-        self.preset = "overview"
+        self._presets = presets if presets is not None else lambda _client: CAMERA_PRESETS[0]
+        self._arrow: tuple[np.ndarray, np.ndarray] | None = None  # quad (m), force (N) last drawn
         self._flight = -1
         self._layout: tuple[Vec3, Vec3, float] | None = None
         self._eps: tuple[float, float, float] | None = None
@@ -279,20 +283,14 @@ class SceneView:
 
     # ------------------------------------------------------------------------------------------------
     def apply_camera(self, clients: Iterable[viser.ClientHandle], quad: np.ndarray | None = None) -> None:
-        """Put every client's camera at the current preset."""
+        """Put each client's camera at its own preset."""
         q = self._last_quad if quad is None else quad
-        position, look_at = camera_pose(self.preset, self._center, q)
         for client in clients:
+            position, look_at = camera_pose(self._presets(client), self._center, q)
             with client.atomic():
                 client.camera.up_direction = (0.0, 0.0, 1.0)
                 client.camera.position = tuple(position)
                 client.camera.look_at = tuple(look_at)
-
-    def set_preset(self, preset: str) -> None:
-        if preset not in CAMERA_PRESETS:
-            return
-        self.preset = preset
-        self.apply_camera(self._cameras())
 
     def _layout_changed(self, start: Vec3, target: Vec3, cable: float) -> None:
         layout = (start, target, cable)
@@ -310,8 +308,7 @@ class SceneView:
                 camera_pose("overview", self._center, self._center)[0]
             )
             self.server.initial_camera.look_at = tuple(self._center)
-        if self.preset != "follow":
-            self.apply_camera(self._cameras())
+        self.apply_camera(c for c in self._cameras() if self._presets(c) != "follow")
 
     def render(self, view: SessionView, samples: Sequence[SampleView]) -> None:
         """Update every node from ``view`` and the new ``samples``; call inside ``server.atomic()``."""
@@ -372,18 +369,30 @@ class SceneView:
             radius = 0.06 * (m_p / 0.0761) ** (1.0 / 3.0)
             self.payload.radius = float(min(max(radius, 0.03), 0.2))
         f = np.asarray(force, dtype=float)
-        show = self.show_force and flying and bool(np.all(np.isfinite(f)))
-        self.force_arrow.visible = show
-        if show:
-            self.force_arrow.points = np.array([[quad, quad + FORCE_SCALE * f]], dtype=np.float32)
-        if self.preset == "follow":
-            delta = quad - self._last_quad
-            if float(np.linalg.norm(delta)) > 1e-3:
-                self._follow(delta, quad)
+        self._arrow = (quad, f) if flying and bool(np.all(np.isfinite(f))) else None
+        self._draw_arrow()
+        delta = quad - self._last_quad
+        if float(np.linalg.norm(delta)) > 1e-3:
+            self._follow(delta, quad)
         self._last_quad = quad
 
+    def set_show_force(self, show: bool) -> None:
+        """Show or hide the force arrow now (a paused playback draws no new instant); publisher only."""
+        self.show_force = show
+        self._draw_arrow()
+
+    def _draw_arrow(self) -> None:
+        show = self.show_force and self._arrow is not None
+        self.force_arrow.visible = show
+        if show and self._arrow is not None:
+            quad, f = self._arrow
+            self.force_arrow.points = np.array([[quad, quad + FORCE_SCALE * f]], dtype=np.float32)
+
     def _follow(self, delta: np.ndarray, quad: np.ndarray) -> None:
+        """Move the cameras of the browsers on ``follow`` with the quadrotor (m)."""
         for client in self._cameras():
+            if self._presets(client) != "follow":
+                continue
             cam = client.camera
             with client.atomic():
                 cam.position = tuple(np.asarray(cam.position) + delta)
