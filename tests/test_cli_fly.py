@@ -100,7 +100,13 @@ def test_fly_prints_the_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     ],
 )
 def test_bad_input_gives_one_line_and_status_2(args: list[str], tmp_path: Path) -> None:
-    res = run_cli(*args, cwd=Path(__file__).resolve().parents[1])
+    # Each command once through a real process, the other bad inputs without an interpreter's start-up.
+    run = (
+        run_cli
+        if args in (["fly", "--case", "9"], ["metrics", "does-not-exist.parquet"])
+        else run_cli_in_process
+    )
+    res = run(*args, cwd=Path(__file__).resolve().parents[1])
     assert res.returncode == 2, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
     assert not (tmp_path / "flights").exists()
@@ -109,7 +115,7 @@ def test_bad_input_gives_one_line_and_status_2(args: list[str], tmp_path: Path) 
 def test_not_a_parquet_file_is_refused(tmp_path: Path) -> None:
     bogus = tmp_path / "flight.parquet"
     bogus.write_bytes(b"PAR1 this is not parquet")
-    res = run_cli("metrics", str(bogus), cwd=tmp_path)
+    res = run_cli_in_process("metrics", str(bogus), cwd=tmp_path)  # metrics' real process: the test above
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
 
 

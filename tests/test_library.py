@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 import pytest
-from cli_process import run_cli
+from cli_process import run_cli, run_cli_in_process
 
 from app.errors import ConfigError
 from app.recording.journal import JOURNAL_FILE
@@ -41,7 +41,8 @@ def test_flights_lists_what_was_flown(tmp_path: Path) -> None:
     cfg = tmp_path / "sf.toml"
     cfg.write_text('flights = "lab"\n')
     for controller in ("adaptive", "lqr"):
-        r = run_cli(
+        run = run_cli if controller == "adaptive" else run_cli_in_process  # one real process is enough
+        r = run(
             "fly",
             "--controller",
             controller,
@@ -70,13 +71,13 @@ def test_flights_lists_what_was_flown(tmp_path: Path) -> None:
         assert entry["started_at"].startswith(folder.name[:4])
     assert listed[0]["started_at"] <= listed[1]["started_at"]
     # The plain table says the same, with "not settled" where T_a is null.
-    r = run_cli("flights", "--flights", str(tmp_path / "lab"), cwd=tmp_path)
+    r = run_cli_in_process("flights", "--flights", str(tmp_path / "lab"), cwd=tmp_path)
     assert r.returncode == 0 and "2 flight(s)" in r.stdout
     rows = r.stdout.splitlines()[2:]
     assert len(rows) == 2 and "case1" in rows[0] and "adaptive" in rows[0] and "lqr" in rows[1]
     if any(v is None for v in listed[0]["T_a"].values()):
         assert "not settled" in rows[0]
-    r = run_cli("flights", "--flights", str(tmp_path / "empty"), cwd=tmp_path)
+    r = run_cli_in_process("flights", "--flights", str(tmp_path / "empty"), cwd=tmp_path)
     assert r.returncode == 0 and "no flights" in r.stdout
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from cli_process import run_cli_in_process
 
 from app.lab.mocap_bridge import BodyMap, frame_message, nearest_marker
 from transports.codec import decode_mocap
@@ -209,9 +210,12 @@ def test_bad_bridge_options_are_one_line_errors(tmp_path: Path) -> None:
         (["--mocap", "ros2", "--ros2-rigid-bodies", "/rigid_bodies"], "needs --quad-body"),
         (["--mocap", "ros2"], "needs --ros2-quad TOPIC"),
     ]
-    for extra, message in cases:
-        proc = subprocess.run(
-            [*SWINGFREE, "mocap-bridge", *extra], cwd=ROOT, capture_output=True, text=True, timeout=120
-        )
+    for i, (extra, message) in enumerate(cases):
+        if i == 0:  # one real process, as a shell would; the rest without an interpreter's start-up
+            proc = subprocess.run(
+                [*SWINGFREE, "mocap-bridge", *extra], cwd=ROOT, capture_output=True, text=True, timeout=120
+            )
+        else:
+            proc = run_cli_in_process("mocap-bridge", *extra, cwd=ROOT)
         assert proc.returncode == 2, (extra, proc.stderr)
         assert len(proc.stderr.strip().splitlines()) == 1 and message in proc.stderr, (extra, proc.stderr)
