@@ -162,6 +162,10 @@ def test_follow_tracks_the_quad_in_one_browser_and_a_short_slack_stays_latched(
     wait_camera_at(b, preset_position(station, "follow"))
     top = preset_position(station, "top")
     start_b = shown_camera(b)
+    duration = a.page.get_by_label("Duration (s)")
+    duration.fill("600")  # long enough for every test of the live flight; stopped by hand
+    duration.evaluate("e => e.blur()")
+    wait_for("the long flight prepared", lambda: station.session.snapshot().duration == 600.0)
     a.page.get_by_role("button", name="Start").click()
     cut_start, cut_length = SLACK_CASE.thrust_cut or (0.0, 0.0)
     wait_for("flight time past the slack", lambda: flight_time(a.page) > cut_start + cut_length + 1.0, 120.0)
@@ -176,7 +180,7 @@ def test_follow_tracks_the_quad_in_one_browser_and_a_short_slack_stays_latched(
     # The quadrotor climbed 1 m: B's camera went up with it, A's did not move.
     climbed = float(station.session.snapshot().q[2]) - SLACK_CASE.q0[2]
     assert climbed > 0.5, climbed
-    assert shown_camera(b)[2] - start_b[2] > 0.5 * climbed, (start_b, shown_camera(b))
+    wait_for("B's camera up with the quad", lambda: shown_camera(b)[2] - start_b[2] > 0.5 * climbed, 30.0)
     assert np.allclose(b.client.camera.look_at, station.session.snapshot().q[:3], atol=0.1)
     assert np.allclose(shown_camera(a), top, atol=1e-3), shown_camera(a)
     assert np.allclose(a.client.camera.position, top, atol=1e-3)
@@ -208,15 +212,13 @@ def test_the_latch_lasts_until_the_next_flight_and_counts_its_own_slack(
     station: GroundStation, pages: tuple[Browser, Browser]
 ) -> None:
     a, _ = pages
+    a.page.get_by_role("button", name="Stop").click()
     wait_for("the flight saved", lambda: (v := station.session.snapshot()).last is not None and v.saving == 0)
     wait_for("the status on the ground", lambda: a.page.locator("[data-testid=phase]").get_attribute(
         "data-phase") == "finished")  # fmt: skip
     latch = status_latch(a.page)
     assert latch is not None and latch["count"] == 1, latch  # on the ground, still shown
-    duration = a.page.get_by_label("Duration (s)")
-    duration.fill("600")
-    duration.evaluate("e => e.blur()")
-    wait_for("the long flight prepared", lambda: station.session.snapshot().duration == 600.0)
+    assert station.session.snapshot().duration == 600.0
     a.page.get_by_role("button", name="Start").click()
     cut_start, cut_length = SLACK_CASE.thrust_cut or (0.0, 0.0)
     wait_for(

@@ -371,9 +371,7 @@ class SceneView:
         f = np.asarray(force, dtype=float)
         self._arrow = (quad, f) if flying and bool(np.all(np.isfinite(f))) else None
         self._draw_arrow()
-        delta = quad - self._last_quad
-        if float(np.linalg.norm(delta)) > 1e-3:
-            self._follow(delta, quad)
+        self._follow(quad)
         self._last_quad = quad
 
     def set_show_force(self, show: bool) -> None:
@@ -388,14 +386,20 @@ class SceneView:
             quad, f = self._arrow
             self.force_arrow.points = np.array([[quad, quad + FORCE_SCALE * f]], dtype=np.float32)
 
-    def _follow(self, delta: np.ndarray, quad: np.ndarray) -> None:
-        """Move the cameras of the browsers on ``follow`` with the quadrotor (m)."""
+    def _follow(self, quad: np.ndarray) -> None:
+        """Keep the cameras of the browsers on ``follow`` looking at the quadrotor (m), at the orbit offset
+        each browser has now. Anchored to the quad, not moved by its steps: a browser's echo of an older
+        camera pose (it reports its camera asynchronously) costs no step, and a slow drift is followed."""
         for client in self._cameras():
             if self._presets(client) != "follow":
                 continue
             cam = client.camera
+            look = np.asarray(cam.look_at, dtype=float)
+            if float(np.linalg.norm(look - quad)) <= 1e-3:
+                continue
+            offset = np.asarray(cam.position, dtype=float) - look
             with client.atomic():
-                cam.position = tuple(np.asarray(cam.position) + delta)
+                cam.position = tuple(quad + offset)
                 cam.look_at = tuple(quad)
 
     def _render_trail(
