@@ -197,17 +197,21 @@ def test_a_second_browser_and_a_reload_see_the_same_state(
         assert float(slider_box(other, "k_px").input_value()) == pytest.approx(5.15)
         other.reload()
         other.locator("[data-testid=metrics-table]").wait_for(timeout=20_000)
-        # Camera presets reach every browser: "top" looks straight down from 9 m above the flight.
+        # A camera preset is the browser's own: "top" looks straight down from 9 m above the flight in the
+        # browser that chose it (the newest client, after the reload) and leaves the first browser's view.
         other.get_by_role("tab", name="Flight").click()
+        before = {cid: float(c.camera.position[2]) for cid, c in station.server.get_clients().items()}
         choose(other, "Camera", "top")
-        end = time.monotonic() + 10.0
-        heights: list[float] = []
+        end = time.monotonic() + 20.0
+        heights: dict[int, float] = {}
         while time.monotonic() < end:
-            heights = [float(c.camera.position[2]) for c in station.server.get_clients().values()]
-            if heights and all(abs(h - (-2.1925 + 9.0)) < 0.05 for h in heights):
+            heights = {cid: float(c.camera.position[2]) for cid, c in station.server.get_clients().items()}
+            if len(heights) == 2 and abs(heights[max(heights)] - (-2.1925 + 9.0)) < 0.05:
                 break
             time.sleep(0.05)
-        assert len(heights) == 2 and all(abs(h - 6.8075) < 0.05 for h in heights), heights
+        assert len(heights) == 2 and abs(heights[max(heights)] - 6.8075) < 0.05, heights
+        first = min(heights)
+        assert abs(heights[first] - before[first]) < 1e-6 and abs(heights[first] - 6.8075) > 1.0, heights
         choose(other, "Camera", "overview")
     finally:
         other.close()
