@@ -7,12 +7,12 @@ import json
 import math
 from html.parser import HTMLParser
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from chromium import CHROMIUM, CHROMIUM_ARGS, require_chromium
 from cli_process import run_cli, run_cli_in_process
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -140,29 +140,24 @@ def test_comparison_marks_the_better_value_in_each_cell(flights: dict[str, Path]
 
 
 @pytest.mark.browser
-def test_report_renders_in_headless_chromium(flights: dict[str, Path], tmp_path: Path) -> None:
-    from playwright.sync_api import sync_playwright
-
+def test_report_renders_in_headless_chromium(browser: Any, flights: dict[str, Path], tmp_path: Path) -> None:
     out = write_report([flights["adaptive"], flights["lqr"]], tmp_path / "comparison.html")
     requests: list[str] = []
-    with sync_playwright() as p:
-        require_chromium()
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page()
-            page.on("request", lambda r: requests.append(r.url))
-            page.goto(out.resolve().as_uri())
-            page.wait_for_load_state("load")
-            images = page.eval_on_selector_all(
-                "img", "els => els.map(e => [e.complete, e.naturalWidth, e.naturalHeight, e.alt])"
-            )
-            n_tables = page.eval_on_selector_all("table", "els => els.length")
-            metrics_cells = page.eval_on_selector_all("table.metrics td", "els => els.length")
-            best = page.eval_on_selector_all("table.metrics td.best", "els => els.length")
-            heading = page.inner_text("h1")
-            page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
-        finally:
-            browser.close()
+    page = browser.new_page()
+    try:
+        page.on("request", lambda r: requests.append(r.url))
+        page.goto(out.resolve().as_uri())
+        page.wait_for_load_state("load")
+        images = page.eval_on_selector_all(
+            "img", "els => els.map(e => [e.complete, e.naturalWidth, e.naturalHeight, e.alt])"
+        )
+        n_tables = page.eval_on_selector_all("table", "els => els.length")
+        metrics_cells = page.eval_on_selector_all("table.metrics td", "els => els.length")
+        best = page.eval_on_selector_all("table.metrics td.best", "els => els.length")
+        heading = page.inner_text("h1")
+        page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
+    finally:
+        page.close()
     assert [alt for *_, alt in images] == [
         "positions",
         "swing angles",
@@ -293,7 +288,9 @@ def test_report_cli_writes_next_to_the_log_and_compares(flights: dict[str, Path]
     res = run_cli("report", str(flights["lqr"]), cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert (flights["lqr"] / "report.html").exists() and "report.html" in res.stdout
-    res = run_cli("report", str(flights["adaptive"]), str(flights["lqr"] / "flight.parquet"), cwd=tmp_path)
+    res = run_cli_in_process(  # the comparison in this process (report's real process: the line above)
+        "report", str(flights["adaptive"]), str(flights["lqr"] / "flight.parquet"), cwd=tmp_path
+    )
     assert res.returncode == 0, res.stderr
     page = (tmp_path / "comparison.html").read_text()
     assert "adaptive / case1" in page and "lqr / case1" in page and 'class="best"' in page
