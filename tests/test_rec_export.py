@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from cli_process import run_cli
+from cli_process import run_cli, run_cli_in_process
 from mcap.reader import make_reader
 
 from app.commands.fly import start_recorder, write_flight
@@ -46,7 +46,8 @@ def test_csv_has_every_column_and_value(lqr_flight: Path, tmp_path: Path) -> Non
 
 
 def test_mcap_has_json_channels_with_every_tick(lqr_flight: Path, tmp_path: Path) -> None:
-    r = run_cli("export", str(lqr_flight / "flight.parquet"), "--format", "mcap", cwd=tmp_path)
+    # In this process: export's real process is the CSV test's.
+    r = run_cli_in_process("export", str(lqr_flight / "flight.parquet"), "--format", "mcap", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = lqr_flight / "flight.mcap"
     log = read_log(lqr_flight)

@@ -107,16 +107,15 @@ def test_open_loop_on_a_simulated_flight_gives_the_recorded_forces(library: Path
     assert set(got) == {"ticks", "max_force_diff_N"}
     assert got["ticks"] == len(read_log(orig).frame)
     assert got["max_force_diff_N"] <= 1e-9
+    # The same command with other options in this process (its real process: the first one above).
     changed = json.loads(
-        run_cli(
-            "replay", str(orig), "--open-loop", "--json", "--set", "gains.k_px=6", cwd=tmp_path, timeout=LONG
+        run_cli_in_process(
+            "replay", str(orig), "--open-loop", "--json", "--set", "gains.k_px=6", cwd=tmp_path
         ).stdout
     )
     # k_px acts on e_x (at most 1 m, at the start): the force differs by at most (6 - 4.9) N x 1 m.
     assert 0.5 < changed["max_force_diff_N"] <= 1.1 + 1e-9
-    text = run_cli(
-        "replay", str(orig), "--open-loop", "--controller", "lqr", cwd=tmp_path, timeout=LONG
-    ).stdout
+    text = run_cli_in_process("replay", str(orig), "--open-loop", "--controller", "lqr", cwd=tmp_path).stdout
     assert "max |f_replayed - f_recorded|" in text and float(text.split("= ")[1].split()[0]) > 0.01
 
 

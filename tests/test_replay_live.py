@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from app.recording.logfile import read_log, read_metadata
-from tests.cli_process import run_cli
+from tests.cli_process import run_cli, run_cli_in_process
 
 pytestmark = pytest.mark.network
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,8 +32,14 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
-def open_loop(folder: Path, *extra: str) -> dict[str, float]:
-    result = run_cli("replay", str(folder), "--open-loop", "--json", *extra, cwd=folder.parent, timeout=LONG)
+def open_loop(folder: Path, *extra: str, in_process: bool = False) -> dict[str, float]:
+    """``replay --open-loop --json`` on ``folder``; ``in_process``: through ``app.cli.main`` in this process
+    (for a second run of a command a test already ran through a real process)."""
+    args = ("replay", str(folder), "--open-loop", "--json", *extra)
+    if in_process:
+        result = run_cli_in_process(*args, cwd=folder.parent)
+    else:
+        result = run_cli(*args, cwd=folder.parent, timeout=LONG)
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)
 
@@ -111,7 +117,7 @@ def test_open_loop_on_a_zenoh_flight_gives_the_recorded_forces(zenoh_flight: Pat
     got = open_loop(zenoh_flight)
     assert got["ticks"] > 100
     assert got["max_force_diff_N"] <= 1e-9
-    assert open_loop(zenoh_flight, "--set", "gains.k_dgx=2.0")["max_force_diff_N"] > 1e-4
+    assert open_loop(zenoh_flight, "--set", "gains.k_dgx=2.0", in_process=True)["max_force_diff_N"] > 1e-4
 
 
 def test_open_loop_on_a_mavlink_flight_gives_the_recorded_forces(mavlink_flight: Path) -> None:
@@ -119,7 +125,7 @@ def test_open_loop_on_a_mavlink_flight_gives_the_recorded_forces(mavlink_flight:
     got = open_loop(mavlink_flight)
     assert got["ticks"] > 100
     assert got["max_force_diff_N"] <= 1e-9
-    assert open_loop(mavlink_flight, "--set", "gains.k_pz=20")["max_force_diff_N"] > 1e-4
+    assert open_loop(mavlink_flight, "--set", "gains.k_pz=20", in_process=True)["max_force_diff_N"] > 1e-4
 
 
 def test_live_flight_is_re_flown_on_the_identified_plant(zenoh_flight: Path, tmp_path: Path) -> None:
@@ -136,8 +142,8 @@ def test_live_flight_is_re_flown_on_the_identified_plant(zenoh_flight: Path, tmp
     # mocap-sim flies the same model, but behind a link and, on a busy machine, through holds the re-flight
     # does not have: the difference is a measured number, here a sanity bound.
     diff = json.loads(
-        run_cli(
-            "replay", str(zenoh_flight), "--json", "--out", str(tmp_path / "j"), cwd=tmp_path, timeout=LONG
+        run_cli_in_process(  # replay's real process: the first one above
+            "replay", str(zenoh_flight), "--json", "--out", str(tmp_path / "j"), cwd=tmp_path
         ).stdout
     )
     assert 0.0 < diff["difference"]["rms_position_norm_m"] < 0.5

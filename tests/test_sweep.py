@@ -15,7 +15,7 @@ import pytest
 
 from app.batch.sweep import METRIC_COLUMNS, metric_value
 from app.cli import main
-from tests.cli_process import run_cli
+from tests.cli_process import run_cli, run_cli_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = [
@@ -136,7 +136,9 @@ def test_from_sweep_reflies_a_row_as_a_logged_flight_with_the_rows_metrics(
 def test_from_sweep_needs_a_row_that_exists(grid_sweep: Path, tmp_path: Path) -> None:
     r = run_cli("fly", "--from-sweep", str(grid_sweep), "--row", "99", "--out", str(tmp_path / "f"), cwd=ROOT)
     assert r.returncode == 2 and "no row 99" in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    r = run_cli("fly", "--from-sweep", str(tmp_path), "--row", "0", "--out", str(tmp_path / "f"), cwd=ROOT)
+    r = run_cli_in_process(  # the real process of a bad --from-sweep: the line above
+        "fly", "--from-sweep", str(tmp_path), "--row", "0", "--out", str(tmp_path / "f"), cwd=ROOT
+    )
     assert r.returncode == 2 and "not a sweep folder" in r.stderr
 
 
