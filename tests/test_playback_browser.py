@@ -224,13 +224,26 @@ def loop_quad(page: Any) -> np.ndarray:
     return np.array([float(v) for v in page.locator("[data-testid=quad]").inner_text().split(",")])
 
 
-def wait_quad_at(page: Any, where: Any, atol: float, timeout: float = 30.0) -> np.ndarray:
-    """The quad's scene position once it is within ``atol`` m of ``where()`` (read again each time)."""
+def scene_and_status_quad(page: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The quad's scene position and the status bar's loop position (m), read in one turn of the page's
+    event loop: no update can land between the two while the loop flies on (two reads could straddle one)."""
+    scene, status = page.evaluate(
+        """() => {
+            const p = window.__viserMutable.nodeRefFromName['/quad'].position;
+            return [[p.x, p.y, p.z], document.querySelector('[data-testid=quad]').innerText];
+        }"""
+    )
+    return np.array(scene), np.array([float(v) for v in status.split(",")])
+
+
+def wait_quad_at_loop(page: Any, atol: float, timeout: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """The quad's scene position and the loop's (status bar) once they agree within ``atol`` m, both read
+    together each time; the last pair read after ``timeout`` s."""
     end = time.monotonic() + timeout
     while True:
-        shown, expected = quad_position(page), where()
-        if np.max(np.abs(shown - expected)) <= atol or time.monotonic() > end:
-            return shown
+        shown, loop = scene_and_status_quad(page)
+        if np.max(np.abs(shown - loop)) <= atol or time.monotonic() > end:
+            return shown, loop
         page.wait_for_timeout(100)
 
 
@@ -244,8 +257,8 @@ def test_a_second_browser_keeps_the_live_view_while_the_first_plays_back(
     other = open_second_browser(browser, server)
     try:
         assert other.locator("[data-testid=phase]").get_attribute("data-phase") == "flying"
-        shown = wait_quad_at(other, lambda: loop_quad(other), 5e-3)
-        assert np.allclose(shown, loop_quad(other), atol=5e-3), (shown, loop_quad(other))
+        shown, loop = wait_quad_at_loop(other, 5e-3)
+        assert np.allclose(shown, loop, atol=5e-3), (shown, loop)
         other.get_by_role("tab", name="Library").click()
         other.get_by_role("button", name="Open").wait_for(timeout=30_000)
         assert not other.locator("[data-testid=playback]").is_visible()
@@ -260,7 +273,8 @@ def test_a_second_browser_keeps_the_live_view_while_the_first_plays_back(
         loop = loop_quad(other)
         assert distance_to(logged_near(log, t), loop) > 0.3  # the two places are far apart
         assert distance_to(logged_near(log, t), shown_b) > 0.3, shown_b
-        assert np.allclose(wait_quad_at(other, lambda: loop_quad(other), 5e-3), loop_quad(other), atol=5e-3)
+        shown_b, loop = wait_quad_at_loop(other, 5e-3)
+        assert np.allclose(shown_b, loop, atol=5e-3), (shown_b, loop)
         # B's live view follows the loop: its clock moves on while A stays paused on the log.
         t_loop = float(other.locator("[data-testid=t]").inner_text())
         other.wait_for_function(

@@ -37,6 +37,7 @@ from core.params import Gains
 
 RATE = 240.0
 KILL_AT = 2.6  # s of flight time (wall clock since started_at) when the kill -9 is sent
+RECORDED_BEFORE_KILL = 2.0  # s of flight time on disk before the kill -9 may be sent
 META = {"scenario": "synthetic", "controller": "adaptive", "source": "sim", "t0": 0.0, "started_at": "x"}
 
 
@@ -177,6 +178,14 @@ def test_a_journal_killed_before_its_first_tick_is_removed(tmp_path: Path) -> No
     assert recover(tmp_path).action == "empty"
 
 
+def recorded_until(folder: Path) -> float:
+    """The last tick's ``t`` (s) in the intact batches of a live journal; -inf before the first batch."""
+    last = -math.inf
+    for batch in iter_batches(folder):
+        last = float(batch.column("t")[-1].as_py())
+    return last
+
+
 @pytest.mark.parametrize("how", ["recover-command", "next-start"])
 def test_kill_9_mid_flight_loses_at_most_one_second(tmp_path: Path, how: str) -> None:
     """A real ``swingfree fly --realtime`` killed with SIGKILL; the flight time it had reached is bounded above
@@ -210,6 +219,12 @@ def test_kill_9_mid_flight_loses_at_most_one_second(tmp_path: Path, how: str) ->
             assert time.monotonic() < deadline, "no journal within 30 s"
             time.sleep(0.02)
         started = dt.datetime.fromisoformat(read_header(folder).metadata["started_at"]).timestamp()
+        # A loaded machine can pace the flight behind the wall clock: first wait until the journal on disk
+        # has reached RECORDED_BEFORE_KILL of flight time (an event, not a race with the clock), then aim.
+        while recorded_until(folder) < RECORDED_BEFORE_KILL:
+            assert child.poll() is None, child.stderr.read().decode() if child.stderr else ""
+            assert time.monotonic() < deadline + 60, "the journal did not reach 2 s of flight in 90 s"
+            time.sleep(0.02)
         time.sleep(max(0.0, started + KILL_AT - time.time()))
         assert child.poll() is None
         os.kill(child.pid, signal.SIGKILL)
@@ -243,7 +258,7 @@ def test_kill_9_mid_flight_loses_at_most_one_second(tmp_path: Path, how: str) ->
     print(
         f"\nkill -9 at flight time <= {reached:.3f} s; last recorded tick t = {t[-1]:.3f} s; lost <= {lost:.3f} s"
     )
-    assert t[-1] >= 2.0 and t[-1] < 29.0  # killed mid-flight
+    assert t[-1] >= RECORDED_BEFORE_KILL and t[-1] < 29.0  # killed mid-flight
     assert lost >= 0.0  # the bound is honest: nothing recorded after the kill
     assert lost <= 1.0
     assert np.allclose(np.diff(t), 1e-3)  # every tick up to the last one is there, no gap
