@@ -117,9 +117,11 @@ class ClientViews:
             with self._lock:
                 hide = not view.show_force and cid not in own_scene
             if hide and view.shadow is None:
-                view.shadow = view.client.scene.add_frame(FORCE_NODE, show_axes=False, visible=False)
+                with view.client.atomic():  # one message to that browser only
+                    view.shadow = view.client.scene.add_frame(FORCE_NODE, show_axes=False, visible=False)
             elif not hide and view.shadow is not None:
-                view.shadow.remove()
+                with view.client.atomic():
+                    view.shadow.remove()
                 view.shadow = None
 
     def release(self, client_id: int) -> None:

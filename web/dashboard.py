@@ -223,9 +223,7 @@ class Dashboard:
         if self.playbacks is not None:
             self.playbacks.draw()
         if self.views is not None:
-            own = self.playbacks.own_scenes() if self.playbacks is not None else set()
-            with self.server.atomic():
-                self.views.sync(own)
+            self.views.sync(self.playbacks.own_scenes() if self.playbacks is not None else set())
         self.frames += 1
 
     def _run(self) -> None:
