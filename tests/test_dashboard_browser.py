@@ -118,8 +118,13 @@ def test_start_moves_the_quad_and_plots_stream(page: Any, station: GroundStation
     before = quad_position(page)
     page.get_by_role("button", name="Start").click()
     page.wait_for_function("() => document.querySelector('[data-testid=phase]').dataset.phase === 'flying'")
-    page.wait_for_timeout(1500)
+    # The quad leaves its start within a few seconds of flight; a loaded machine may fly slower than real
+    # time, so wait for it (the browser's own scene) instead of a fixed wall-clock time.
+    end = time.monotonic() + 60.0
     after = quad_position(page)
+    while time.monotonic() < end and max(abs(a - b) for a, b in zip(after, before, strict=True)) <= 0.05:
+        page.wait_for_timeout(100)
+        after = quad_position(page)
     assert max(abs(a - b) for a, b in zip(after, before, strict=True)) > 0.05, (before, after)
     snap = station.session.snapshot()
     assert after == pytest.approx(list(snap.q[:3]), abs=0.3)  # what the browser shows is the loop's state
