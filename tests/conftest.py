@@ -18,12 +18,15 @@ from typing import IO, Any
 import pytest
 from chromium import CHROMIUM, CHROMIUM_ARGS, require_chromium
 
-#: Whole modules paced against the wall clock (their module-scoped fixtures fly in real time too).
+#: Whole modules paced against the wall clock (their module-scoped fixtures fly in real time too). The two
+#: browser modules compare what a browser shows with the loop flying in real time: a busy CPU delays the page.
 REALTIME_MODULES = {
     "test_cable_status",
+    "test_dashboard_browser",
     "test_mavlink_link",
     "test_mocap_bridge",
     "test_natnet_fake",
+    "test_playback_browser",
     "test_replay_live",
     "test_ros2_fly",
     "test_ros2_mocap",
