@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import math
 import threading
@@ -38,6 +39,8 @@ from transports.mavlink_link import MavlinkLink
 log = logging.getLogger("swingfree.mavlink")
 
 MAV_CMD_DO_SET_MODE = 176
+#: Longest step (s) between two tracking samples that the hover estimate differentiates across.
+MAX_HOVER_GAP_S = 0.05
 
 
 @dataclass
@@ -199,7 +202,17 @@ class MavlinkBridge:
         keep = np.concatenate(([True], np.diff(t) > 1e-6))
         t, vz = t[keep], vz[keep]
         u, b3z = np.asarray(s.u)[order][keep], np.asarray(s.b3z)[order][keep]
-        az = np.gradient(vz, t)
+        # Differentiate each stretch of tracking on its own: across a gap (a hold, a late sample) the
+        # difference quotient is not the acceleration of either side.
+        az = np.full(t.size, np.nan)
+        cuts = np.flatnonzero(np.diff(t) > MAX_HOVER_GAP_S) + 1
+        for lo, hi in itertools.pairwise((0, *cuts.tolist(), t.size)):
+            if hi - lo >= 5:
+                az[lo:hi] = np.gradient(vz[lo:hi], t[lo:hi])
+        ok = np.isfinite(az)
+        t, vz, u, b3z, az = t[ok], vz[ok], u[ok], b3z[ok], az[ok]
+        if t.size < 50:
+            return None
         p = self.scenario.plant
         try:
             fit = estimate_hover_throttle(
