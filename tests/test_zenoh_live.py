@@ -222,9 +222,10 @@ def _direct_faults(run: FaultRun, session: Any, vehicle: str) -> None:
             put("seq", dup)  # the same seq again (a duplicate)
             put("seq", json.dumps({**m, "seq": seq - 20, "t": t - 0.1}).encode())  # out of order
             p = m["quad"]["p"]
-            # 24 periods (0.1 s) ahead, so that it reaches the gate before the real sample of that seq does
-            # even when this process runs late (3 periods were overtaken on a loaded machine and counted as
-            # "seq"), and 30 m away: beyond the 0.5 m per period that the gate allows over 24 periods.
+            # 24 periods (0.1 s) ahead, so that it reaches the gate before the real sample of that seq does,
+            # and 30 m away: beyond the 0.5 m per period that the gate allows over 24 periods. When this
+            # process's view of the stream runs late the real sample may still overtake it: then the jump is
+            # dropped as out of order ("seq") instead, which the count below allows.
             jump = {
                 **m,
                 "seq": seq + 24,
@@ -273,21 +274,11 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Runs]:
     )  # fmt: skip
     # 2. Faults: the ned frame; payload marker lost 3-4 s; mocap stops at 5.5 s; a cable 10 % longer than
     #    the configured l.
-    pb, pc = free_port(), free_port()
-    fault_sim = spawn(
-        ["mocap-sim", "--listen", endpoint(pb), "--vehicle", "faulty", "--frame", "ned",
-         "--payload-loss-window", "3:4", "--stop-after", "5.5", "--duration", "25", *NEAR_START, *lib,
-         "--set", "plant.l=1.2"],
-        base / "fault_sim.log",
-    )  # fmt: skip
-    fault_folder = base / "faults"
-    fault_fly = spawn(
-        ["fly", "--mocap", "zenoh", "--zenoh-connect", endpoint(pb), "--zenoh-listen", endpoint(pc),
-         "--vehicle", "faulty", "--duration", "7.5", "--out", str(fault_folder), "--no-report", *lib],
-        base / "fault_fly.log",
-    )  # fmt: skip
+    # This process listens first and both fault processes connect to it, so it sees their streams from
+    # their first message (connecting to them afterwards missed the first seconds on a slow start).
+    pb, pd = free_port(), free_port()
     stream = Stream()
-    session = open_session(connect=[endpoint(pb), endpoint(pc)])
+    session = open_session(listen=[endpoint(pd)])
     keys = Keys("faulty")
     subs = [
         session.declare_subscriber(
@@ -300,6 +291,18 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Runs]:
             keys.mocap, lambda s: stream.mocap.append((time.monotonic(), s.payload.to_bytes()))
         ),
     ]
+    fault_sim = spawn(
+        ["mocap-sim", "--listen", endpoint(pb), "--zenoh-connect", endpoint(pd), "--vehicle", "faulty",
+         "--frame", "ned", "--payload-loss-window", "3:4", "--stop-after", "5.5", "--duration", "25",
+         *NEAR_START, *lib, "--set", "plant.l=1.2"],
+        base / "fault_sim.log",
+    )  # fmt: skip
+    fault_folder = base / "faults"
+    fault_fly = spawn(
+        ["fly", "--mocap", "zenoh", "--zenoh-connect", endpoint(pb), "--zenoh-connect", endpoint(pd),
+         "--vehicle", "faulty", "--duration", "7.5", "--out", str(fault_folder), "--no-report", *lib],
+        base / "fault_fly.log",
+    )  # fmt: skip
     fault = FaultRun(fault_fly, fault_sim, fault_folder, base / "fault_fly.log", stream)
     director = threading.Thread(target=_direct_faults, args=(fault, session, "faulty"), daemon=True)
     director.start()
@@ -343,7 +346,13 @@ def test_mocap_sim_and_fly_converge_to_the_target(runs: Runs) -> None:
     target = (0.5, -1.0, -1.7)
     for col, goal, band in zip(("x", "y", "z"), target, (0.08, 0.10, 0.03), strict=True):
         assert abs(tail[col].mean() - goal) < band
-    assert (df["mode"] == "track").all()
+    # Tracking throughout. Four paced processes share two cores here: should the scheduler hold the mocap
+    # back past stale_hold_s, the only departure allowed is the failsafe's own, a brief hold it records.
+    off = df[df["mode"] != "track"]
+    holds = [e for e in meta["events"] if e["kind"] == "failsafe" and e["details"]["to"] == "hold"]
+    assert set(off["mode"]) <= {"hold"} and len(off) <= 0.02 * len(df), off["mode"].value_counts()
+    assert all("mocap stale" in e["details"]["reason"] for e in holds), holds
+    assert (len(off) == 0) == (len(holds) == 0)
     c = meta["live"]["counters"]
     assert c["mocap_rejected"] == 0 and c["cmd_sent"] >= c["mocap_accepted"] > 0.9 * 240 * 8
     # The start state is the measured one (mocap-sim started at NEAR_START, published in y_up).
@@ -362,15 +371,19 @@ def test_faults_are_dropped_counted_and_failsafes_act_in_time(runs: Runs) -> Non
     last_state = decode_json_object(stream.state[-1][1], "state")
     counters = last_state["counters"]
     rejected = counters["rejected"]
-    for reason in ("json", "non_finite", "shape", "frame", "seq", "jump"):
-        assert rejected.get(reason, 0) >= run.injected[reason], (reason, rejected, run.injected)
+    for reason in ("json", "non_finite", "shape", "frame", "seq"):
+        assert rejected.get(reason, 0) >= run.injected[reason], f"{reason}: {counters} {run.injected}"
+    # Every jump was dropped: as a jump, or as out of order when the real sample of its seq overtook it.
+    jumps = rejected.get("jump", 0) + rejected.get("seq", 0) - run.injected["seq"]
+    assert rejected.get("jump", 0) >= 1 and jumps >= run.injected["jump"], f"{counters} {run.injected}"
     assert counters["gains_rejected"] >= 4 and counters["gains_changes"] >= 1
     assert run.gains_after_set is not None and run.gains_after_set["k_px"] == 5.0
     assert run.gains_after_set["k_py"] == 4.9
 
     # The injection window did not disturb tracking or the cmd stream.
     t0, t1 = run.inject_window
-    window = [t for t, c in cmds if t0 - 0.05 < t < t1 + 0.2]
+    # Gaps on the station's own clock (cmd.t): this process's receipt times also carry its own scheduling.
+    window = [c.t for t, c in cmds if t0 - 0.05 < t < t1 + 0.2]
     assert {c.mode for t, c in cmds if t0 - 0.05 < t < t1 + 0.2} == {"track"}
     assert max(b - a for a, b in itertools.pairwise(window)) < 0.05
 
@@ -394,10 +407,12 @@ def test_faults_are_dropped_counted_and_failsafes_act_in_time(runs: Runs) -> Non
     print(f"cmd rate while stale: {len(stale) / (stale[-1] - stale[0]):.1f} Hz")
     assert len(stale) / (stale[-1] - stale[0]) >= 20.0
     assert max(b - a for a, b in itertools.pairwise(stale)) < 0.15
-    for _, c in cmds:
-        if c.mode in ("hold", "land"):
+    # With the mocap gone both are open loop: level, hover (hold) or less (land) thrust. (A hold earlier in
+    # the flight, e.g. a sample late on a loaded machine, flies closed loop about the position it knew.)
+    for t, c in cmds:
+        if t > t_last and c.mode in ("hold", "land"):
             assert c.q == (1.0, 0.0, 0.0, 0.0)
-        if c.mode == "land":
+        if t > t_last and c.mode == "land":
             assert 0.0 < c.thrust < 0.5 and c.mocap_seq is None
 
     # Operator kill: zero thrust, latched.
