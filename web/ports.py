@@ -2,9 +2,9 @@
 
 ``Operator`` is the command side: every method only hands a value to the control loop's mailbox and returns
 at once, so viser callbacks never touch loop state. ``SessionView`` is the read side, an immutable snapshot
-the loop publishes; ``SampleView`` one decimated row of the live plots. ``app.session.Session`` (the
-simulated plant) and ``app.live_station.LiveStation`` (a live vehicle: mocap over zenoh, MAVLink), with
-``app.session.Snapshot`` and ``Sample``, satisfy these.
+the loop publishes; ``SampleView`` one decimated row of the live plots. ``app.station.sim_session.Session``
+(the simulated plant) and ``app.live_station.LiveStation`` (a live vehicle: mocap over zenoh, MAVLink), with
+``app.station.views.Snapshot`` and ``Sample``, satisfy these.
 
 Units: SI, world frame z up (docs/interfaces.md 1); angles in rad, times in s.
 """
@@ -39,7 +39,7 @@ class FlightSummaryView(Protocol):
 
 
 class SessionView(Protocol):
-    """One published state of the ground station (see ``app.session.Snapshot`` for the meaning of each)."""
+    """One published state of the ground station (see ``app.station.views.Snapshot`` for each)."""
 
     @property
     def phase(self) -> str: ...
