@@ -383,9 +383,11 @@ def test_faults_are_dropped_counted_and_failsafes_act_in_time(runs: Runs) -> Non
     # The injection window did not disturb tracking or the cmd stream.
     t0, t1 = run.inject_window
     # Gaps on the station's own clock (cmd.t): this process's receipt times also carry its own scheduling.
+    # Five paced processes share two cores here, so one interval may stretch (64 ms seen in CI); a loop
+    # that the bad messages wedged would go stale_hold_s (0.1 s) without a command.
     window = [c.t for t, c in cmds if t0 - 0.05 < t < t1 + 0.2]
     assert {c.mode for t, c in cmds if t0 - 0.05 < t < t1 + 0.2} == {"track"}
-    assert max(b - a for a, b in itertools.pairwise(window)) < 0.05
+    assert max(b - a for a, b in itertools.pairwise(window)) < 0.1
 
     # Payload marker lost for 1 s: degraded, then track again.
     degraded = [t for t, c in cmds if c.mode == "degraded"]
