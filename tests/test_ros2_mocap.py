@@ -124,13 +124,13 @@ def test_bridge_layout_pose_stamped_quad_and_payload() -> None:
         _ready(pair, put)
         n = len(pair.got)
         put((1.5, 2.0, 0.5))
-        assert wait_for(lambda: len(pair.got) > n)
-        sample = decode_mocap(pair.got[-1])
-        assert (
-            sample.quad_p == (1.5, 2.0, 0.5) and sample.payload_valid and sample.payload_p == (1.0, 2.0, -0.6)
-        )
+        # Warm-up samples still in flight may land after ``n`` was read: wait for this frame itself.
+        assert wait_for(lambda: any(decode_mocap(raw).quad_p == (1.5, 2.0, 0.5) for raw in pair.got[n:]))
+        raw = next(raw for raw in pair.got[n:] if decode_mocap(raw).quad_p == (1.5, 2.0, 0.5))
+        sample = decode_mocap(raw)
+        assert sample.payload_valid and sample.payload_p == (1.0, 2.0, -0.6)
         assert sample.t == pytest.approx(stamp[0] * 1e-9)  # the ROS stamp, not the arrival
-        assert json.loads(pair.got[-1])["stamp"] == "source"
+        assert json.loads(raw)["stamp"] == "source"
         # a stale quad stamp (older than the last) is dropped and counted; garbage is counted as bad
         n = len(pair.got)
         pair.ros.put(
@@ -148,8 +148,9 @@ def test_bridge_layout_pose_stamped_quad_and_payload() -> None:
         pair.ros.put(
             "vrpn_mocap/quad/pose", encode_pose_stamped(stamp[0], "world", (1.7, 2.0, 0.5), (1, 0, 0, 0))
         )
-        assert wait_for(lambda: len(pair.got) > n)
-        assert not decode_mocap(pair.got[-1]).payload_valid
+        assert wait_for(lambda: any(decode_mocap(raw).quad_p == (1.7, 2.0, 0.5) for raw in pair.got[n:]))
+        late = next(decode_mocap(raw) for raw in pair.got[n:] if decode_mocap(raw).quad_p == (1.7, 2.0, 0.5))
+        assert not late.payload_valid
     finally:
         source.close()
         pair.close()
