@@ -46,10 +46,10 @@ from app.station.views import (
     Sample,
     Snapshot,
     TickStats,
+    write_summary,
 )
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
-from core.metrics import MetricsError
 from core.params import Gains, ParameterError, as_dict, check_value
 from core.scenarios import Scenario
 
@@ -324,21 +324,16 @@ class LiveStation:
         )
 
     def _save(self, number: int, folder: Path, controller: str, label: str, result: FlightResult) -> None:
-        metrics: dict[str, Any] | None = None
-        note = ""
-        try:
-            metrics = self._write_flight(folder, result, controller)
-        except MetricsError as exc:
-            note = f"no metrics: {exc}"
-        except Exception as exc:  # the operator must hear about any failure
-            note = f"could not save the flight: {type(exc).__name__}: {exc}"
-        summary = FlightSummary(number, folder, label, metrics, note)
+        summary = write_summary(self._write_flight, number, folder, controller, label, result)
+        metrics = summary.metrics
         with self._lock:
             self._saving -= 1
             if metrics is not None:
                 self._previous, self._last = self._last, summary
         self._notify(
-            f"flight {number} saved to {folder}" if metrics is not None else f"flight {number}: {note}"
+            f"flight {number} saved to {folder}"
+            if metrics is not None
+            else f"flight {number}: {summary.note}"
         )
 
     def reset(self) -> None:

@@ -26,7 +26,6 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -57,8 +56,8 @@ from app.station.views import (
     Sample,
     Snapshot,
     TickStats,
+    write_summary,
 )
-from core.metrics import MetricsError
 from core.params import Gains, ParameterError, PlantParams, as_dict, check_value, with_values
 from core.scenarios import CASES, Scenario, validate
 
@@ -425,15 +424,7 @@ class Session(OperatorRequests):
 
     def _save(self, number: int, folder: Path, controller: str, label: str, result: FlightResult) -> None:
         """Writer thread: finish the flight folder (log, metrics, report), then tell the loop."""
-        metrics: dict[str, Any] | None = None
-        note = ""
-        try:
-            metrics = self._write_flight(folder, result, controller)
-        except MetricsError as exc:
-            note = f"no metrics: {exc}"
-        except Exception as exc:  # the loop must hear about any failure; the operator sees it
-            note = f"could not save the flight: {type(exc).__name__}: {exc}"
-        self._mailbox.put(Saved(FlightSummary(number, folder, label, metrics, note)))
+        self._mailbox.put(Saved(write_summary(self._write_flight, number, folder, controller, label, result)))
 
     def _saved(self, summary: FlightSummary) -> None:
         self._saving -= 1

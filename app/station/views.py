@@ -17,6 +17,7 @@ import numpy as np
 
 from app.flight import FlightResult
 from core.autopilot import AutopilotStatus
+from core.metrics import MetricsError
 from core.model import Vec5, payload_position
 from core.params import Gains, PlantParams
 
@@ -165,6 +166,22 @@ class Snapshot:
 FlightWriter = Callable[[Path, FlightResult, str], dict[str, Any]]
 #: Picks a new flight folder under the library root for a scenario and controller name.
 FolderChooser = Callable[[Path, str, str], Path]
+
+
+def write_summary(
+    write_flight: FlightWriter, number: int, folder: Path, controller: str, label: str, result: FlightResult
+) -> FlightSummary:
+    """Writer thread: finish flight ``number``'s folder with ``write_flight`` (log, metrics, report) and say
+    how it went; a failure becomes the summary's note (the operator must hear of any), never an exception."""
+    metrics: dict[str, Any] | None = None
+    note = ""
+    try:
+        metrics = write_flight(folder, result, controller)
+    except MetricsError as exc:
+        note = f"no metrics: {exc}"
+    except Exception as exc:  # the loop must hear about any failure; the operator sees it
+        note = f"could not save the flight: {type(exc).__name__}: {exc}"
+    return FlightSummary(number, folder, label, metrics, note)
 
 
 class TickStats:
