@@ -347,10 +347,11 @@ def test_mocap_sim_and_fly_converge_to_the_target(runs: Runs) -> None:
     for col, goal, band in zip(("x", "y", "z"), target, (0.08, 0.10, 0.03), strict=True):
         assert abs(tail[col].mean() - goal) < band
     # Tracking throughout. Four paced processes share two cores here: should the scheduler hold the mocap
-    # back past stale_hold_s, the only departure allowed is the failsafe's own, a brief hold it records.
+    # back past stale_hold_s, the only departure allowed is the failsafe's own, a brief hold it records
+    # (0.16 s seen in CI; the start-up stall this test once caught held 0.7 s, 9 % of the flight).
     off = df[df["mode"] != "track"]
     holds = [e for e in meta["events"] if e["kind"] == "failsafe" and e["details"]["to"] == "hold"]
-    assert set(off["mode"]) <= {"hold"} and len(off) <= 0.02 * len(df), off["mode"].value_counts()
+    assert set(off["mode"]) <= {"hold"} and len(off) <= 0.05 * len(df), off["mode"].value_counts()
     assert all("mocap stale" in e["details"]["reason"] for e in holds), holds
     assert (len(off) == 0) == (len(holds) == 0)
     c = meta["live"]["counters"]
