@@ -13,41 +13,17 @@ import math
 import re
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from app.flight import FlightResult, fly_sim
+from app.flight import fly_sim
 from app.recording.library import flight_folder
-from app.recording.writing import write_flight
 from app.station.sim_session import Session
 from app.station.views import Snapshot
 from core.scenarios import case
+from tests.test_cable_status import FakeClock, _write
 from web.flight_panel import status_html
 from web.slack_latch import SlackLatch
-
-
-class FakeClock:
-    """The session's clock and sleep: ``sleep`` advances the clock and keeps each new snapshot."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-        self.session: Session | None = None
-        self.snapshots: list[Snapshot] = []
-
-    def clock(self) -> float:
-        return self.now
-
-    def sleep(self, seconds: float) -> None:
-        self.now += seconds
-        if self.session is not None:
-            snap = self.session.snapshot()
-            if not self.snapshots or self.snapshots[-1] is not snap:
-                self.snapshots.append(snap)
-
-
-def _write(folder: Path, result: FlightResult, controller: str) -> dict[str, Any]:
-    return write_flight(folder, result, controller, report=False)
 
 
 def latched(page: str) -> dict[str, float]:
