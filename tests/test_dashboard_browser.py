@@ -126,8 +126,15 @@ def test_start_moves_the_quad_and_plots_stream(page: Any, station: GroundStation
         page.wait_for_timeout(100)
         after = quad_position(page)
     assert max(abs(a - b) for a, b in zip(after, before, strict=True)) > 0.05, (before, after)
-    snap = station.session.snapshot()
-    assert after == pytest.approx(list(snap.q[:3]), abs=0.3)  # what the browser shows is the loop's state
+    # What the browser shows is the loop's state. The browser trails the loop by its render lag (0.4 m
+    # was seen at 1 m/s on a loaded machine), so compare once the quad has slowed near its target.
+    end = time.monotonic() + 60.0
+    while True:
+        shown, loop = quad_position(page), list(station.session.snapshot().q[:3])
+        if max(abs(a - b) for a, b in zip(shown, loop, strict=True)) <= 0.05 or time.monotonic() > end:
+            break
+        page.wait_for_timeout(100)
+    assert shown == pytest.approx(loop, abs=0.05)
     # The status bar shows the simulated cable taut, with the plant's tension in N (the payload's weight
     # and its swing: about m_p g = 0.75 N for case 1).
     cable = page.locator("[data-testid=cable]")
