@@ -217,11 +217,13 @@ class AutopilotEmulator:
         while not self._stop.is_set():
             now = time.monotonic()
             silent = now < self.silent_until
-            self._drain(now, silent)
+            # Advance to now under the setpoint in force, then take new messages: a setpoint acts from its
+            # arrival, not from the previous step (that made the vehicle answer up to one step early).
             dt = min(now - last, 0.05)
             last = now
             if dt > 0.0:
                 self._step(now, dt)
+            self._drain(now, silent)
             if not silent:
                 if now >= next_hb:
                     self._heartbeat()

@@ -148,3 +148,26 @@ def test_live_flight_is_re_flown_on_the_identified_plant(zenoh_flight: Path, tmp
     )
     assert 0.0 < diff["difference"]["rms_position_norm_m"] < 0.5
     assert "Model error" in (out / "report.html").read_text()
+
+
+#: The attitude time constant (s) of ``tests/mavlink_emulator.py``'s vehicle (its ``--tau`` default).
+EMULATOR_TAU = 0.05
+
+
+def test_identify_fits_the_attitude_lag_of_a_mavlink_vehicle_and_replay_flies_behind_it(
+    mavlink_flight: Path, tmp_path: Path
+) -> None:
+    # A live log has no attitude columns, yet its vehicle turned every force into an attitude: the lag shows
+    # in the motion, and is fitted with the plant.
+    result = run_cli("identify", str(mavlink_flight), "--json", "--out", str(tmp_path), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    tau = json.loads(result.stdout)["attitude_tau"]
+    assert tau["identifiable"] is True, tau
+    # The link's delay adds to the lag, and on a busy machine its jitter; 8 s flights gave 0.0487 s.
+    assert tau["value"] == pytest.approx(EMULATOR_TAU, rel=0.2), tau
+    out = tmp_path / "refly"
+    replayed = run_cli_in_process("replay", str(mavlink_flight), "--out", str(out), cwd=tmp_path)  # 2nd run
+    assert replayed.returncode == 0, replayed.stderr
+    meta = read_metadata(out)
+    assert meta["plant_model"] == "attitude" and meta["attitude_tau"] == pytest.approx(tau["value"])
+    assert meta["replay"]["plant"]["identified"]["attitude_tau"] == pytest.approx(tau["value"])

@@ -41,18 +41,16 @@ class DecodeError(ValueError):
         self.reason = reason
 
 
-_CONSTANTS = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
-
-
 def _loads(payload: bytes | bytearray | memoryview | str) -> Any:
     if isinstance(payload, memoryview):
         payload = payload.tobytes()
     if len(payload) > MAX_MESSAGE_BYTES:
         raise DecodeError("size", f"message of {len(payload)} bytes exceeds {MAX_MESSAGE_BYTES}")
     try:
-        # NaN and Infinity parse (as Python's json writes them) and are rejected where a number is used, so
-        # an untracked body may carry them.
-        return json.loads(payload, parse_constant=_CONSTANTS.__getitem__)
+        # NaN and Infinity parse (json's default, as Python's json writes them) and are rejected where a
+        # number is used, so an untracked body may carry them. No keyword arguments: with any, json.loads
+        # builds a new decoder per message (130 us here, a third of a tick).
+        return json.loads(payload)
     except (ValueError, TypeError, RecursionError) as exc:
         raise DecodeError("json", f"not JSON: {str(exc).splitlines()[0][:80]}") from None
 

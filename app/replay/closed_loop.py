@@ -35,15 +35,16 @@ from app.flight import CONTROLLERS, FlightResult, fly_sim
 from app.recording.library import flight_folder
 from app.recording.logfile import FlightLog, read_log
 from app.recording.recorder import FlightRecorder
-from app.replay.identified import identified_plant, identify_logs
+from app.replay.identified import identified_plant, is_live
+from app.replay.identified_lag import identify_with_lag
 from app.replay.model_error import write_replay_report
 from app.station.settings import LiveSettings
+from core.identify_lag import LAG_NAME
 from core.log_schema import TARGET_COLUMNS
 from core.params import ParameterError, with_values
 from core.scenario_record import ScenarioRecordError, dataclass_from_record, scenario_from_record
 from core.scenarios import Scenario, apply_overrides, validate
 
-LIVE_SOURCES = ("zenoh", "mavlink")
 PLANT_SOURCES = ("identified", "logged")
 STATE_Q = ("x", "y", "z", "gamma_x", "gamma_y")
 STATE_DQ = ("dx", "dy", "dz", "dgamma_x", "dgamma_y")
@@ -73,10 +74,6 @@ def recorded_settings(meta: Mapping[str, Any]) -> LiveSettings | None:
         raise LogError(f"the log's live settings cannot be rebuilt: {exc}") from None
     assert isinstance(out, LiveSettings)
     return out
-
-
-def is_live(meta: Mapping[str, Any]) -> bool:
-    return meta.get("source") in LIVE_SOURCES
 
 
 def read_plant_file(path: Path) -> dict[str, object]:
@@ -130,8 +127,15 @@ def plant_for(log: FlightLog, sc: Scenario, plant_source: str | None) -> tuple[S
     if source == "logged":
         return sc, {"source": "logged"}
     if source == "identified":
-        values: dict[str, object] = dict(identified_plant(identify_logs([log])))
+        ident = identify_with_lag([log])
+        values: dict[str, object] = dict(identified_plant(ident))
         described: dict[str, Any] = {"source": "identified", "identified": values}
+        lag = ident.lag
+        if lag is not None and lag.identifiable and lag.value is not None:
+            # The vehicle's attitude lag, identified with the plant: the re-flight flies behind it too.
+            tau = min(max(lag.value, 0.0), 5.0)
+            described["identified"] = {**values, LAG_NAME: tau}
+            sc = dataclasses.replace(sc, plant_model="attitude", attitude_tau=tau)
     else:
         path = Path(source)
         values = read_plant_file(path)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +32,15 @@ POSITION_COLUMNS = ("x", "y", "z", "gamma_x", "gamma_y")
 #: Events after which the swing rates jump (the law's force does not explain them): the fit splits there.
 JUMP_EVENTS = ("disturbance", "kick")
 GAP_S = 0.05
+
+
+#: Flight sources that flew a vehicle, not the simulator.
+LIVE_SOURCES = ("zenoh", "mavlink")
+
+
+def is_live(meta: Mapping[str, Any]) -> bool:
+    """Whether a log's metadata (``source``) says a vehicle flew it, not the simulator."""
+    return meta.get("source") in LIVE_SOURCES
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:

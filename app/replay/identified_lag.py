@@ -3,7 +3,8 @@
 ``flight.parquet`` (``core.log_schema``) holds no attitude columns: the commanded attitude is the one the
 logged commanded force ``f_x, f_y, f_z`` implies (``core.attitude.attitude_from_force``), and the actual one
 is seen only through the motion it causes (eq 1 with the force ``T b3(t)``). A log *has an attitude* when
-its vehicle turned the force into one: metadata ``plant_model = "attitude"`` (``core.plant_attitude``). The
+its vehicle turned the force into one: every live flight (``source`` zenoh or mavlink: a real quadrotor
+always has an attitude loop), and simulated flights of ``plant_model = "attitude"`` (``core.plant_attitude``). The
 lag ``attitude_tau`` (s) is then fitted with the plant (``core.identify.LagModel``); the logs of the point
 plant, which applies the force at once, have no lag to fit and their output has no ``attitude_tau``.
 """
@@ -11,16 +12,25 @@ plant, which applies the force at once, have no lag to fit and their output has 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from app.errors import LogError
 from app.recording.logfile import FlightLog
-from app.replay.identified import identify_logs
+from app.replay.identified import identify_logs, is_live
 from core.attitude import DEFAULT_TILT_MAX
 from core.identify import Identification
 from core.identify_lag import LAG_NAME, LagModel
 from core.params import PlantParams
+
+
+def plant_kind(meta: Mapping[str, Any]) -> str:
+    """``attitude`` when the log's vehicle had an attitude to lag: a live flight (``source`` zenoh or mavlink;
+    ``plant_model`` there only names the simulator's model, which did not fly), or a simulated flight of
+    ``plant_model = "attitude"``; else ``point``."""
+    if is_live(meta):  # a quadrotor always turns the force into an attitude
+        return "attitude"
+    return str(meta.get("plant_model") or "point")
 
 
 def lag_model(logs: Sequence[FlightLog]) -> LagModel | None:
@@ -29,7 +39,7 @@ def lag_model(logs: Sequence[FlightLog]) -> LagModel | None:
     Limits as the simulated vehicle had them: tilt ``max_tilt_deg`` under ``limits = vehicle``, else 35 deg;
     thrust ``2 (m_q + m_p) g`` of the log's plant (``core.plant_attitude.default_limits``).
     """
-    kinds = {str(log.metadata.get("plant_model") or "point") for log in logs}
+    kinds = {plant_kind(log.metadata) for log in logs}
     if len(kinds) > 1:
         raise LogError("the logs mix plant models (point and attitude); fit one kind of vehicle at a time")
     if kinds != {"attitude"}:
