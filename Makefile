@@ -15,7 +15,9 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/swingfree serve
 
+# The kernels compile once, in one process, before the test workers start (a second from the cache).
 test: $(STAMP)
+	$(PY) scripts/compile_kernels.py
 	$(PY) -m pytest
 
 lint: $(STAMP)

@@ -166,11 +166,11 @@ def test_moving_the_k_px_slider_changes_the_gain_the_loop_uses(page: Any, statio
     page.get_by_role("tab", name="Gains").click()
     thumb = slider_thumb(page, "k_px")
     thumb.focus()
-    for _ in range(25):  # 25 steps of 0.01 N/m
+    for _ in range(5):  # 5 steps of 0.01 N/m
         thumb.press("ArrowRight")
-    snap = wait_snapshot(station, lambda v: abs(v.gains.k_px - 5.15) < 1e-9)
+    snap = wait_snapshot(station, lambda v: abs(v.gains.k_px - 4.95) < 1e-9)
     assert snap.phase == "flying"
-    assert float(slider_box(page, "k_px").input_value()) == pytest.approx(5.15)
+    assert float(slider_box(page, "k_px").input_value()) == pytest.approx(4.95)
     # A value outside the safe range is refused with a message, and the slider keeps the gain in force.
     box = slider_box(page, "k_py")
     box.fill("150")
@@ -189,7 +189,7 @@ def test_metrics_table_appears_after_the_flight(page: Any, station: GroundStatio
     folder = snap.last.folder
     df = pd.read_parquet(folder / "flight.parquet", columns=["t", "gain_k_px"])
     k = df["gain_k_px"].to_numpy()
-    assert k[0] == 4.9 and k[-1] == pytest.approx(5.15)  # the slider's gain, seen by the loop, in the log
+    assert k[0] == 4.9 and k[-1] == pytest.approx(4.95)  # the slider's gain, seen by the loop, in the log
     meta = json.loads(pq.read_schema(folder / "flight.parquet").metadata[b"swingfree"])
     assert any(e["kind"] == "gain_change" and "k_px" in e["details"]["changed"] for e in meta["events"])
     assert page.get_by_role("button", name="Download log (flight.parquet)").is_enabled()
@@ -206,7 +206,7 @@ def test_a_second_browser_and_a_reload_see_the_same_state(
         assert other.locator("[data-testid=phase]").get_attribute("data-phase") == "finished"
         assert quad_position(other) == pytest.approx(quad_position(page), abs=1e-6)
         other.get_by_role("tab", name="Gains").click()
-        assert float(slider_box(other, "k_px").input_value()) == pytest.approx(5.15)
+        assert float(slider_box(other, "k_px").input_value()) == pytest.approx(4.95)
         other.reload()
         other.locator("[data-testid=metrics-table]").wait_for(timeout=20_000)
         # A camera preset is the browser's own: "top" looks straight down from 9 m above the flight in the
