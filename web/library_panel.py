@@ -20,7 +20,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import viser
@@ -164,8 +164,11 @@ class LibraryPanel:
         gui = client.gui if client is not None else server.gui
         scene = client.scene if client is not None else server.scene
         self.table = gui.add_html(library_html([]))
+        # The options change with the library: a dropdown of str, not of its first literal (viser infers that).
         none: tuple[str, ...] = ("(none)",)
-        self.choice: viser.GuiDropdownHandle[str] = gui.add_dropdown("Flight", none, initial_value=none[0])
+        self.choice = cast(
+            "viser.GuiDropdownHandle[str]", gui.add_dropdown("Flight", none, initial_value=none[0])
+        )
         self.open_button = gui.add_button("Open", icon=viser.Icon.PLAYER_PLAY)
         self.open_button.on_click(self._on_open)
         self.refresh_button = gui.add_button("Refresh", icon=viser.Icon.REFRESH, color="gray")
@@ -179,8 +182,8 @@ class LibraryPanel:
             self.pause_button = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE, color="gray")
             self.speed = gui.add_dropdown("Speed", tuple(f"{s:g}x" for s in SPEEDS), initial_value="1x")
             jumps: tuple[str, ...] = (NO_EVENT,)
-            self.jump: viser.GuiDropdownHandle[str] = gui.add_dropdown(
-                "Events", jumps, initial_value=jumps[0]
+            self.jump = cast(
+                "viser.GuiDropdownHandle[str]", gui.add_dropdown("Events", jumps, initial_value=jumps[0])
             )
             self.events = gui.add_html("")
             self.live_button = gui.add_button("Back to live", icon=viser.Icon.LIVE_VIEW)
