@@ -49,7 +49,7 @@ def _loads(payload: bytes | bytearray | memoryview | str) -> Any:
     try:
         # NaN and Infinity parse (json's default, as Python's json writes them) and are rejected where a
         # number is used, so an untracked body may carry them. No keyword arguments: with any, json.loads
-        # builds a new decoder per message (130 us here, a third of a tick).
+        # builds a new decoder per message (45 us per mocap sample instead of 22 here).
         return json.loads(payload)
     except (ValueError, TypeError, RecursionError) as exc:
         raise DecodeError("json", f"not JSON: {str(exc).splitlines()[0][:80]}") from None

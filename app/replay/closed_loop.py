@@ -132,7 +132,8 @@ def plant_for(log: FlightLog, sc: Scenario, plant_source: str | None) -> tuple[S
         described: dict[str, Any] = {"source": "identified", "identified": values}
         lag = ident.lag
         if lag is not None and lag.identifiable and lag.value is not None:
-            # The vehicle's attitude lag, identified with the plant: the re-flight flies behind it too.
+            # The vehicle's attitude lag, identified with the plant: the re-flight flies behind it too
+            # (clipped to scenario.attitude_tau's valid range, [0, 5] s).
             tau = min(max(lag.value, 0.0), 5.0)
             described["identified"] = {**values, LAG_NAME: tau}
             sc = dataclasses.replace(sc, plant_model="attitude", attitude_tau=tau)
