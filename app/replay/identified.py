@@ -5,13 +5,12 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from app.errors import LogError
-from app.recording.logfile import FlightLog, read_log
+from app.recording.logfile import FlightLog
 from core.identify import (
     AXIS_NAMES,
     AXIS_UNITS,
@@ -99,11 +98,6 @@ def identify_logs(logs: Sequence[FlightLog], lag: LagModel | None = None) -> Ide
         raise LogError(str(exc)) from None
 
 
-def identify_paths(paths: Sequence[str | Path]) -> tuple[list[FlightLog], Identification]:
-    logs = [read_log(p) for p in paths]
-    return logs, identify_logs(logs)
-
-
 def identification_json(ident: Identification) -> dict[str, Any]:
     """``{"m_p": {"value": V, "ci": [LO, HI], "identifiable": true}, ...}`` (null when not identifiable)."""
     return {
@@ -167,7 +161,6 @@ __all__ = [
     "identification_table",
     "identified_plant",
     "identify_logs",
-    "identify_paths",
     "log_segments",
     "plant_toml",
 ]
