@@ -173,6 +173,8 @@ class EngineFlight:
         cols.update({name: a.estimates[:, j] for j, name in enumerate(ESTIMATE_COLUMNS)})
         gains = as_dict(a.gains)
         cols.update({f"gain_{name}": np.full(n, gains[name]) for name in GAIN_NAMES})
+        if a.true_q is not None and a.true_dq is not None:  # supervised: the log's q is the estimate
+            state = np.hstack([a.true_q, a.true_dq])
         cols.update({f"true_{name}": state[:, j] for j, name in enumerate(STATE_COLUMNS)})
         cols["true_m_p"] = np.full(n, self.true_m_p)
         cols["tension"] = a.tension
@@ -180,11 +182,14 @@ class EngineFlight:
         return cols
 
 
-def fly_engine(sc: Scenario, controller_name: str, started_at: str | None = None) -> EngineFlight:
-    """Fly ``sc`` in compiled code (``core.engine.run_flight``): the same ticks ``fly_sim`` records, with the
-    true state, the log metadata (``started_at`` when given) and the disturbance event."""
+def fly_engine(
+    sc: Scenario, controller_name: str, started_at: str | None = None, seed: int = 0
+) -> EngineFlight:
+    """Fly ``sc`` in compiled code (``core.engine.run_flight``): the same ticks ``fly_sim`` records (with mocap
+    faults, those the station records under its default settings), with the true state, the log metadata
+    (``started_at`` when given) and the disturbance event. ``seed``: the per-flight seed of a sweep's row."""
     validate(sc)
-    arrays = run_flight(FlightSpec(scenario=sc, controller=controller_name))
+    arrays = run_flight(FlightSpec(scenario=sc, controller=controller_name, seed=seed))
     events: list[dict[str, Any]] = []
     d = sc.disturbance
     if d is not None:

@@ -188,6 +188,12 @@ def wind_seed(scenario_seed: int, flight_seed: int = 0) -> int:
     return int(np.random.SeedSequence([int(scenario_seed), int(flight_seed)]).generate_state(1)[0])
 
 
+def mocap_seed(scenario_seed: int, flight_seed: int = 0) -> int:
+    """The mocap noise's seed (below 2^32) of a flight (``core.kernels.supervision.mocap_gauss``): like
+    ``wind_seed``, with a third word so that noise and wind are drawn independently."""
+    return int(np.random.SeedSequence([int(scenario_seed), int(flight_seed), 1]).generate_state(1)[0])
+
+
 def cable_plant(sc: Scenario, flight_seed: int = 0) -> CablePlant:
     """The richer point plant of ``sc``; the attitude-lag plant's is ``core.plant_attitude_cable``
     (``ParameterError`` for that model here)."""

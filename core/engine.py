@@ -23,16 +23,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.attitude import AttitudeLimits
-from core.cable import is_richer, scenario_wind, wind_seed
+from core.cable import is_richer, mocap_seed, scenario_wind, wind_seed
 from core.controllers.adaptive import AdaptiveController
 from core.controllers.lqr import LQRController
+from core.estimation import MAX_AHEAD_S, EstimatorConfig, GateConfig
 from core.kernels import layout as lay
+from core.kernels import supervision as sv
 from core.kernels.flight import flight_ticks, fly, fly_batch
 from core.kernels.jit import thread_count
+from core.kernels.station_flight import fly_batch_supervised, fly_supervised
 from core.kernels.wind import N_WIND
+from core.loop import LoopConfig
 from core.metrics import AXES, THRESHOLDS
 from core.params import Gains, ParameterError
 from core.plant_attitude import default_limits
+from core.safety import SafetyConfig
 from core.scenarios import Scenario, validate
 from core.wind import wind_record
 
@@ -41,14 +46,54 @@ CONTROLLERS: tuple[str, ...] = ("adaptive", "lqr")
 
 
 @dataclass(frozen=True, slots=True)
+class Supervision:
+    """How the station supervises a flight with mocap faults (the ``[live]`` settings of ``app.station``,
+    whose ``supervision()`` gives this): the failsafe thresholds, the estimator and the gate
+    (``core.estimation``), the command limits (normalised ``hover_thrust``, ``max_tilt_rad`` rad), the open-loop
+    ``land_fraction``, the closed-loop land's ``ground_z`` (m, world z) and ``land_speed`` (m/s), the
+    heading ``yaw`` (rad) and ``wait_for_mocap_s`` (s) for the first sample."""
+
+    safety: SafetyConfig = SafetyConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
+    gate: GateConfig = GateConfig()
+    hover_thrust: float = 0.5
+    max_tilt_rad: float = math.radians(35.0)
+    land_fraction: float = 0.9
+    yaw: float = 0.0
+    ground_z: float = -2.0
+    land_speed: float = 0.3
+    wait_for_mocap_s: float = 10.0
+
+    def loop_config(self, sc: Scenario) -> LoopConfig:
+        """The supervision of ``core.loop`` for scenario ``sc`` (its plant is what the controller knows)."""
+        p = sc.plant
+        return LoopConfig.for_plant(
+            p.m_q,
+            p.m_p,
+            p.g,
+            safety=self.safety,
+            hover_thrust=self.hover_thrust,
+            max_tilt_rad=self.max_tilt_rad,
+            land_fraction=self.land_fraction,
+            yaw=self.yaw,
+            m_p_max=max(5.0 * p.m_p, 0.5),
+            ground_z=self.ground_z,
+            land_speed=self.land_speed,
+            cable_length=p.l,
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class FlightSpec:
     """One flight: the scenario (gains, plant, start, target, duration, disturbance, ``t0``, limits...), the
-    controller (``adaptive`` or ``lqr``) and a per-flight seed (derived by the caller from
-    ``numpy.random.SeedSequence``; unused until noise or wind exist)."""
+    controller (``adaptive`` or ``lqr``), a per-flight seed (derived by the caller from
+    ``numpy.random.SeedSequence``; mixed with ``scenario.seed`` for the wind and the mocap noise) and, for a
+    flight with mocap faults, how the station supervises it (``Supervision()``: the default settings)."""
 
     scenario: Scenario
     controller: str
     seed: int = 0
+    supervision: Supervision = Supervision()
 
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
@@ -102,7 +147,10 @@ class FlightArrays:
     ``cx_hat, cy_hat, cz_hat`` (N s/m) in force at each tick (NaN for the LQR); ``tilt`` (N,) of the
     commanded thrust direction (rad); ``at_limit`` (N,) bool; ``mode`` the mode of every tick; ``gains`` the
     gains in force throughout; ``summary`` the summary row of the flight (``summary_row``); ``tension`` (N,)
-    the cable tension (N) and ``slack`` (N,) bool whether the cable is (hybrid) or would be (rigid) slack."""
+    the cable tension (N) and ``slack`` (N,) bool whether the cable is (hybrid) or would be (rigid) slack.
+    A supervised flight (mocap faults): ``q``, ``dq`` are the station's estimate the controller used (what
+    its log records), ``t`` counts from the first accepted mocap frame, ``modes`` is the mode of every tick
+    and ``true_q``, ``true_dq`` the plant's true state (None for a plain flight, whose ``q`` is the truth)."""
 
     t: Array
     q: Array
@@ -117,6 +165,9 @@ class FlightArrays:
     summary: dict[str, float | bool | None]
     tension: Array
     slack: NDArray[np.bool_]
+    modes: tuple[str, ...] | None = None
+    true_q: Array | None = None
+    true_dq: Array | None = None
 
 
 def controller_for(sc: Scenario, name: str) -> AdaptiveController | LQRController:
@@ -176,11 +227,6 @@ def setup_record(sc: Scenario, controller: str) -> Array:
     s[lay.S_PLANT_TILT_MAX] = plant_limits.tilt_max
     s[lay.S_PLANT_THRUST_MAX] = plant_limits.thrust_max
     s[lay.S_YAW] = 0.0
-    if sc.faults.any:  # refuse rather than fly them silently without
-        raise ParameterError(
-            "the compiled engine does not fly mocap faults yet (scenario.mocap_*, payload_loss): "
-            "fly them one at a time with swingfree fly"
-        )
     if is_richer(sc):  # on either plant model: the attitude lag drives the richer plant too
         s[lay.S_RICH] = 1.0
         s[lay.S_HYBRID] = 1.0 if sc.cable == "hybrid" else 0.0
@@ -191,14 +237,90 @@ def setup_record(sc: Scenario, controller: str) -> Array:
     return s
 
 
+def supervised(sc: Scenario) -> bool:
+    """The engine flies ``sc`` as the station does with mocap faults: through mocap frames, the gate, the
+    estimator and the failsafes (``core.kernels.station_flight``). As in ``swingfree fly``, that is a
+    flight with faults, which need ``scenario.limits=vehicle`` (``ParameterError`` otherwise)."""
+    if not sc.faults.any:
+        return False
+    if sc.limits != "vehicle":
+        raise ParameterError(
+            "scenario.mocap_* and payload_loss faults need the simulated plant with scenario.limits=vehicle"
+        )
+    return True
+
+
+def supervision_record(sc: Scenario, supervision: Supervision, scenario_seed: int, flight_seed: int) -> Array:
+    """The supervision record (``core.kernels.supervision.V_*``) of a flight of ``sc``: its faults, the noise
+    seed and the settings of ``supervision``; all zeros (off) for a flight without faults."""
+    v = np.zeros(sv.N_SUPERVISION)
+    if not supervised(sc):
+        return v
+    f, s, e, g = sc.faults, supervision.safety, supervision.estimator, supervision.gate
+    loop = supervision.loop_config(sc)
+    v[sv.V_ON] = 1.0
+    if f.mocap_loss is not None:
+        v[sv.V_LOSS_ON], v[sv.V_LOSS_T], v[sv.V_LOSS_D] = 1.0, *f.mocap_loss
+    if f.payload_loss is not None:
+        v[sv.V_PLOSS_ON], v[sv.V_PLOSS_T], v[sv.V_PLOSS_D] = 1.0, *f.payload_loss
+    v[sv.V_NOISE], v[sv.V_LATENCY] = f.mocap_noise, f.mocap_latency
+    v[sv.V_NOISE_SEED] = mocap_seed(scenario_seed, flight_seed)
+    v[sv.V_WAIT_FOR_MOCAP] = supervision.wait_for_mocap_s
+    v[sv.V_MAX_JUMP], v[sv.V_RESTART_AFTER], v[sv.V_REANCHOR] = (
+        g.max_jump_m,
+        g.restart_after_s,
+        g.reanchor_count,
+    )
+    v[sv.V_POS_NOISE], v[sv.V_POS_PSD], v[sv.V_SWING_PSD] = e.pos_noise_m, e.pos_accel_psd, e.swing_accel_psd
+    v[sv.V_REINIT_GAP], v[sv.V_LENGTH_TOL], v[sv.V_LENGTH_TAU] = (
+        e.reinit_gap_s,
+        e.length_tolerance,
+        e.length_tau_s,
+    )
+    v[sv.V_MIN_LENGTH_FRACTION], v[sv.V_INITIAL_RATE_VAR] = e.min_length_fraction, e.initial_rate_var
+    v[sv.V_SLACK_FRACTION], v[sv.V_MAX_AHEAD] = e.slack_fraction, MAX_AHEAD_S
+    v[sv.V_STALE_HOLD], v[sv.V_STALE_LAND], v[sv.V_PAYLOAD_STALE] = (
+        s.stale_hold_s,
+        s.stale_land_s,
+        s.payload_stale_s,
+    )
+    v[sv.V_SWING_LIMIT], v[sv.V_SWING_CLEAR] = s.swing_limit_rad, s.swing_clear_rad
+    v[sv.V_GEO_MIN : sv.V_GEO_MIN + 3] = s.geofence_min
+    v[sv.V_GEO_MAX : sv.V_GEO_MAX + 3] = s.geofence_max
+    v[sv.V_VIOLATION_LAND] = s.violation_land_s
+    v[sv.V_RESUME_AUTO], v[sv.V_RESUME_AFTER] = 1.0 if s.resume == "auto" else 0.0, s.resume_after_s
+    v[sv.V_M_Q], v[sv.V_G], v[sv.V_M_P_NOMINAL], v[sv.V_M_P_MAX] = (
+        loop.m_q,
+        loop.g,
+        loop.m_p_nominal,
+        loop.m_p_max,
+    )
+    v[sv.V_LAND_FRACTION], v[sv.V_GROUND_Z], v[sv.V_LAND_SPEED] = (
+        loop.land_fraction,
+        loop.ground_z,
+        loop.land_speed,
+    )
+    v[sv.V_HOLD_KP], v[sv.V_HOLD_KD], v[sv.V_SWING_DAMPING] = loop.hold_kp, loop.hold_kd, loop.swing_damping
+    v[sv.V_CABLE_LENGTH] = loop.cable_length
+    lim = loop.limits
+    v[sv.V_TOTAL_MASS], v[sv.V_CMD_TILT_MAX], v[sv.V_CMD_FORCE_MAX] = (
+        lim.total_mass,
+        lim.max_tilt_rad,
+        lim.max_force,
+    )
+    return v
+
+
 @dataclass(frozen=True, slots=True)
 class FlightRecords:
-    """The flat records of N flights, one row each (``core.kernels.layout``)."""
+    """The flat records of N flights, one row each (``core.kernels.layout``; ``supervision``:
+    ``core.kernels.supervision``)."""
 
     setup: Array
     plant: Array
     gains: Array
     lqr_gain: Array
+    supervision: Array
 
 
 def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
@@ -208,6 +330,7 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
     plant = np.zeros((n, lay.N_PLANT))
     gains = np.zeros((n, lay.N_GAINS))
     lqr_gain = np.zeros((n, lay.N_LQR_K))
+    sup = np.zeros((n, sv.N_SUPERVISION))
     lqr_flat: tuple[float, ...] | None = None
     for i, spec in enumerate(specs):
         sc = spec.scenario
@@ -216,11 +339,12 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
         setup[i, lay.S_SEED] = wind_seed(sc.seed, spec.seed)
         plant[i] = lay.plant_record(sc.plant)
         gains[i] = lay.gain_record(sc.gains)
+        sup[i] = supervision_record(sc, spec.supervision, sc.seed, spec.seed)
         if spec.controller == "lqr":
             if lqr_flat is None:  # the same default K for every flight (linearised at the nominal payload)
                 lqr_flat = LQRController().k_flat
             lqr_gain[i] = lqr_flat
-    return FlightRecords(setup, plant, gains, lqr_gain)
+    return FlightRecords(setup, plant, gains, lqr_gain, sup)
 
 
 def metric_bands() -> Array:
@@ -245,7 +369,12 @@ def run_batch(specs: Sequence[FlightSpec], threads: int | None = None) -> BatchS
     summary = np.zeros((len(specs), lay.N_SUMMARY))
     if len(specs):
         with thread_count(threads):
-            fly_batch(rec.setup, rec.plant, rec.gains, rec.lqr_gain, metric_bands(), summary)
+            if rec.supervision[:, sv.V_ON].any():
+                fly_batch_supervised(
+                    rec.setup, rec.plant, rec.gains, rec.lqr_gain, rec.supervision, metric_bands(), summary
+                )
+            else:
+                fly_batch(rec.setup, rec.plant, rec.gains, rec.lqr_gain, metric_bands(), summary)
     return BatchSummary(columns=_columns(summary))
 
 
@@ -269,7 +398,14 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
     n = flight_ticks(sc.duration, sc.control_rate) + 1
     ticks = np.zeros((n, lay.N_RECORD))
     summary = np.zeros((1, lay.N_SUMMARY))
-    fly(rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], metric_bands(), summary[0], ticks)
+    on = rec.supervision[0, sv.V_ON] != 0.0
+    if on:
+        sup = rec.supervision[0]
+        fly_supervised(
+            rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], sup, metric_bands(), summary[0], ticks
+        )
+    else:
+        fly(rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], metric_bands(), summary[0], ticks)
     return FlightArrays(
         t=ticks[:, lay.C_T].copy(),
         q=ticks[:, lay.C_Q : lay.C_Q + 5].copy(),
@@ -280,6 +416,9 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
         tilt=ticks[:, lay.C_TILT].copy(),
         at_limit=ticks[:, lay.C_AT_LIMIT] != 0.0,
         mode="track",
+        modes=tuple(sv.MODE_NAMES[int(m)] for m in ticks[:, lay.C_MODE]) if on else None,
+        true_q=ticks[:, lay.C_TRUE : lay.C_TRUE + 5].copy() if on else None,
+        true_dq=ticks[:, lay.C_TRUE + 5 : lay.C_TRUE + 10].copy() if on else None,
         gains=sc.gains,
         summary=summary_row(BatchSummary(columns=_columns(summary)), 0),
         tension=ticks[:, lay.C_TENSION].copy(),

@@ -22,11 +22,14 @@ import math
 from dataclasses import dataclass
 
 from core.controllers.base import Measurement
+from core.kernels.supervision import wrap_pi
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 _NAN3: Vec3 = (math.nan, math.nan, math.nan)
+#: The longest extrapolation of the estimate (s) a station's ``measurement`` makes.
+MAX_AHEAD_S = 0.2
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,8 +215,8 @@ def axis_update(a: Axis, z: float, dt: float, q: float, r: float, wrap: bool = F
     pxv = a.pxv + dt * a.pvv + 0.5 * q * dt2
     pvv = a.pvv + q * dt
     y = z - x
-    if wrap:
-        y = math.remainder(y, 2.0 * math.pi)
+    if wrap:  # the compiled station's wrap, so that both take the same innovation
+        y = wrap_pi(y)
     s = pxx + r
     kx, kv = pxx / s, pxv / s
     return Axis(x + kx * y, a.v + kv * y, (1.0 - kx) * pxx, (1.0 - kx) * pxv, pvv - kv * pxv)
@@ -321,7 +324,9 @@ def estimator_update(
     return EstimatorState(quad, sample.t, swing, sample.t, smoothed, mismatch <= limit, slack)
 
 
-def measurement(state: EstimatorState, ahead: float = 0.0, max_ahead: float = 0.2) -> Measurement | None:
+def measurement(
+    state: EstimatorState, ahead: float = 0.0, max_ahead: float = MAX_AHEAD_S
+) -> Measurement | None:
     """The estimate as the controller's ``Measurement``, extrapolated ``ahead`` s (clamped to
     ``[0, max_ahead]``) along the estimated rates. None before the first quadrotor sample.
 

@@ -36,6 +36,7 @@ FLIGHTS: tuple[tuple[str, ...], ...] = (
     ("--case", "slack", "--set", "scenario.limits=paper"),
     ("--case", "1", "--set", "scenario.wind=1,0,0", "--set", "scenario.turbulence=light"),
     ("--case", "1", "--set", "scenario.limits=paper", "--set", "scenario.turbulence=light"),
+    ("--case", "1", "--set", "scenario.mocap_noise=0.001"),  # the station on mocap frames (its noise)
 )
 
 
@@ -73,6 +74,23 @@ def main() -> None:
         for controller in ("adaptive", "lqr"):
             sweep = ["sweep", "--controller", controller, "--duration", "0.3", "--vary", "gains.k_px=1:2:2"]
             run([*sweep, "--out", f"{tmp}/sweep-{controller}"])
+        # Mocap faults in the engine: the supervised batch, and one supervised flight with every tick.
+        faults = ["--set", "scenario.mocap_noise=0.001", "--set", "scenario.mocap_latency=0.01"]
+        run(
+            [
+                "sweep",
+                *faults,
+                "--duration",
+                "0.3",
+                "--vary",
+                "gains.k_px=1:2:2",
+                "--out",
+                f"{tmp}/sweep-faults",
+            ]
+        )
+        run(
+            ["fly", "--from-sweep", f"{tmp}/sweep-faults", "--row", "0", "--out", f"{tmp}/row", "--no-report"]
+        )
         # Identification (with the attitude lag) and replay, open and closed loop, call kernels of their own.
         run(["fly", *FLIGHTS[4], "--duration", "3", "--out", f"{tmp}/lag", "--no-report"])
         run(["identify", f"{tmp}/lag/flight.parquet", "--json", "--out", f"{tmp}/lag"])

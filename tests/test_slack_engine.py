@@ -173,7 +173,9 @@ def test_the_flight_score_penalises_slack() -> None:
     np.testing.assert_allclose(penalty, 5 * fraction * 10.0, rtol=1e-12)
 
 
-def test_the_engine_refuses_mocap_faults_rather_than_ignoring_them() -> None:
-    sc = apply_overrides(case(1), {"scenario.mocap_noise": "0.001"})
-    with pytest.raises(ParameterError, match="mocap faults"):
+def test_the_engine_refuses_mocap_faults_on_the_papers_unlimited_model_rather_than_ignoring_them() -> None:
+    # Faults are flown through the station's supervision (tests/test_engine_faults.py), which needs the
+    # vehicle's limits, as in swingfree fly.
+    sc = apply_overrides(case(1), {"scenario.mocap_noise": "0.001", "scenario.limits": "paper"})
+    with pytest.raises(ParameterError, match="mocap_\\* and payload_loss faults need"):
         run_batch([FlightSpec(sc, "adaptive")])

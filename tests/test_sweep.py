@@ -232,3 +232,49 @@ def test_ctrl_c_keeps_the_finished_rows_and_marks_the_sweep_partial(tmp_path: Pa
     d = table.to_pandas()
     assert d["T_a.x"].notna().all() and d["ok"].all()  # finished rows are whole flights of 30 s
     assert d["flight"].is_monotonic_increasing
+
+
+def test_a_sweep_draws_mocap_faults_and_a_row_reflies_with_its_own_noise(tmp_path: Path) -> None:
+    sweep = tmp_path / "faults"
+    r = run_cli(
+        "sweep",
+        "--set",
+        "scenario.limits=vehicle",
+        "--duration",
+        "4",
+        "--random",
+        "scenario.mocap_noise=U(0.002,0.01)",
+        "--random",
+        "scenario.mocap_latency=U(0,0.03)",
+        "--set",
+        "scenario.mocap_loss=2:0.3",
+        "--samples",
+        "4",
+        "--no-report",
+        "--out",
+        str(sweep),
+        cwd=ROOT,
+    )
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(sweep / "sweep.parquet").to_pylist()
+    assert len({row["tail.sigma_d.x"] for row in rows}) == 4  # the draws (and each row's own noise) differ
+    out = tmp_path / "refly"
+    r = run_cli("fly", "--from-sweep", str(sweep), "--row", "3", "--out", str(out), "--no-report", cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    frame = pq.read_table(out / "flight.parquet").to_pandas()
+    assert "hold" in set(frame["mode"])  # the 0.3 s mocap loss, flown through the station's failsafes
+    assert (
+        float((frame["x"] - frame["true_x"]).abs().max()) > 1e-4
+    )  # the log holds the estimate and the truth
+    metrics = json.loads((out / "metrics.json").read_text())
+    compared = []
+    for column in METRIC_COLUMNS:
+        if "." not in column:  # the engine's extras are not in metrics.json
+            continue
+        want, got = rows[3][column], metric_value(metrics, column)
+        if want is None:
+            assert got is None, column
+        else:
+            assert got == pytest.approx(want, rel=1e-9, abs=1e-9), column
+            compared.append(column)
+    assert {"tail.sigma_d.x", "tail.M_r.gamma_y", "tail.mean.z"} <= set(compared)

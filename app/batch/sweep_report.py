@@ -98,7 +98,10 @@ def distributions(table: pa.Table, score: np.ndarray) -> Figure:
         finite = v[np.isfinite(v)]
         missing = v.size - finite.size
         if finite.size:
-            ax.hist(finite, bins=min(30, max(5, finite.size // 4)), color="#1f4fd8", alpha=0.8)
+            lo, hi = float(finite.min()), float(finite.max())
+            # Values that differ only in rounding (every flight at the tilt limit): one bar, not 30 empty bins.
+            bins = min(30, max(5, finite.size // 4)) if hi - lo > 1e-9 * max(1.0, abs(hi)) else 1
+            ax.hist(finite, bins=bins, color="#1f4fd8", alpha=0.8)
         title = "sum of T_a (s)" if name == "score" else name
         ax.set_title(
             title + (f" ({missing} not settled)" if missing and name.startswith("T_a") else ""), fontsize=9

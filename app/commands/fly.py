@@ -75,7 +75,8 @@ def start_recorder(folder: Path, metadata: dict[str, Any]) -> FlightRecorder:
 
 
 def _sweep_row(args: argparse.Namespace) -> Scenario:
-    """The scenario (and, into ``args``, the controller) of ``--from-sweep DIR --row N``, built as the sweep did."""
+    """The scenario (and, into ``args``, the controller and the row's per-flight seed) of ``--from-sweep DIR
+    --row N``, built as the sweep did."""
     from app.batch.sweep import row_flight
 
     if args.row is None or args.assignments or args.duration is not None:
@@ -84,6 +85,7 @@ def _sweep_row(args: argparse.Namespace) -> Scenario:
         )
     spec, _ = row_flight(Path(args.from_sweep), args.row)
     args.controller = spec.controller
+    args.flight_seed = spec.seed  # the row's wind and mocap noise
     return spec.scenario
 
 
@@ -115,7 +117,12 @@ def run(args: argparse.Namespace) -> int:
     # the paper's model, unpaced, or a sweep's row (which the engine computed): one compiled run
     if (sc.limits == "paper" or args.from_sweep is not None) and not args.realtime:
         return _report(
-            args, sc, folder, fly_in_engine(folder, sc, args.controller, started_at, not args.no_report)
+            args,
+            sc,
+            folder,
+            fly_in_engine(
+                folder, sc, args.controller, started_at, not args.no_report, getattr(args, "flight_seed", 0)
+            ),
         )
     settings = None
     if sc.limits == "vehicle":  # supervised: the station's limits, modes, failsafes and command
@@ -145,15 +152,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def fly_in_engine(
-    folder: Path, sc: Scenario, controller: str, started_at: str, report: bool
+    folder: Path, sc: Scenario, controller: str, started_at: str, report: bool, seed: int = 0
 ) -> dict[str, Any]:
-    """Fly ``sc`` in compiled code (``app.flight.fly_engine``), then write ``flight.parquet`` from its arrays
-    (no journal: nothing is in the air while it computes), ``metrics.json`` and ``report.html``."""
-    flight = fly_engine(sc, controller, started_at)
+    """Fly ``sc`` in compiled code (``app.flight.fly_engine``; ``seed`` a sweep row's), then write
+    ``flight.parquet`` from its arrays (no journal: nothing is in the air while it computes), ``metrics.json``
+    and ``report.html``."""
+    flight = fly_engine(sc, controller, started_at, seed)
     folder.mkdir(parents=True, exist_ok=True)
-    save_columns(
-        folder / "flight.parquet", flight.columns(), flight.arrays.mode, flight.metadata, flight.events
-    )
+    modes = flight.arrays.modes if flight.arrays.modes is not None else flight.arrays.mode
+    save_columns(folder / "flight.parquet", flight.columns(), modes, flight.metadata, flight.events)
     return finish_flight(folder, flight.metadata, report=report)
 
 

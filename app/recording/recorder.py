@@ -245,13 +245,13 @@ class FlightRecorder:
 def save_columns(
     path: Path,
     columns: Mapping[str, np.ndarray],
-    mode: str,
+    mode: str | Sequence[str],
     metadata: Mapping[str, Any],
     events: list[dict[str, Any]],
     with_truth: bool = True,
 ) -> WrittenLog:
     """Write a whole flight given as arrays (``columns[name]`` for every numeric and, ``with_truth``, every
-    ``true_*`` column; ``mode`` the mode of every tick) as ``flight.parquet`` at ``path``: the same schema,
+    ``true_*`` column; ``mode`` the mode of every tick, or one per tick) as ``flight.parquet`` at ``path``: the same schema,
     metadata (``events``, ``recovered: false``, ``rows``, ``t_end``) and row groups as ``FlightRecorder.save``,
     without a journal (for flights computed in one go, e.g. by the compiled engine)."""
     schema = log_schema(with_truth)
@@ -259,7 +259,8 @@ def save_columns(
     arrays: list[pa.Array] = []
     for name in schema.names:
         if name == "mode":
-            arrays.append(pa.array([mode] * n, type=pa.string()))
+            modes = [mode] * n if isinstance(mode, str) else list(mode)
+            arrays.append(pa.array(modes, type=pa.string()))
         elif schema.field(name).type == pa.bool_():
             arrays.append(pa.array(np.asarray(columns[name], dtype=bool)))
         else:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.errors import ConfigError
+from core.engine import Supervision
 from core.estimation import EstimatorConfig, GateConfig
 from core.loop import LoopConfig
 from core.safety import SafetyConfig
@@ -121,20 +122,22 @@ class LiveSettings:
 
     def loop_config(self, sc: Scenario) -> LoopConfig:
         """The supervision of ``core.loop`` for scenario ``sc`` (its plant is what the controller knows)."""
-        p = sc.plant
-        return LoopConfig.for_plant(
-            p.m_q,
-            p.m_p,
-            p.g,
+        return self.supervision().loop_config(sc)
+
+    def supervision(self) -> Supervision:
+        """What the compiled engine needs of these settings to fly a flight with mocap faults as the
+        station does (``core.engine.Supervision``)."""
+        return Supervision(
             safety=self.safety,
+            estimator=self.estimator,
+            gate=self.gate,
             hover_thrust=self.hover_thrust,
             max_tilt_rad=self.max_tilt_rad,
             land_fraction=self.land_fraction,
             yaw=self.yaw,
-            m_p_max=max(5.0 * p.m_p, 0.5),
             ground_z=self.ground_z,
             land_speed=self.land_speed,
-            cable_length=p.l,
+            wait_for_mocap_s=self.wait_for_mocap_s,
         )
 
     def describe(self) -> dict[str, Any]:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
-import random
 from collections.abc import Callable
 from typing import Any
 
@@ -29,10 +28,11 @@ from app.station.feed import Feed, MocapFeed, TruthFeed
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
 from app.station.station import NoMocapError, Station, StationTick
-from core.cable import cable_reading
+from core.cable import cable_reading, mocap_seed
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
 from core.faults import parse_amount, parse_window
+from core.kernels.supervision import mocap_gauss
 from core.model import payload_position
 from core.params import ParameterError, PlantParams
 from core.scenarios import FAULT_KEYS, Scenario
@@ -54,7 +54,7 @@ class SimPlantPort:
         self.faults = sc.faults
         self._plant = make_plant(sc)
         self._state: Any = self._plant.initial_state(sc.q0, sc.dq0)
-        self._rng = random.Random(seed)
+        self._noise_seed = mocap_seed(sc.seed, seed)
         self._pending: collections.deque[tuple[float, MocapSample]] = collections.deque()
         self._seq = 0
         self.active = False
@@ -139,19 +139,21 @@ class SimPlantPort:
         lost = faults.payload_lost(self.t_sim) and self.active
         sigma = faults.mocap_noise
 
-        def noisy(p: Any) -> Vec3:
+        self._seq += 1
+        seq, seed = self._seq, self._noise_seed
+
+        def noisy(p: Any, first: int) -> Vec3:
             if sigma <= 0.0:
                 return (float(p[0]), float(p[1]), float(p[2]))
-            g = self._rng.gauss
-            return (p[0] + g(0.0, sigma), p[1] + g(0.0, sigma), p[2] + g(0.0, sigma))
+            # Counter-based: the compiled engine draws the same noise for frame ``seq`` (core.kernels.supervision).
+            return tuple(float(p[k]) + sigma * mocap_gauss(seed, seq, first + k) for k in range(3))  # type: ignore[return-value]
 
-        self._seq += 1
         return MocapSample(
             t=now,
-            seq=self._seq,
-            quad_p=noisy(c.q),
+            seq=seq,
+            quad_p=noisy(c.q, 0),
             quad_valid=True,
-            payload_p=NAN3 if lost else noisy(payload_position(c.q, self._plant.params)),
+            payload_p=NAN3 if lost else noisy(payload_position(c.q, self._plant.params), 3),
             payload_valid=not lost,
         )
 

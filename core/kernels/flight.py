@@ -12,15 +12,9 @@ import math
 
 import numpy as np
 
-from core.kernels.attitude import attitude_from_force, limit_force
+from core.kernels.attitude import limit_force
 from core.kernels.integrate import (
-    attitude_lag_advance,
-    lag_force,
-    lag_geodesic,
-    payload_advance_from,
-    state_accelerations,
     substeps,
-    swing_trig,
 )
 from core.kernels.jit import inline_kernel, kernel, parallel_kernel, prange
 from core.kernels.laws import adaptive_step, lqr_force
@@ -37,8 +31,6 @@ from core.kernels.layout import (
     C_TILT,
     CONTROLLER_ADAPTIVE,
     N_RECORD,
-    P_C_P,
-    P_CABLE_E,
     PLANT_ATTITUDE,
     R_LIMIT_FRACTION,
     R_MAX_SWING_DEG,
@@ -46,13 +38,9 @@ from core.kernels.layout import (
     R_MP_HAT_FINAL,
     R_OK,
     R_SLACK_FRACTION,
-    S_ATTITUDE_TAU,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
     S_CONTROLLER,
-    S_CUT_D,
-    S_CUT_ON,
-    S_CUT_T,
     S_DIST_DGX,
     S_DIST_DGY,
     S_DIST_ON,
@@ -66,8 +54,6 @@ from core.kernels.layout import (
     S_LQR_WEIGHT,
     S_PHYSICS_RATE,
     S_PLANT_MODEL,
-    S_PLANT_THRUST_MAX,
-    S_PLANT_TILT_MAX,
     S_Q0,
     S_RICH,
     S_SEED,
@@ -80,19 +66,14 @@ from core.kernels.layout import (
     S_YAW,
 )
 from core.kernels.metrics import add_tick, finish, new_accumulators
-from core.kernels.model import rigid_tension
+from core.kernels.plant_tick import plant_advance, plant_inputs
 from core.kernels.quat import level_attitude
 from core.kernels.slack import (
     N_HYBRID,
-    X_MODE,
-    cable_tension,
-    hybrid_advance,
     hybrid_coordinates,
     hybrid_kick,
-    hybrid_lag_advance,
-    thrust_cut,
 )
-from core.kernels.wind import N_WIND, wind_at, wind_series
+from core.kernels.wind import N_WIND, wind_series
 from core.metrics import TAIL_SECONDS
 
 DEG = 180.0 / math.pi
@@ -147,8 +128,7 @@ def fly(
     vehicle = setup[S_VEHICLE_LIMITS] != 0.0
     tilt_max, thrust_max = setup[S_TILT_MAX], setup[S_THRUST_MAX]
     lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
-    tau, yaw = setup[S_ATTITUDE_TAU], setup[S_YAW]
-    plant_tilt, plant_thrust = setup[S_PLANT_TILT_MAX], setup[S_PLANT_THRUST_MAX]
+    yaw = setup[S_YAW]
     target = (setup[S_TARGET], setup[S_TARGET + 1], setup[S_TARGET + 2])
     x = (
         setup[S_Q0],
@@ -219,7 +199,6 @@ def fly(
             shown = (nan, nan, nan, nan)
         at_limit = False
         tilt_cos = _tilt_cos(force[0], force[1], force[2])
-        tilt = nan
         if vehicle:  # the live command path's limit (what attitude_from_force realises), vertical first
             if math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(force[2]):
                 lx, ly, lz, at_limit = limit_force(force[0], force[1], force[2], tilt_max, 0.0, thrust_max)
@@ -230,37 +209,10 @@ def fly(
                     ok = False
             else:
                 ok = False
-        applied = force
-        cut = rich and setup[S_CUT_ON] != 0.0 and thrust_cut(t, setup[S_CUT_T], setup[S_CUT_D])
-        if cut:
-            applied = (0.0, 0.0, 0.0)  # the plant loses its thrust; the log keeps the command
-        q_sp, thrust = attitude, 0.0
-        if lag:  # the attitude plant realises the force as T b3 within its own limits
-            valid, q_sp, thrust, _f_plant, saturated, tilt = attitude_from_force(
-                force[0], force[1], force[2], yaw, plant_tilt, 0.0, plant_thrust
-            )
-            at_limit = at_limit or saturated
-            if not valid:  # hold the attitude, no thrust
-                q_sp, thrust = attitude, 0.0
-            if cut:
-                thrust = 0.0
-            if rich:  # what the lag applies at the start of the tick: T b3 of the present attitude
-                t_cmd, angle, axis, rot = lag_geodesic(attitude, q_sp, thrust, plant_thrust)
-                applied = lag_force(0.0, t_cmd, angle, axis, rot, tau)
-        a1 = (0.0, 0.0, 0.0, 0.0, 0.0)
-        trig = (0.0, 1.0, 0.0, 1.0)
-        if rich:
-            tension = cable_tension(xh, applied, wind_at(series, wind_dt, t), plant, plant[P_C_P])
-            if hybrid and tension <= 0.0:  # the cable goes slack in this tick's first step
-                tension = 0.0
-            slack = xh[X_MODE] != 0.0 or tension == 0.0 if hybrid else tension < 0.0
-        else:  # the rigid cable: the accelerations are also the first RK4 stage of the point plant's step
-            trig = swing_trig(x)
-            a1 = state_accelerations(x, trig, applied, plant)
-            tension = rigid_tension(
-                trig[0], trig[1], trig[2], trig[3], x[8], x[9], a1[0], a1[1], a1[2], plant
-            )
-            slack = tension < 0.0
+        applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack = plant_inputs(
+            force, t, setup, plant, x, xh, attitude, series, wind_dt, rich, hybrid, lag
+        )
+        at_limit = at_limit or saturated
         if slack:
             slack_ticks += 1
         # Book-keeping of the tick.
@@ -301,46 +253,27 @@ def fly(
             record[i, C_TENSION] = tension
             record[i, C_SLACK] = 1.0 if slack else 0.0
         if i < n_ticks:
-            if rich and lag:
-                xh, attitude, _t_applied, _impulse, _loss, _jerks = hybrid_lag_advance(
-                    xh,
-                    attitude,
-                    q_sp,
-                    thrust,
-                    tau,
-                    plant_thrust,
-                    series,
-                    wind_dt,
-                    t,
-                    plant,
-                    plant[P_C_P],
-                    plant[P_CABLE_E],
-                    hybrid,
-                    dt / n_sub,
-                    n_sub,
-                )
-                x = hybrid_coordinates(xh)
-            elif rich:
-                xh, _impulse, _loss, _jerks = hybrid_advance(
-                    xh,
-                    applied,
-                    series,
-                    wind_dt,
-                    t,
-                    plant,
-                    plant[P_C_P],
-                    plant[P_CABLE_E],
-                    hybrid,
-                    dt / n_sub,
-                    n_sub,
-                )
-                x = hybrid_coordinates(xh)
-            elif lag:
-                x, attitude, _t_applied = attitude_lag_advance(
-                    x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
-                )
-            else:
-                x = payload_advance_from(x, trig, a1, applied, plant, dt, physics_dt)
+            x, xh, attitude = plant_advance(
+                x,
+                xh,
+                attitude,
+                applied,
+                q_sp,
+                thrust,
+                trig,
+                a1,
+                t,
+                setup,
+                plant,
+                series,
+                wind_dt,
+                rich,
+                hybrid,
+                lag,
+                dt,
+                physics_dt,
+                n_sub,
+            )
     finish(acc, t0, t_end, summary)
     summary[R_MP_HAT_FINAL] = mp_final
     summary[R_MAX_SWING_DEG] = max_swing

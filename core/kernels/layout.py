@@ -152,4 +152,6 @@ C_TILT = 21  # rad, tilt of the thrust direction commanded
 C_AT_LIMIT = 22  # 1.0 when a tilt or thrust limit acted
 C_TENSION = 23  # N, the cable tension the model needs (negative: a rigid cable pushes)
 C_SLACK = 24  # 1.0 when the cable is slack (hybrid) or would be (rigid: tension below zero)
-N_RECORD = 25
+C_MODE = 25  # the station's mode (``core.kernels.supervision.MODE_*``; a plain flight leaves 0)
+C_TRUE = 26  # 10: the true state (q, dq) of a supervised flight, whose C_Q, C_DQ are the estimate
+N_RECORD = 36

@@ -1,0 +1,161 @@
+"""The simulated plant's side of one control tick, compiled: shared by the engine's two flight loops.
+
+``plant_inputs`` turns the force the station or the law commands (N, world, z up) into what the plant does
+with it at plant time ``t`` (s): the force applied now (none during a thrust cut), the attitude setpoint and
+thrust of the attitude-lag plant, the cable tension (N) and whether the cable is (hybrid) or would be (rigid)
+slack. ``plant_advance`` then flies the plant over one control period (RK4 substeps at the physics rate).
+The plain flight (``core.kernels.flight``) and the supervised one (``core.kernels.station_flight``) call
+both in the same order, so a plant flies the same whichever loop commands it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from core.kernels.attitude import attitude_from_force
+from core.kernels.integrate import (
+    State10,
+    Trig4,
+    attitude_lag_advance,
+    lag_force,
+    lag_geodesic,
+    payload_advance_from,
+    state_accelerations,
+    swing_trig,
+)
+from core.kernels.jit import inline_kernel
+from core.kernels.layout import (
+    P_C_P,
+    P_CABLE_E,
+    S_ATTITUDE_TAU,
+    S_CUT_D,
+    S_CUT_ON,
+    S_CUT_T,
+    S_PLANT_THRUST_MAX,
+    S_PLANT_TILT_MAX,
+    S_YAW,
+)
+from core.kernels.model import Acc5, rigid_tension
+from core.kernels.slack import X_MODE, cable_tension, hybrid_advance, hybrid_coordinates, hybrid_lag_advance
+from core.kernels.slack import thrust_cut as in_thrust_cut
+from core.kernels.wind import wind_at
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+@inline_kernel
+def plant_inputs(
+    force: Vec3,
+    t: float,
+    setup: np.ndarray,
+    plant: np.ndarray,
+    x: State10,
+    xh: np.ndarray,
+    attitude: Quat,
+    series: np.ndarray,
+    wind_dt: float,
+    rich: bool,
+    hybrid: bool,
+    lag: bool,
+) -> tuple[Vec3, Quat, float, float, bool, Trig4, Acc5, float, bool]:
+    """What the plant does with ``force`` (N, world) at plant time ``t`` (s).
+
+    Returns ``(applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack)``: the force applied at the
+    start of the tick (N); the attitude setpoint and thrust (N) of the attitude plant (its own limits;
+    ``saturated`` when they acted, ``tilt`` rad, NaN without the lag); the rigid plant's swing sines and first
+    RK4 stage (reused by ``plant_advance``); the cable tension (N) and slack flag.
+    """
+    yaw = setup[S_YAW]
+    tau, plant_tilt, plant_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_TILT_MAX], setup[S_PLANT_THRUST_MAX]
+    saturated = False
+    tilt = math.nan
+    applied = force
+    cut = rich and setup[S_CUT_ON] != 0.0 and in_thrust_cut(t, setup[S_CUT_T], setup[S_CUT_D])
+    if cut:
+        applied = (0.0, 0.0, 0.0)  # the plant loses its thrust; the log keeps the command
+    q_sp, thrust = attitude, 0.0
+    if lag:  # the attitude plant realises the force as T b3 within its own limits
+        valid, q_sp, thrust, _f_plant, saturated, tilt = attitude_from_force(
+            force[0], force[1], force[2], yaw, plant_tilt, 0.0, plant_thrust
+        )
+        if not valid:  # hold the attitude, no thrust
+            q_sp, thrust = attitude, 0.0
+        if cut:
+            thrust = 0.0
+        if rich:  # what the lag applies at the start of the tick: T b3 of the present attitude
+            t_cmd, angle, axis, rot = lag_geodesic(attitude, q_sp, thrust, plant_thrust)
+            applied = lag_force(0.0, t_cmd, angle, axis, rot, tau)
+    a1 = (0.0, 0.0, 0.0, 0.0, 0.0)
+    trig = (0.0, 1.0, 0.0, 1.0)
+    if rich:
+        tension = cable_tension(xh, applied, wind_at(series, wind_dt, t), plant, plant[P_C_P])
+        if hybrid and tension <= 0.0:  # the cable goes slack in this tick's first step
+            tension = 0.0
+        slack = xh[X_MODE] != 0.0 or tension == 0.0 if hybrid else tension < 0.0
+    else:  # the rigid cable: the accelerations are also the first RK4 stage of the point plant's step
+        trig = swing_trig(x)
+        a1 = state_accelerations(x, trig, applied, plant)
+        tension = rigid_tension(trig[0], trig[1], trig[2], trig[3], x[8], x[9], a1[0], a1[1], a1[2], plant)
+        slack = tension < 0.0
+    return applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack
+
+
+@inline_kernel
+def plant_advance(
+    x: State10,
+    xh: np.ndarray,
+    attitude: Quat,
+    applied: Vec3,
+    q_sp: Quat,
+    thrust: float,
+    trig: Trig4,
+    a1: Acc5,
+    t: float,
+    setup: np.ndarray,
+    plant: np.ndarray,
+    series: np.ndarray,
+    wind_dt: float,
+    rich: bool,
+    hybrid: bool,
+    lag: bool,
+    dt: float,
+    physics_dt: float,
+    n_sub: int,
+) -> tuple[State10, np.ndarray, Quat]:
+    """The plant ``dt`` s on from plant time ``t`` (s) under the inputs of ``plant_inputs``: the 5-DOF
+    coordinates ``x``, the richer plant's state ``xh`` and the attitude (``[w, x, y, z]``, body to world)."""
+    tau, plant_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_THRUST_MAX]
+    if rich and lag:
+        xh, attitude, _t_applied, _impulse, _loss, _jerks = hybrid_lag_advance(
+            xh,
+            attitude,
+            q_sp,
+            thrust,
+            tau,
+            plant_thrust,
+            series,
+            wind_dt,
+            t,
+            plant,
+            plant[P_C_P],
+            plant[P_CABLE_E],
+            hybrid,
+            dt / n_sub,
+            n_sub,
+        )
+        x = hybrid_coordinates(xh)
+    elif rich:
+        xh, _impulse, _loss, _jerks = hybrid_advance(
+            xh, applied, series, wind_dt, t, plant, plant[P_C_P], plant[P_CABLE_E], hybrid, dt / n_sub, n_sub
+        )
+        x = hybrid_coordinates(xh)
+    elif lag:
+        x, attitude, _t_applied = attitude_lag_advance(
+            x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
+        )
+    else:
+        x = payload_advance_from(x, trig, a1, applied, plant, dt, physics_dt)
+    return x, xh, attitude

@@ -1,0 +1,427 @@
+"""One supervised flight with mocap faults, compiled: ``app.station.sim_port.fly_station`` tick for tick.
+
+Station ticks at ``now = i / control_rate`` s from ``i = 0``. Per tick, in the station's order:
+
+1. the vehicle measures: unless the mocap is lost (``scenario.mocap_loss``, on the plant's clock once it
+   flies), a frame of the plant's quadrotor and payload positions is taken (noisy, the payload marker
+   missing in ``payload_loss``) and queued to arrive ``mocap_latency`` s later; every frame due by ``now``
+   goes through the gate and the estimator (``core.kernels.supervision``). The first accepted frame starts
+   the record: its arrival is the flight's ``t = 0``.
+2. the station ticks: the estimate extrapolated to ``now``, the failsafes on its ages, the force of the mode
+   and the vehicle limits. Ticks are ``1 / control_rate`` s apart except the first (``dt = 0``).
+3. the plant, standing still until the first command that is not ``idle``, flies the command for one
+   control period (``core.kernels.plant_tick``); the scenario's disturbance falls on its clock.
+
+The record ends ``n_ticks`` control periods after the first accepted frame (``n_ticks + 1`` rows). Its
+metrics (the summary) are those ``swingfree fly`` writes: on the measurement the controller used.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, flight_ticks, fly
+from core.kernels.integrate import substeps
+from core.kernels.jit import kernel, parallel_kernel, prange
+from core.kernels.laws import adaptive_step, lqr_force
+from core.kernels.layout import (
+    C_AT_LIMIT,
+    C_DQ,
+    C_EST,
+    C_FORCE,
+    C_MODE,
+    C_Q,
+    C_SLACK,
+    C_T,
+    C_TARGET,
+    C_TENSION,
+    C_TILT,
+    C_TRUE,
+    CONTROLLER_ADAPTIVE,
+    N_RECORD,
+    P_L,
+    PLANT_ATTITUDE,
+    R_LIMIT_FRACTION,
+    R_MAX_SWING_DEG,
+    R_MAX_TILT_DEG,
+    R_MP_HAT_FINAL,
+    R_OK,
+    R_SLACK_FRACTION,
+    S_BARRIER_IN_Z,
+    S_CONTROL_RATE,
+    S_CONTROLLER,
+    S_DIST_DGX,
+    S_DIST_DGY,
+    S_DIST_ON,
+    S_DIST_T,
+    S_DQ0,
+    S_DURATION,
+    S_HYBRID,
+    S_LAW_G,
+    S_LAW_M_Q,
+    S_LITERAL_BARRIER,
+    S_LQR_WEIGHT,
+    S_PHYSICS_RATE,
+    S_PLANT_MODEL,
+    S_Q0,
+    S_RICH,
+    S_SEED,
+    S_T0,
+    S_TARGET,
+    S_WIND,
+    S_YAW,
+)
+from core.kernels.metrics import add_tick, finish, new_accumulators
+from core.kernels.plant_tick import plant_advance, plant_inputs
+from core.kernels.quat import level_attitude
+from core.kernels.slack import N_HYBRID, hybrid_coordinates, hybrid_kick
+from core.kernels.supervision import (
+    MODE_DEGRADED,
+    MODE_HOLD,
+    MODE_IDLE,
+    MODE_LAND,
+    MODE_TRACK,
+    N_GATE,
+    N_SAFETY,
+    SF_HOLD_ON,
+    SF_LANDED,
+    SF_MODE,
+    V_CMD_FORCE_MAX,
+    V_CMD_TILT_MAX,
+    V_LATENCY,
+    V_LOSS_D,
+    V_LOSS_ON,
+    V_LOSS_T,
+    V_MAX_AHEAD,
+    V_NOISE,
+    V_NOISE_SEED,
+    V_ON,
+    V_PLOSS_D,
+    V_PLOSS_ON,
+    V_PLOSS_T,
+    V_STALE_HOLD,
+    V_WAIT_FOR_MOCAP,
+    command_limit,
+    estimator_update,
+    gate_fresh,
+    gate_sample,
+    hold_or_land_force,
+    hover_weight,
+    in_window,
+    measurement,
+    mocap_gauss,
+    new_estimator,
+    safety_step,
+)
+from core.kernels.wind import N_WIND, wind_series
+from core.metrics import TAIL_SECONDS
+
+# A queued frame: arrival (s), sender time (s), seq, quadrotor x, y, z, payload x, y, z (m), payload valid.
+F_ARRIVAL, F_T, F_SEQ, F_QUAD, F_PAYLOAD, F_PAYLOAD_VALID = 0, 1, 2, 3, 6, 9
+N_FRAME = 10
+
+
+@kernel
+def fly_supervised(
+    setup: np.ndarray,
+    plant: np.ndarray,
+    gains: np.ndarray,
+    lqr_gain: np.ndarray,
+    sup: np.ndarray,
+    bands: np.ndarray,
+    summary: np.ndarray,
+    record: np.ndarray,
+) -> None:
+    """Fly one supervised flight (the module docstring) of ``setup`` (``S_*``) on ``plant`` (``P_*``) with
+    ``gains`` (``G_*``) or ``lqr_gain``, supervised as the record ``sup`` (``V_*``) says; write its summary
+    (``R_*``) into ``summary`` and, if ``record`` has rows, every recorded tick (``C_*``)."""
+    dt = 1.0 / setup[S_CONTROL_RATE]
+    physics_dt = 1.0 / setup[S_PHYSICS_RATE]
+    n_ticks = flight_ticks(setup[S_DURATION], setup[S_CONTROL_RATE])
+    n_sub = substeps(dt, physics_dt)
+    keep = record.shape[0] > 0
+    t0 = setup[S_T0]
+    adaptive = setup[S_CONTROLLER] == CONTROLLER_ADAPTIVE
+    literal = setup[S_LITERAL_BARRIER] != 0.0
+    in_z = setup[S_BARRIER_IN_Z] != 0.0
+    m_q, g, weight_lqr = setup[S_LAW_M_Q], setup[S_LAW_G], setup[S_LQR_WEIGHT]
+    lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
+    target = (setup[S_TARGET], setup[S_TARGET + 1], setup[S_TARGET + 2])
+    length = plant[P_L]
+    nan = math.nan
+    # The plant, on its stand until the first command that is not idle.
+    x = (
+        setup[S_Q0],
+        setup[S_Q0 + 1],
+        setup[S_Q0 + 2],
+        setup[S_Q0 + 3],
+        setup[S_Q0 + 4],
+        setup[S_DQ0],
+        setup[S_DQ0 + 1],
+        setup[S_DQ0 + 2],
+        setup[S_DQ0 + 3],
+        setup[S_DQ0 + 4],
+    )
+    attitude = level_attitude(setup[S_YAW])
+    rich, hybrid = setup[S_RICH] != 0.0, setup[S_HYBRID] != 0.0
+    wind_dt = 1.0 / WIND_RATE
+    if rich:
+        n_wind = int(setup[S_DURATION] / wind_dt) + 2
+        series = wind_series(setup[S_WIND : S_WIND + N_WIND], int(setup[S_SEED]), n_wind, wind_dt)
+    else:
+        series = np.zeros((1, 3))
+    xh = np.zeros(N_HYBRID)
+    for j in range(10):
+        xh[j] = x[j]
+    active = False
+    steps = 0
+    t_plant = 0.0
+    kicked = setup[S_DIST_ON] == 0.0
+    # The mocap: frames in flight, the gate, the estimator and the ages' receiver times.
+    latency, sigma, seed = sup[V_LATENCY], sup[V_NOISE], int(sup[V_NOISE_SEED])
+    capacity = int(latency * setup[S_CONTROL_RATE]) + 4
+    queue = np.zeros((capacity, N_FRAME))
+    head = 0
+    queued = 0
+    seq = 0
+    gate = np.zeros(N_GATE)
+    gate_fresh(gate)
+    est_state = new_estimator()
+    last_quad = -math.inf
+    last_payload = -math.inf
+    # The station: the law's estimates, the failsafes, the tick clock; the record's start.
+    est = (0.0, 0.0, 0.0, 0.0)
+    sf = np.zeros(N_SAFETY)
+    sf[SF_MODE] = MODE_IDLE
+    last_tick = -math.inf
+    flight_t0 = nan
+    started = False
+    start = -1
+    t_end = 0.0
+    tail_start = 0.0
+    acc = new_accumulators()
+    ok = True
+    max_swing = 0.0
+    max_tilt = 0.0
+    at_limit_ticks = 0
+    slack_ticks = 0
+    rows = 0
+    mp_final = nan
+    i = 0
+    while True:
+        now = i * dt
+        # 1. The vehicle measures.
+        if not (active and in_window(sup[V_LOSS_ON], sup[V_LOSS_T], sup[V_LOSS_D], t_plant)):
+            seq += 1
+            lost = active and in_window(sup[V_PLOSS_ON], sup[V_PLOSS_T], sup[V_PLOSS_D], t_plant)
+            sx, cx = math.sin(x[3]), math.cos(x[3])
+            sy, cy = math.sin(x[4]), math.cos(x[4])
+            p = (x[0] + length * sx * cy, x[1] + length * sy, x[2] - length * cx * cy)
+            slot = (head + queued) % capacity
+            queue[slot, F_ARRIVAL], queue[slot, F_T], queue[slot, F_SEQ] = now + latency, now, seq
+            for k in range(3):
+                noise = sigma * mocap_gauss(seed, seq, k) if sigma > 0.0 else 0.0
+                queue[slot, F_QUAD + k] = x[k] + noise if sigma > 0.0 else x[k]
+                if lost:
+                    queue[slot, F_PAYLOAD + k] = nan
+                elif sigma > 0.0:
+                    queue[slot, F_PAYLOAD + k] = p[k] + sigma * mocap_gauss(seed, seq, 3 + k)
+                else:
+                    queue[slot, F_PAYLOAD + k] = p[k]
+            queue[slot, F_PAYLOAD_VALID] = 0.0 if lost else 1.0
+            queued += 1
+        while queued > 0 and queue[head, F_ARRIVAL] <= now + 1e-12:
+            arrival = queue[head, F_ARRIVAL]
+            f_seq, f_t = int(queue[head, F_SEQ]), queue[head, F_T]
+            quad = (queue[head, F_QUAD], queue[head, F_QUAD + 1], queue[head, F_QUAD + 2])
+            pay = (queue[head, F_PAYLOAD], queue[head, F_PAYLOAD + 1], queue[head, F_PAYLOAD + 2])
+            valid = queue[head, F_PAYLOAD_VALID] != 0.0
+            head = (head + 1) % capacity
+            queued -= 1
+            accepted, valid, _restarted = gate_sample(gate, sup, f_seq, f_t, quad, pay, valid, arrival)
+            if not accepted:
+                continue
+            swing_taken = estimator_update(est_state, sup, f_t, quad, pay, valid, length)
+            last_quad = arrival
+            if swing_taken:
+                last_payload = arrival
+            if not started:  # the first accepted frame: the flight's t = 0
+                started = True
+                flight_t0 = arrival - 0.0
+        # 2. The station ticks.
+        _seen, q, dq = measurement(
+            est_state, now - last_quad if last_quad > -math.inf else 0.0, sup[V_MAX_AHEAD]
+        )
+        mocap_age, payload_age = now - last_quad, now - last_payload
+        tick_dt = min(max(now - last_tick, 0.0), 0.1) if last_tick > -math.inf else 0.0
+        last_tick = now
+        estimate_ok = True
+        for k in range(5):
+            if not (math.isfinite(q[k]) and math.isfinite(dq[k])):
+                estimate_ok = False
+        seen_q = q if estimate_ok else (0.0, 0.0, 0.0, 0.0, 0.0)
+        mode = safety_step(sf, sup, now - 0.0, mocap_age, payload_age, seen_q, estimate_ok)
+        shown = est if adaptive else (nan, nan, nan, nan)
+        weight = hover_weight(sup, shown[0])
+        raw = (0.0, 0.0, 0.0)
+        if mode in (MODE_TRACK, MODE_DEGRADED):
+            law_q, law_dq = q, dq
+            if mode == MODE_DEGRADED:
+                law_q, law_dq = (q[0], q[1], q[2], 0.0, 0.0), (dq[0], dq[1], dq[2], 0.0, 0.0)
+            step_dt = tick_dt if math.isfinite(tick_dt) and tick_dt > 0.0 else 0.0
+            if adaptive:
+                raw, new_est = adaptive_step(
+                    est, law_q, law_dq, target, gains, m_q, g, literal, in_z, step_dt
+                )
+            else:
+                raw, new_est = lqr_force(law_q, law_dq, target, lqr_gain, weight_lqr), est
+            if math.isfinite(raw[0]) and math.isfinite(raw[1]) and math.isfinite(raw[2]):
+                est = new_est
+            else:
+                raw = (0.0, 0.0, weight)
+        if mode in (MODE_HOLD, MODE_LAND):
+            known = estimate_ok and mocap_age <= sup[V_STALE_HOLD]
+            raw = hold_or_land_force(sf, sup, mode, q, dq, known, weight, tick_dt)
+        else:
+            sf[SF_HOLD_ON], sf[SF_LANDED] = 0.0, 0.0
+        force, limited = command_limit(sup, raw[0], raw[1], raw[2])
+        # What the plant makes of it (the record's tension; the advance below, if the plant flies).
+        applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack = plant_inputs(
+            force, t_plant, setup, plant, x, xh, attitude, series, wind_dt, rich, hybrid, lag
+        )
+        # The record, from the tick of the first accepted frame on.
+        if started:
+            if start < 0:
+                start = i
+                t_end = (start + n_ticks) * dt - flight_t0
+                tail_start = t_end - TAIL_SECONDS
+            t = now - flight_t0
+            at_limit = limited or saturated
+            fz = force[2]
+            f_norm = math.sqrt(force[0] * force[0] + force[1] * force[1] + fz * fz)
+            cmd_tilt = math.acos(max(-1.0, min(1.0, fz / f_norm))) if f_norm >= 1e-9 else 0.0
+            if f_norm > sup[V_CMD_FORCE_MAX] * (1.0 + 1e-12) or cmd_tilt > sup[V_CMD_TILT_MAX] * (
+                1.0 + 1e-12
+            ):
+                ok = False
+            if slack:
+                slack_ticks += 1
+            if at_limit:
+                at_limit_ticks += 1
+            for v in x:
+                if not math.isfinite(v):
+                    ok = False
+            max_swing = max(max_swing, max(abs(x[3]), abs(x[4])) * DEG)
+            max_tilt = max(max_tilt, tilt if lag else cmd_tilt)
+            if math.isfinite(shown[0]):
+                mp_final = shown[0]
+            if t >= t0:
+                in_tail = t >= tail_start
+                for axis in range(3):
+                    add_tick(acc, axis, t, q[axis], q[axis] - target[axis], bands[axis], in_tail)
+                for axis in range(3, 5):
+                    deg = q[axis] * DEG
+                    add_tick(acc, axis, t, deg, deg, bands[axis], in_tail)
+            if keep:
+                record[rows, C_T] = t
+                for j in range(5):
+                    record[rows, C_Q + j] = q[j]
+                    record[rows, C_DQ + j] = dq[j]
+                for j in range(3):
+                    record[rows, C_TARGET + j] = target[j]
+                    record[rows, C_FORCE + j] = force[j]
+                for j in range(4):
+                    record[rows, C_EST + j] = shown[j]
+                record[rows, C_TILT] = tilt if lag else cmd_tilt
+                record[rows, C_AT_LIMIT] = 1.0 if at_limit else 0.0
+                record[rows, C_TENSION] = tension
+                record[rows, C_SLACK] = 1.0 if slack else 0.0
+                record[rows, C_MODE] = mode
+                for j in range(10):
+                    record[rows, C_TRUE + j] = x[j]
+            rows += 1
+            if i - start >= n_ticks:
+                break
+        elif now > sup[V_WAIT_FOR_MOCAP] + latency:
+            ok = False  # never measured anything: no flight
+            break
+        # 3. The plant flies the command for one control period.
+        if mode != MODE_IDLE:
+            active = True
+        if active:
+            x, xh, attitude = plant_advance(
+                x,
+                xh,
+                attitude,
+                applied,
+                q_sp,
+                thrust,
+                trig,
+                a1,
+                t_plant,
+                setup,
+                plant,
+                series,
+                wind_dt,
+                rich,
+                hybrid,
+                lag,
+                dt,
+                physics_dt,
+                n_sub,
+            )
+            steps += 1
+            t_plant = steps * dt  # counted, not summed: the disturbance falls on its tick exactly
+            if not kicked and t_plant >= setup[S_DIST_T] - 1e-12:
+                if rich:
+                    hybrid_kick(xh, setup[S_DIST_DGX], setup[S_DIST_DGY])
+                    x = hybrid_coordinates(xh)
+                else:
+                    x = (
+                        x[0],
+                        x[1],
+                        x[2],
+                        x[3],
+                        x[4],
+                        x[5],
+                        x[6],
+                        x[7],
+                        x[8] + setup[S_DIST_DGX],
+                        x[9] + setup[S_DIST_DGY],
+                    )
+                kicked = True
+        i += 1
+    if not started:
+        for k in range(summary.shape[0]):
+            summary[k] = nan
+    else:
+        finish(acc, t0, t_end, summary)
+        summary[R_MP_HAT_FINAL] = mp_final
+        summary[R_MAX_SWING_DEG] = max_swing
+        summary[R_MAX_TILT_DEG] = max_tilt * DEG
+        summary[R_LIMIT_FRACTION] = at_limit_ticks / rows
+        summary[R_SLACK_FRACTION] = slack_ticks / rows
+    summary[R_OK] = 1.0 if ok and started and max_swing < SWING_LIMIT_DEG else 0.0
+
+
+@parallel_kernel
+def fly_batch_supervised(
+    setup: np.ndarray,
+    plant: np.ndarray,
+    gains: np.ndarray,
+    lqr_gain: np.ndarray,
+    sup: np.ndarray,
+    bands: np.ndarray,
+    summary: np.ndarray,
+) -> None:
+    """Every row over the cores (``prange``): ``fly_supervised`` where the supervision record is on, the plain
+    ``core.kernels.flight.fly`` elsewhere. Rows are independent (the noise is counter-based, the wind seeded
+    per flight), so a flight's result does not depend on its batch or the thread count."""
+    nothing = np.empty((0, N_RECORD))
+    for j in prange(setup.shape[0]):
+        if sup[j, V_ON] != 0.0:
+            fly_supervised(setup[j], plant[j], gains[j], lqr_gain[j], sup[j], bands, summary[j], nothing)
+        else:
+            fly(setup[j], plant[j], gains[j], lqr_gain[j], bands, summary[j], nothing)
