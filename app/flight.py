@@ -14,7 +14,15 @@ from app.recording.recorder import FlightRecorder
 from core.attitude import attitude_from_force
 from core.cable import cable_plant, cable_reading, is_richer
 from core.controllers.base import Controller, ControlOutput, Measurement
-from core.engine import CONTROLLERS, FlightArrays, FlightSpec, controller_for, run_flight, vehicle_limits
+from core.engine import (
+    CONTROLLERS,
+    FlightArrays,
+    FlightSpec,
+    Supervision,
+    controller_for,
+    run_flight,
+    vehicle_limits,
+)
 from core.log_schema import ESTIMATE_COLUMNS, FORCE_COLUMNS, LOG_VERSION, STATE_COLUMNS, TARGET_COLUMNS
 from core.loop import LoopInput, initial_loop_state, loop_step
 from core.metrics import THRESHOLDS
@@ -183,20 +191,32 @@ class EngineFlight:
 
 
 def fly_engine(
-    sc: Scenario, controller_name: str, started_at: str | None = None, seed: int = 0
+    sc: Scenario,
+    controller_name: str,
+    started_at: str | None = None,
+    seed: int = 0,
+    supervision: Supervision | None = None,
 ) -> EngineFlight:
     """Fly ``sc`` in compiled code (``core.engine.run_flight``): the same ticks ``fly_sim`` records (with mocap
     faults, those the station records under its default settings), with the true state, the log metadata
-    (``started_at`` when given) and the disturbance event. ``seed``: the per-flight seed of a sweep's row."""
+    (``started_at`` when given) and the disturbance event. ``seed``: the per-flight seed of a sweep's row;
+    ``supervision``: the station settings of a flight with faults (default: ``LiveSettings()``'s)."""
     validate(sc)
-    arrays = run_flight(FlightSpec(scenario=sc, controller=controller_name, seed=seed))
+    spec = FlightSpec(sc, controller_name, seed, supervision if supervision is not None else Supervision())
+    arrays = run_flight(spec)
     events: list[dict[str, Any]] = []
     d = sc.disturbance
     if d is not None:
-        at = np.flatnonzero(arrays.t >= d.t - 1e-12)
-        if at.size:
-            events.append(
-                {"t": float(arrays.t[at[0]]), "kind": "disturbance", "details": _disturbance_details(d)}
-            )
+        if arrays.modes is None:
+            at = np.flatnonzero(arrays.t >= d.t - 1e-12)
+            t_event = float(arrays.t[at[0]]) if at.size else None
+        else:  # supervised: on the plant's clock, which counts control periods from its first command
+            period = 1.0 / sc.control_rate
+            steps = max(0, math.floor(d.t * sc.control_rate) - 1)
+            while steps * period < d.t - 1e-12:  # the station's test, on its counted clock
+                steps += 1
+            t_event = steps * period if steps * period <= arrays.t[-1] + 1e-12 else None
+        if t_event is not None:
+            events.append({"t": t_event, "kind": "disturbance", "details": _disturbance_details(d)})
     metadata = flight_metadata(sc, controller_name, "sim", started_at)
     return EngineFlight(arrays=arrays, metadata=metadata, events=events, true_m_p=sc.plant.m_p)

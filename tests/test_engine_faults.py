@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from app.flight import fly_engine
 from app.station.settings import LiveSettings
 from app.station.sim_port import fly_supervised
 from core.engine import FlightSpec, Supervision, run_batch, run_flight, summary_row
@@ -143,3 +144,14 @@ def test_settings_reach_the_engine_and_faults_need_vehicle_limits() -> None:
     assert list(arrays.modes) == list(frame["mode"])
     with pytest.raises(ParameterError, match="limits=vehicle"):
         run_batch([FlightSpec(faulty(FAULTS["noise"], **{"scenario.limits": "paper"}), "adaptive")])
+
+
+def test_an_engine_log_of_a_faulty_flight_marks_the_disturbance_when_the_station_does() -> None:
+    sc = faulty(FAULTS["latency"])  # the record's t = 0 is a frame's arrival, off the plant's tick grid
+    station = [
+        e["t"]
+        for e in fly_supervised(sc, "adaptive", LiveSettings()).recorder.events
+        if e["kind"] == "disturbance"
+    ]
+    engine = [e["t"] for e in fly_engine(sc, "adaptive").events if e["kind"] == "disturbance"]
+    assert station == engine == [pytest.approx(1.5, abs=1e-9)]

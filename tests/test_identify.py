@@ -167,10 +167,11 @@ def test_short_flight_and_bad_input_are_one_line_errors(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def lag_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Case 3 on the TRUTH plant behind an attitude lag of ``TRUE_TAU`` s, with mocap noise."""
+    """Case 3 (15 s) on the TRUTH plant behind an attitude lag of ``TRUE_TAU`` s, with mocap noise."""
     tmp = tmp_path_factory.mktemp("identify_lag")
     sets = [a for name, v in TRUTH.items() for a in ("--set", f"plant.{name}={v}")]
-    clean = fly(tmp, "case3_lag", "--case", "3", *sets, *ATTITUDE)
+    # 15 s of case 3's 30: the swing has excited the lag long before (and the fit takes half the time).
+    clean = fly(tmp, "case3_lag", "--case", "3", *sets, *ATTITUDE, "--duration", "15")
     return noisy_copy(clean, tmp / "case3_lag_noisy", seed=11)
 
 

@@ -236,8 +236,12 @@ def test_ctrl_c_keeps_the_finished_rows_and_marks_the_sweep_partial(tmp_path: Pa
 
 def test_a_sweep_draws_mocap_faults_and_a_row_reflies_with_its_own_noise(tmp_path: Path) -> None:
     sweep = tmp_path / "faults"
+    config = tmp_path / "live.toml"
+    config.write_text('[live]\nresume = "confirm"\n')  # no operator in a sweep: a hold stays a hold
     r = run_cli(
         "sweep",
+        "--config",
+        str(config),
         "--set",
         "scenario.limits=vehicle",
         "--duration",
@@ -262,7 +266,9 @@ def test_a_sweep_draws_mocap_faults_and_a_row_reflies_with_its_own_noise(tmp_pat
     r = run_cli("fly", "--from-sweep", str(sweep), "--row", "3", "--out", str(out), "--no-report", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     frame = pq.read_table(out / "flight.parquet").to_pandas()
-    assert "hold" in set(frame["mode"])  # the 0.3 s mocap loss, flown through the station's failsafes
+    assert json.loads((sweep / "sweep.json").read_text())["live"] == {"resume": "confirm"}
+    # The 0.3 s mocap loss, flown through the station's failsafes under the sweep's [live] settings.
+    assert frame["mode"].iloc[-1] == "hold" and "track" in set(frame["mode"])
     assert (
         float((frame["x"] - frame["true_x"]).abs().max()) > 1e-4
     )  # the log holds the estimate and the truth

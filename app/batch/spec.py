@@ -13,7 +13,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -126,7 +126,8 @@ def parse_random(text: str) -> RandomName:
 
 @dataclass(frozen=True, slots=True)
 class SweepSpec:
-    """What a sweep flies: the base flight (case, controller, dotted overrides), the grid and the draws."""
+    """What a sweep flies: the base flight (case, controller, dotted overrides), the grid and the draws;
+    ``live``: the config file's ``[live]`` table, the station settings its flights with mocap faults fly."""
 
     case: int
     controller: str
@@ -135,6 +136,7 @@ class SweepSpec:
     random: tuple[RandomName, ...] = ()
     samples: int = 1
     seed: int = 0
+    live: dict[str, object] = field(default_factory=dict)
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -25,6 +25,7 @@ import pyarrow.parquet as pq
 from app.batch.engines import Engine, run_all
 from app.batch.spec import RandomName, SweepSpec, Vary, check_spec, flight_seed, flight_values
 from app.errors import ConfigError
+from app.station.settings import LiveSettings
 from core.engine import SUMMARY_COLUMNS, FlightSpec
 from core.params import as_dict
 from core.scenarios import Scenario, apply_overrides, case
@@ -59,11 +60,16 @@ def flight_specs(spec: SweepSpec) -> tuple[dict[str, list[Any]], list[FlightSpec
     values = flight_values(spec)
     base = case(spec.case)
     names = list(values)
+    sup = LiveSettings.from_table(spec.live).supervision()
     specs: list[FlightSpec] = []
     for i in range(spec.n_flights):
         overrides = {**spec.base, **{name: values[name][i] for name in names}}
         sc = apply_overrides(base, overrides)
-        specs.append(FlightSpec(scenario=sc, controller=spec.controller, seed=flight_seed(spec.seed, i)))
+        specs.append(
+            FlightSpec(
+                scenario=sc, controller=spec.controller, seed=flight_seed(spec.seed, i), supervision=sup
+            )
+        )
     return values, specs
 
 
@@ -86,6 +92,7 @@ def spec_json(spec: SweepSpec, engine: dict[str, Any]) -> dict[str, Any]:
         "random": [{"name": r.name, "dist": r.text, "kind": r.kind, "a": r.a, "b": r.b} for r in spec.random],
         "samples": spec.samples,
         "seed": spec.seed,
+        "live": dict(spec.live),
         "flights": spec.n_flights,
         "engine": engine,
         "versions": versions(str(engine.get("name"))),
@@ -102,6 +109,7 @@ def spec_from_json(obj: Mapping[str, Any]) -> SweepSpec:
         random=tuple(RandomName(r["name"], r["kind"], float(r["a"]), float(r["b"])) for r in obj["random"]),
         samples=int(obj["samples"]),
         seed=int(obj["seed"]),
+        live=dict(obj.get("live") or {}),
     )
 
 
@@ -216,7 +224,8 @@ def row_flight(folder: Path, row: int) -> tuple[FlightSpec, dict[str, Any]]:
     record = {name: table.column(name)[index].as_py() for name in table.column_names}
     overrides = {**spec.base, **{name: record[name] for name in spec.names}}
     sc = apply_overrides(case(spec.case), overrides)
-    return FlightSpec(scenario=sc, controller=spec.controller, seed=flight_seed(spec.seed, row)), record
+    sup = LiveSettings.from_table(spec.live).supervision()
+    return FlightSpec(sc, spec.controller, flight_seed(spec.seed, row), sup), record
 
 
 def metric_value(metrics: Mapping[str, Any], column: str) -> float | None:

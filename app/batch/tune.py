@@ -26,7 +26,7 @@ import numpy as np
 from app.batch.engines import Engine, run_all
 from app.batch.score import flight_score
 from core.conditions import evaluate
-from core.engine import SUMMARY_COLUMNS, FlightSpec
+from core.engine import SUMMARY_COLUMNS, FlightSpec, Supervision
 from core.params import Gains, ParameterError, as_dict, field_meta, with_values
 from core.scenarios import Scenario
 
@@ -123,6 +123,8 @@ class TuneSetup:
     objective: tuple[str, float] = ("mean", 1.0)
     require_conditions: bool = False
     seed: int = 0
+    #: The station settings of flights with mocap faults (the config's ``[live]``).
+    supervision: Supervision = Supervision()
 
 
 @dataclass
@@ -181,7 +183,9 @@ def evaluate_generation(
         passes.append(conditions_pass(setup, g) if setup.require_conditions else None)
     fly = [i for i, ok in enumerate(passes) if ok is not False]
     specs = [
-        FlightSpec(dataclasses.replace(sc, gains=gains_list[i]), "adaptive", flight_seed(setup, j))
+        FlightSpec(
+            dataclasses.replace(sc, gains=gains_list[i]), "adaptive", flight_seed(setup, j), setup.supervision
+        )
         for i in fly
         for j, sc in enumerate(setup.flights)
     ]

@@ -18,6 +18,7 @@ from app.recording.library import finish_flight, flight_folder, flights_root, re
 from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
 from app.recording.writing import write_flight
+from core.engine import Supervision
 from core.params import ParameterError
 from core.scenarios import Scenario, validate
 
@@ -86,6 +87,7 @@ def _sweep_row(args: argparse.Namespace) -> Scenario:
     spec, _ = row_flight(Path(args.from_sweep), args.row)
     args.controller = spec.controller
     args.flight_seed = spec.seed  # the row's wind and mocap noise
+    args.flight_supervision = spec.supervision  # the sweep's [live] settings
     return spec.scenario
 
 
@@ -121,7 +123,13 @@ def run(args: argparse.Namespace) -> int:
             sc,
             folder,
             fly_in_engine(
-                folder, sc, args.controller, started_at, not args.no_report, getattr(args, "flight_seed", 0)
+                folder,
+                sc,
+                args.controller,
+                started_at,
+                not args.no_report,
+                getattr(args, "flight_seed", 0),
+                getattr(args, "flight_supervision", None),
             ),
         )
     settings = None
@@ -152,12 +160,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def fly_in_engine(
-    folder: Path, sc: Scenario, controller: str, started_at: str, report: bool, seed: int = 0
+    folder: Path,
+    sc: Scenario,
+    controller: str,
+    started_at: str,
+    report: bool,
+    seed: int = 0,
+    supervision: Supervision | None = None,
 ) -> dict[str, Any]:
     """Fly ``sc`` in compiled code (``app.flight.fly_engine``; ``seed`` a sweep row's), then write
     ``flight.parquet`` from its arrays (no journal: nothing is in the air while it computes), ``metrics.json``
     and ``report.html``."""
-    flight = fly_engine(sc, controller, started_at, seed)
+    flight = fly_engine(sc, controller, started_at, seed, supervision)
     folder.mkdir(parents=True, exist_ok=True)
     modes = flight.arrays.modes if flight.arrays.modes is not None else flight.arrays.mode
     save_columns(folder / "flight.parquet", flight.columns(), modes, flight.metadata, flight.events)

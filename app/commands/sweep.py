@@ -12,6 +12,7 @@ from app.batch.progress import Progress
 from app.batch.spec import SweepSpec, parse_random, parse_vary
 from app.config import load_config, overrides_from
 from app.flight import CONTROLLERS
+from app.station.settings import live_table
 from core.params import ParameterError
 
 NAME = "sweep"
@@ -76,6 +77,7 @@ def sweep_spec_from_args(args: argparse.Namespace) -> SweepSpec:
         random=tuple(parse_random(t) for t in args.random),
         samples=args.samples,
         seed=args.seed,
+        live=live_table(config),
     )
 
 

@@ -123,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         write_trials,
         write_tune_report,
     )
+    from app.station.settings import live_settings_from_config
     from core.scenarios import apply_overrides, case
 
     numbers = _cases(args.cases)
@@ -145,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
         objective=parse_objective(args.objective),
         require_conditions=args.require_conditions,
         seed=args.seed,
+        supervision=live_settings_from_config(config).supervision(),
     )
     out = Path(args.out) if args.out else Path("tunes") / dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
     out.mkdir(parents=True, exist_ok=True)

@@ -206,6 +206,14 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def live_table(config: Mapping[str, Any]) -> dict[str, object]:
+    """The ``[live]`` table of a loaded config file, checked (``ConfigError``, one line, if it is bad): what
+    a sweep or a tune records and hands to its flights with mocap faults."""
+    table = dict(config.get("live", {}) or {})
+    LiveSettings.from_table(table)
+    return table
+
+
 def live_settings_from_config(config: Mapping[str, Any]) -> LiveSettings:
     """The ``[live]`` table of a loaded config file as ``LiveSettings``."""
     return LiveSettings.from_table(config.get("live", {}))
