@@ -41,8 +41,9 @@ def make_controller(name: str, sc: Scenario) -> Controller[Any]:
     return controller_for(sc, name)
 
 
-def make_plant(sc: Scenario) -> Plant[Any]:
-    """The simulated plant of ``sc`` (``sc.plant_model``: ``point`` or ``attitude``).
+def make_plant(sc: Scenario, flight_seed: int = 0) -> Plant[Any]:
+    """The simulated plant of ``sc`` (``sc.plant_model``: ``point`` or ``attitude``); ``flight_seed``: a
+    sweep row's per-flight seed, mixed with ``scenario.seed`` for the wind (``core.cable.wind_seed``).
 
     The attitude plant tilts at most 35 deg, or ``sc.max_tilt_deg`` under ``scenario.limits=vehicle``.
     Wind, ``scenario.cable=hybrid`` or a thrust cut give the richer plant (``core.cable.cable_plant``; behind
@@ -51,8 +52,8 @@ def make_plant(sc: Scenario) -> Plant[Any]:
     tilt = vehicle_limits(sc).tilt_max if sc.limits == "vehicle" else None
     if is_richer(sc):
         if sc.plant_model == "attitude":
-            return attitude_cable_plant(sc, default_limits(sc.plant, tilt))
-        return cable_plant(sc)
+            return attitude_cable_plant(sc, default_limits(sc.plant, tilt), flight_seed)
+        return cable_plant(sc, flight_seed)
     if sc.plant_model == "attitude":
         return AttitudeLagPlant(
             params=sc.plant,
@@ -70,9 +71,10 @@ class FlightResult:
 
 
 def flight_metadata(
-    sc: Scenario, controller: str, source: str, started_at: str | None = None
+    sc: Scenario, controller: str, source: str, started_at: str | None = None, flight_seed: int = 0
 ) -> dict[str, Any]:
-    """The ``swingfree`` Parquet metadata object of docs/interfaces.md 3.1."""
+    """The ``swingfree`` Parquet metadata object of docs/interfaces.md 3.1 (``flight_seed``: a sweep row's
+    per-flight seed of the wind and the mocap noise, 0 for a flight of its own; ``replay`` re-flies it)."""
     return {
         "version": LOG_VERSION,
         "controller": controller,
@@ -96,6 +98,7 @@ def flight_metadata(
         "duration": sc.duration,
         # Every field of the scenario (faults, wind, seeds, dq0 ...): what `swingfree replay` re-flies.
         "scenario_record": scenario_record(sc),
+        "flight_seed": int(flight_seed),
         "disturbance": None
         if sc.disturbance is None
         else {
@@ -111,6 +114,7 @@ def fly_sim(
     controller_name: str,
     recorder: FlightRecorder | None = None,
     pace: Callable[[float], None] | None = None,
+    flight_seed: int = 0,
 ) -> FlightResult:
     """Fly ``sc`` on the simulated plant step by step through the public API and record every control tick.
 
@@ -122,7 +126,7 @@ def fly_sim(
     """
     validate(sc)
     controller = make_controller(controller_name, sc)
-    plant = make_plant(sc)
+    plant = make_plant(sc, flight_seed)
     limits = vehicle_limits(sc) if sc.limits == "vehicle" else None
     rec = recorder if recorder is not None else FlightRecorder(with_truth=True)
     dt_ctrl = 1.0 / sc.control_rate
@@ -153,7 +157,7 @@ def fly_sim(
         )
         if i < n_ticks:
             state = plant.advance(state, force, dt_ctrl)
-    return FlightResult(recorder=rec, metadata=flight_metadata(sc, controller_name, "sim"))
+    return FlightResult(recorder=rec, metadata=flight_metadata(sc, controller_name, "sim", None, flight_seed))
 
 
 def _disturbance_details(d: Disturbance) -> dict[str, float]:
@@ -218,5 +222,5 @@ def fly_engine(
             t_event = steps * period if steps * period <= arrays.t[-1] + 1e-12 else None
         if t_event is not None:
             events.append({"t": t_event, "kind": "disturbance", "details": _disturbance_details(d)})
-    metadata = flight_metadata(sc, controller_name, "sim", started_at)
+    metadata = flight_metadata(sc, controller_name, "sim", started_at, seed)
     return EngineFlight(arrays=arrays, metadata=metadata, events=events, true_m_p=sc.plant.m_p)

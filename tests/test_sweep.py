@@ -284,3 +284,11 @@ def test_a_sweep_draws_mocap_faults_and_a_row_reflies_with_its_own_noise(tmp_pat
             assert got == pytest.approx(want, rel=1e-9, abs=1e-9), column
             compared.append(column)
     assert {"tail.sigma_d.x", "tail.M_r.gamma_y", "tail.mean.z"} <= set(compared)
+    # Replay re-flies it as it was: the row's own noise (flight_seed) under the sweep's settings.
+    r = run_cli(
+        "replay", str(out / "flight.parquet"), "--out", str(tmp_path / "replay"), "--no-report", cwd=ROOT
+    )
+    assert r.returncode == 0, r.stderr
+    again = json.loads((tmp_path / "replay" / "metrics.json").read_text())
+    for column in compared:
+        assert metric_value(again, column) == pytest.approx(metric_value(metrics, column), rel=1e-6, abs=1e-9)

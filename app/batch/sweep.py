@@ -207,8 +207,9 @@ def read_sweep(folder: Path) -> tuple[dict[str, Any], pa.Table]:
     return info, table
 
 
-def row_flight(folder: Path, row: int) -> tuple[FlightSpec, dict[str, Any]]:
-    """The flight of table row ``row`` (its ``flight`` number) of the sweep in ``folder``, and that row.
+def row_flight(folder: Path, row: int) -> tuple[FlightSpec, dict[str, Any], LiveSettings]:
+    """The flight of table row ``row`` (its ``flight`` number) of the sweep in ``folder``, that row, and the
+    station settings of the sweep (its ``[live]`` table, for flights with mocap faults).
 
     The scenario is rebuilt from the specification and the row's values exactly as the sweep built it, with
     the same per-flight seed, so flying it again gives the row's metrics.
@@ -224,8 +225,12 @@ def row_flight(folder: Path, row: int) -> tuple[FlightSpec, dict[str, Any]]:
     record = {name: table.column(name)[index].as_py() for name in table.column_names}
     overrides = {**spec.base, **{name: record[name] for name in spec.names}}
     sc = apply_overrides(case(spec.case), overrides)
-    sup = LiveSettings.from_table(spec.live).supervision()
-    return FlightSpec(sc, spec.controller, flight_seed(spec.seed, row), sup), record
+    settings = LiveSettings.from_table(spec.live)
+    return (
+        FlightSpec(sc, spec.controller, flight_seed(spec.seed, row), settings.supervision()),
+        record,
+        settings,
+    )
 
 
 def metric_value(metrics: Mapping[str, Any], column: str) -> float | None:

@@ -18,7 +18,7 @@ from app.recording.library import finish_flight, flight_folder, flights_root, re
 from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
 from app.recording.writing import write_flight
-from core.engine import Supervision
+from app.station.settings import LiveSettings
 from core.params import ParameterError
 from core.scenarios import Scenario, validate
 
@@ -84,10 +84,10 @@ def _sweep_row(args: argparse.Namespace) -> Scenario:
         raise ParameterError(
             "--from-sweep DIR needs --row N and flies that row as it was (no --set, --duration)"
         )
-    spec, _ = row_flight(Path(args.from_sweep), args.row)
+    spec, _, settings = row_flight(Path(args.from_sweep), args.row)
     args.controller = spec.controller
     args.flight_seed = spec.seed  # the row's wind and mocap noise
-    args.flight_supervision = spec.supervision  # the sweep's [live] settings
+    args.flight_settings = settings  # the sweep's [live] settings
     return spec.scenario
 
 
@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
                 started_at,
                 not args.no_report,
                 getattr(args, "flight_seed", 0),
-                getattr(args, "flight_supervision", None),
+                getattr(args, "flight_settings", None),
             ),
         )
     settings = None
@@ -166,12 +166,15 @@ def fly_in_engine(
     started_at: str,
     report: bool,
     seed: int = 0,
-    supervision: Supervision | None = None,
+    settings: LiveSettings | None = None,
 ) -> dict[str, Any]:
     """Fly ``sc`` in compiled code (``app.flight.fly_engine``; ``seed`` a sweep row's), then write
     ``flight.parquet`` from its arrays (no journal: nothing is in the air while it computes), ``metrics.json``
     and ``report.html``."""
-    flight = fly_engine(sc, controller, started_at, seed, supervision)
+    flight = fly_engine(sc, controller, started_at, seed, settings.supervision() if settings else None)
+    if sc.faults.any:  # supervised, as the station would have flown it: its settings, for replay
+        used = settings if settings is not None else LiveSettings()
+        flight.metadata["live"] = {"settings": used.describe(), "faults": sc.faults.describe()}
     folder.mkdir(parents=True, exist_ok=True)
     modes = flight.arrays.modes if flight.arrays.modes is not None else flight.arrays.mode
     save_columns(folder / "flight.parquet", flight.columns(), modes, flight.metadata, flight.events)

@@ -169,14 +169,25 @@ def live_offset(log: FlightLog) -> float:
 
 
 def fly_like_fly(
-    sc: Scenario, controller: str, settings: LiveSettings | None, recorder: FlightRecorder
+    sc: Scenario,
+    controller: str,
+    settings: LiveSettings | None,
+    recorder: FlightRecorder,
+    flight_seed: int = 0,
 ) -> FlightResult:
-    """Fly ``sc`` exactly as ``swingfree fly`` does: supervised under vehicle limits, else the bare loop."""
+    """Fly ``sc`` exactly as ``swingfree fly`` does: supervised under vehicle limits, else the bare loop;
+    ``flight_seed``: the recorded per-flight seed of the wind and the mocap noise (a sweep row's)."""
     if sc.limits == "vehicle":
         from app.station.sim_port import fly_supervised
 
-        return fly_supervised(sc, controller, settings or LiveSettings(), recorder)
-    return fly_sim(sc, controller, recorder)
+        return fly_supervised(sc, controller, settings or LiveSettings(), recorder, seed=flight_seed)
+    return fly_sim(sc, controller, recorder, flight_seed=flight_seed)
+
+
+def recorded_flight_seed(metadata: Mapping[str, Any]) -> int:
+    """The per-flight seed a log was flown with (``flight_seed``; 0 for older logs and flights of their own)."""
+    value = metadata.get("flight_seed", 0)
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else 0
 
 
 def _reflight(
@@ -194,7 +205,7 @@ def _reflight(
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
     recorder = FlightRecorder(with_truth=True, journal=folder, metadata={"started_at": started_at})
     try:
-        result = fly_like_fly(sc, controller, settings, recorder)
+        result = fly_like_fly(sc, controller, settings, recorder, recorded_flight_seed(log.metadata))
     except BaseException:
         recorder.abort()
         raise

@@ -52,7 +52,7 @@ class SimPlantPort:
         self.mocap = mocap or sc.faults.any
         #: The faults in force; ``inject`` changes them while flying (windows on the plant's clock).
         self.faults = sc.faults
-        self._plant = make_plant(sc)
+        self._plant = make_plant(sc, seed)
         self._state: Any = self._plant.initial_state(sc.q0, sc.dq0)
         self._noise_seed = mocap_seed(sc.seed, seed)
         self._pending: collections.deque[tuple[float, MocapSample]] = collections.deque()
@@ -278,15 +278,16 @@ def fly_supervised(
     settings: LiveSettings,
     recorder: FlightRecorder | None = None,
     pace: Callable[[float], None] | None = None,
+    seed: int = 0,
 ) -> FlightResult:
-    """``fly_station`` as a ``fly_sim``: the flight's record and its metadata (with the supervision
+    """``fly_station`` as a ``fly_sim`` (``seed``: a sweep row's per-flight seed of the wind and the noise): the flight's record and its metadata (with the supervision
     settings, the faults and the station's counters under ``live``). ``NoMocapError`` (a user's problem)
     when the faults leave the station nothing to measure before ``settings.wait_for_mocap_s``."""
     rec = recorder if recorder is not None else FlightRecorder(with_truth=True)
-    station = fly_station(sc, controller_name, settings, rec, pace)
+    station = fly_station(sc, controller_name, settings, rec, pace, seed)
     if station.recorder is None:
         raise NoMocapError(f"no mocap reached the station within {settings.wait_for_mocap_s:g} s")
-    meta = flight_metadata(sc, controller_name, "sim")
+    meta = flight_metadata(sc, controller_name, "sim", None, seed)
     meta["live"] = {
         "settings": settings.describe(),
         "faults": sc.faults.describe(),
