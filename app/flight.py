@@ -222,5 +222,12 @@ def fly_engine(
             t_event = steps * period if steps * period <= arrays.t[-1] + 1e-12 else None
         if t_event is not None:
             events.append({"t": t_event, "kind": "disturbance", "details": _disturbance_details(d)})
+    modes = arrays.modes
+    if modes is not None:  # supervised: the mode changes, as the station's recorder logs them
+        for i in range(1, len(modes)):
+            if modes[i] != modes[i - 1]:
+                change = {"from": modes[i - 1], "to": modes[i]}
+                events.append({"t": float(arrays.t[i]), "kind": "mode_change", "details": change})
+        events.sort(key=lambda e: e["t"])
     metadata = flight_metadata(sc, controller_name, "sim", started_at, seed)
     return EngineFlight(arrays=arrays, metadata=metadata, events=events, true_m_p=sc.plant.m_p)

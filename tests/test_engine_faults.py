@@ -146,12 +146,17 @@ def test_settings_reach_the_engine_and_faults_need_vehicle_limits() -> None:
         run_batch([FlightSpec(faulty(FAULTS["noise"], **{"scenario.limits": "paper"}), "adaptive")])
 
 
-def test_an_engine_log_of_a_faulty_flight_marks_the_disturbance_when_the_station_does() -> None:
-    sc = faulty(FAULTS["latency"])  # the record's t = 0 is a frame's arrival, off the plant's tick grid
-    station = [
-        e["t"]
-        for e in fly_supervised(sc, "adaptive", LiveSettings()).recorder.events
-        if e["kind"] == "disturbance"
-    ]
-    engine = [e["t"] for e in fly_engine(sc, "adaptive").events if e["kind"] == "disturbance"]
-    assert station == engine == [pytest.approx(1.5, abs=1e-9)]
+def test_an_engine_log_of_a_faulty_flight_has_the_stations_disturbance_and_mode_changes() -> None:
+    # The record's t = 0 is a frame's arrival, off the plant's tick grid; the loss gives mode changes.
+    sc = faulty({**FAULTS["latency"], **FAULTS["short loss (hold)"]})
+    station = fly_supervised(sc, "adaptive", LiveSettings()).recorder.events
+    engine = fly_engine(sc, "adaptive").events
+
+    def kinds(events: list[dict[str, object]], kind: str) -> list[tuple[object, object]]:
+        return [(e["t"], e["details"]) for e in events if e["kind"] == kind]
+
+    assert kinds(station, "disturbance") == kinds(engine, "disturbance")
+    assert [t for t, _ in kinds(engine, "disturbance")] == [pytest.approx(1.5, abs=1e-9)]
+    changes = kinds(engine, "mode_change")
+    assert [d for _, d in changes] == [{"from": "track", "to": "hold"}, {"from": "hold", "to": "track"}]
+    assert changes == kinds(station, "mode_change")
