@@ -182,7 +182,7 @@ def test_serve_mavlink_shows_the_autopilot_panel(browser: Any, tmp_path: Path) -
 
 
 def test_picking_a_case_keeps_the_plant_model_of_serve_set() -> None:
-    from web.flight_panel import SCENARIOS, build_scenario
+    from web.flight_panel import SCENARIOS, build_scenario, scenario_label
 
     base = apply_overrides(case(1), {"scenario.plant_model": "attitude", "scenario.attitude_tau": 0.08})
     label = {n: lab for lab, n in SCENARIOS.items()}
@@ -193,3 +193,7 @@ def test_picking_a_case_keeps_the_plant_model_of_serve_set() -> None:
     assert same == apply_overrides(base, {"scenario.duration": 30.0})
     custom = build_scenario(label[None], (0.1, 0.2, -1.0), (0.3, 0.4, -1.5), 20.0, base)
     assert custom.name == "custom" and custom.plant_model == "attitude" and custom.target == (0.3, 0.4, -1.5)
+    # The slack case has a label of its own: the hybrid cable and its thrust cut, with serve's plant model.
+    slack = build_scenario(label["slack"], (0, 0, 0), (0, 0, 0), 10.0, base)
+    assert (slack.name, slack.cable, slack.thrust_cut) == ("slack", "hybrid", case("slack").thrust_cut)
+    assert slack.plant_model == "attitude" and scenario_label("slack") == label["slack"] != label[None]

@@ -20,18 +20,20 @@ from typing import Any
 import viser
 
 from core.params import ParameterError
-from core.scenarios import CASES, Scenario, apply_overrides, case
+from core.scenarios import Scenario, apply_overrides, case
 from web.operator_gate import OperatorGate
 from web.ports import Operator, SessionView
 from web.slack_latch import SlackLatch
 from web.style import num
 
 CUSTOM = "Custom start and target"
-SCENARIOS: dict[str, int | None] = {
+#: Dropdown label -> ``core.scenarios.case`` key (a paper case's number or a named case), None: custom.
+SCENARIOS: dict[str, int | str | None] = {
     "Case 1: paper gains, vs LQR": 1,
     "Case 2: heavy payload 0.179 kg": 2,
     "Case 3: initial swing 22.1, 13.5 deg": 3,
     "Case 4: kick at 19.5 s": 4,
+    "Slack cable: thrust cut for 0.3 s": "slack",
     CUSTOM: None,
 }
 #: How long (s) an operator's edit of a field wins over what the loop reports.
@@ -45,9 +47,9 @@ PHASE_STYLE = {
 
 
 def scenario_label(name: str) -> str:
-    """The dropdown label of a scenario name (``case1`` .. ``case4``; anything else is custom)."""
+    """The dropdown label of a scenario name (``case1`` .. ``case4``, ``slack``; anything else is custom)."""
     for label, number in SCENARIOS.items():
-        if number is not None and CASES[number].name == name:
+        if number is not None and case(number).name == name:
             return label
     return CUSTOM
 
@@ -205,7 +207,7 @@ class FlightPanel:
         choice = self.scenario.value
         number = SCENARIOS.get(choice)
         if event.target is self.scenario and number is not None:
-            sc = CASES[number]
+            sc = case(number)
             self.start_pos.value = sc.q0[:3]
             self.target.value = sc.target
             self.duration.value = sc.duration
