@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from app.recording.logfile import read_log, read_metadata
@@ -96,19 +98,34 @@ def fly_mavlink(base: Path) -> Path:
     return folder
 
 
+def tick_jitter(frame: pd.DataFrame) -> float:
+    """The 99th percentile of a log's tick intervals over their median (1 for perfectly even ticks)."""
+    dt = np.diff(frame["t"].to_numpy())
+    return float(np.percentile(dt, 99) / np.median(dt))
+
+
 @pytest.fixture(scope="module")
 def mavlink_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A MAVLink flight in which the law flew at least 100 ticks. On a starved machine the emulated flight
-    can fall out of track within a tick or two (the station's failsafes then fly it); such a flight says
-    nothing about the replay, so up to three are flown."""
+    """A MAVLink flight in which the law flew at least 100 ticks, at steady ticks. On a starved machine the
+    emulated flight can fall out of track within a tick or two (the station's failsafes then fly it), or tick
+    so unevenly (a 99th-percentile interval of 3.4 times the median, 64 ms gaps at 100 Hz, seen once) that the
+    lag in its motion is no longer a measurement; such a flight says nothing about the replay or the lag, so
+    up to three are flown, and the steadiest that tracked is used."""
     base = tmp_path_factory.mktemp("mavlink_replay")
+    seen: list[tuple[float, Path]] = []
     modes: list[dict[str, int]] = []
     for attempt in range(3):
         folder = fly_mavlink(base / f"attempt{attempt}")
-        counts = read_log(folder).frame["mode"].value_counts().to_dict()
-        if counts.get("track", 0) >= 100:
-            return folder
+        frame = read_log(folder).frame
+        counts = frame["mode"].value_counts().to_dict()
         modes.append(counts)
+        if counts.get("track", 0) >= 100:
+            jitter = tick_jitter(frame)
+            if jitter <= 2.0:
+                return folder
+            seen.append((jitter, folder))
+    if seen:
+        return min(seen)[1]
     pytest.fail(f"no MAVLink flight tracked for 100 ticks in three attempts (modes per flight: {modes})")
 
 
