@@ -20,18 +20,23 @@ from chromium import CHROMIUM, CHROMIUM_ARGS, require_chromium
 
 #: Whole modules paced against the wall clock (their module-scoped fixtures fly in real time too). The two
 #: browser modules compare what a browser shows with the loop flying in real time: a busy CPU delays the page.
+#: The operator and per-client browser modules keep a ground station and software-rendered pages alive for
+#: the whole module, between their tests too: a paced test beside them starves (a zenoh flight went to hold
+#: for 150 ticks of 1907 in CI), so they take the machine as paced modules do.
 REALTIME_MODULES = {
     "test_cable_status",
     "test_dashboard_browser",
     "test_mavlink_link",
     "test_mocap_bridge",
     "test_natnet_fake",
+    "test_operator_browser",
     "test_playback_browser",
     "test_replay_live",
     "test_ros2_fly",
     "test_ros2_mocap",
     "test_serve_live",
     "test_session",
+    "test_view_per_client",
     "test_zenoh_live",
     "test_zenoh_secure",
 }
