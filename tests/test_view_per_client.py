@@ -65,6 +65,23 @@ def wait_for(what: str, cond: Callable[[], Any], timeout: float = 60.0) -> Any:
         time.sleep(0.05)
 
 
+def set_arrow(x: Browser, shown: bool, what: str) -> None:
+    """Tick (``shown``) or untick ``x``'s Force arrow box and wait until its scene agrees. The box is clicked
+    only while it disagrees, so a click that a starved page swallows (seen once beside a CPU hog: the arrow
+    stayed for 60 s) is given again, and a slow one never twice."""
+    end = time.monotonic() + 60.0
+    while True:
+        box = x.page.get_by_label("Force arrow")
+        if box.is_checked() != shown:
+            box.click()
+        try:
+            wait_for(what, lambda: bool(x.page.evaluate(FORCE_JS)) == shown, timeout=10.0)
+            return
+        except AssertionError:
+            if time.monotonic() > end:
+                raise
+
+
 def open_browser(browser: Any, station: GroundStation) -> Browser:
     before = set(station.server.get_clients())
     page = browser.new_page(viewport=VIEWPORT)
@@ -193,19 +210,15 @@ def test_hiding_the_force_arrow_hides_it_in_that_browser_only(
     assert station.session.snapshot().phase == "flying"
     for x in pages:
         wait_for("the force arrow shown", lambda x=x: x.page.evaluate(FORCE_JS))
-    a.page.get_by_label("Force arrow").click()
-    wait_for("A's force arrow hidden", lambda: not a.page.evaluate(FORCE_JS))
+    set_arrow(a, False, "A's force arrow hidden")
     assert b.page.evaluate(FORCE_JS) and b.page.get_by_label("Force arrow").is_checked()
     b.page.wait_for_timeout(500)  # a few more frames of the flight: B keeps its arrow, A keeps it hidden
     assert b.page.evaluate(FORCE_JS) and not a.page.evaluate(FORCE_JS)
-    b.page.get_by_label("Force arrow").click()
-    wait_for("B's force arrow hidden", lambda: not b.page.evaluate(FORCE_JS))
-    a.page.get_by_label("Force arrow").click()
-    wait_for("A's force arrow shown again", lambda: a.page.evaluate(FORCE_JS))
+    set_arrow(b, False, "B's force arrow hidden")
+    set_arrow(a, True, "A's force arrow shown again")
     b.page.wait_for_timeout(500)
     assert a.page.evaluate(FORCE_JS) and not b.page.evaluate(FORCE_JS)
-    b.page.get_by_label("Force arrow").click()
-    wait_for("B's force arrow shown again", lambda: b.page.evaluate(FORCE_JS))
+    set_arrow(b, True, "B's force arrow shown again")
 
 
 def test_the_latch_lasts_until_the_next_flight_and_counts_its_own_slack(
@@ -238,8 +251,7 @@ def test_a_hidden_arrow_stays_hidden_in_that_browsers_playback(
     B watches the live flight with its arrow; A's toggle acts on its playback, then on its live view."""
     a, b = pages
     assert station.session.snapshot().phase == "flying"
-    a.page.get_by_label("Force arrow").click()
-    wait_for("A's force arrow hidden", lambda: not a.page.evaluate(FORCE_JS))
+    set_arrow(a, False, "A's force arrow hidden")
     first = station.session.snapshot().last
     assert first is not None
     a.page.get_by_role("tab", name="Library").click()
@@ -252,16 +264,13 @@ def test_a_hidden_arrow_stays_hidden_in_that_browsers_playback(
     a.page.wait_for_timeout(500)
     assert not a.page.evaluate(FORCE_JS) and b.page.evaluate(FORCE_JS)
     a.page.get_by_role("tab", name="Flight").click()
-    a.page.get_by_label("Force arrow").click()  # paused playback: shown at once all the same
-    wait_for("A's playback arrow shown", lambda: a.page.evaluate(FORCE_JS))
-    a.page.get_by_label("Force arrow").click()
-    wait_for("A's playback arrow hidden", lambda: not a.page.evaluate(FORCE_JS))
+    set_arrow(a, True, "A's playback arrow shown")  # paused playback: shown at once all the same
+    set_arrow(a, False, "A's playback arrow hidden")
     a.page.get_by_role("tab", name="Library").click()
     a.page.get_by_role("button", name="Back to live").click()
     wait_for("A back to live", lambda: not a.page.locator("[data-testid=playback]").is_visible())
     a.page.wait_for_timeout(500)
     assert not a.page.evaluate(FORCE_JS) and b.page.evaluate(FORCE_JS)
     a.page.get_by_role("tab", name="Flight").click()
-    a.page.get_by_label("Force arrow").click()
-    wait_for("A's live arrow shown", lambda: a.page.evaluate(FORCE_JS))
+    set_arrow(a, True, "A's live arrow shown")
     a.page.get_by_role("button", name="Stop").click()
