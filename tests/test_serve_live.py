@@ -106,8 +106,11 @@ def test_serve_mocap_zenoh_flies_tunes_failsafes_and_records(
         snap = wait_snapshot(station, lambda v: v.mode == "track" and v.recording and v.t > 3.0, 15.0)
         # Judged while tracking: mocap-sim stops at 7 s of flight, and the browser steps below may take
         # longer than that on a loaded machine (the rate was once read at t = 13 s, landing on the watchdog).
+        # mocap-sim paces 240 Hz in its own process: on a loaded machine it publishes fewer, and the station
+        # must still answer each one (checked below on the counters). The floor catches a station starved
+        # by its own process (the 24 cmd/s once seen in-process); 122 Hz was measured beside a CPU hog.
         rate = snap.control_rate_hz
-        assert rate > 150.0, (rate, snap.mode, snap.t)  # mocap at 240 Hz: one command per sample
+        assert rate > 60.0, (rate, snap.mode, snap.t)
         # A gain slider step in the browser reaches the loop.
         page.get_by_role("tab", name="Gains").click()
         thumb = slider_thumb(page, "k_px")
@@ -142,9 +145,15 @@ def test_serve_mocap_zenoh_flies_tunes_failsafes_and_records(
         hold = max(e["t"] for e in failsafes if e["details"]["to"] == "hold" and e["t"] < land)
         assert 0.85 <= land - hold <= 0.95, (hold, land)  # stale 100 ms -> hold, 1 s -> land
         assert {"hold", "land"} <= set(df["mode"])
+        # One command per accepted mocap sample, ticked in the zenoh callback; none lost in the mailbox.
+        counters = meta["live"]["counters"]
+        sample_cmds = counters["cmd_sent"] - counters["watchdog_ticks"]
+        assert counters["mocap_accepted"] > 240 * 3 and counters["mailbox_dropped"] == 0, counters
+        assert counters["mocap_accepted"] <= sample_cmds <= counters["mocap_accepted"] + 10, counters
         assert (folder / "metrics.json").exists()
         print(
-            f"live dashboard flight: {rate:.0f} cmd/s; hold at {hold:.3f} s, land {land - hold:.3f} s later"
+            f"live dashboard flight: {rate:.0f} cmd/s; hold at {hold:.3f} s, land {land - hold:.3f} s later; "
+            f"{counters['mocap_accepted']} samples, {sample_cmds} sample commands"
         )
     finally:
         page.close()
