@@ -84,6 +84,22 @@ def wait_snapshot(station: GroundStation, pred: Any, timeout: float = 20.0) -> A
     raise AssertionError(f"timed out: phase {station.session.snapshot().phase}")
 
 
+def retry_until(act: Any, done: Any, timeout: float = 60.0, patience: float = 10.0) -> None:
+    """``act()``, then again every ``patience`` s until ``done()`` (the station's side of it) holds: a
+    software-rendered page starved beside a CPU hog was seen to swallow an input (CI: the refusal of a
+    typed gain, a Stop click, never reached the station). An act that was only slow is not repeated."""
+    end = time.monotonic() + timeout
+    while True:
+        act()
+        retry = min(time.monotonic() + patience, end)
+        while time.monotonic() < retry:
+            if done():
+                return
+            time.sleep(0.05)
+        if time.monotonic() >= end:
+            raise AssertionError(f"the station did not see it within {timeout:g} s")
+
+
 def test_page_loads_with_the_named_controls(page: Any) -> None:
     for name in ("Start", "Stop", "Reset", "Kick payload"):
         assert page.get_by_role("button", name=name).count() == 1, name
@@ -173,17 +189,18 @@ def test_moving_the_k_px_slider_changes_the_gain_the_loop_uses(page: Any, statio
     assert float(slider_box(page, "k_px").input_value()) == pytest.approx(4.95)
     # A value outside the safe range is refused with a message, and the slider keeps the gain in force.
     box = slider_box(page, "k_py")
-    box.fill("150")
-    page.locator("[data-testid=message]", has_text="refused").wait_for(timeout=5000)
+    retry_until(lambda: box.fill("150"), lambda: "refused" in station.dashboard.status.message.content)
+    page.locator("[data-testid=message]", has_text="refused").wait_for(timeout=30_000)
     assert "k_py=150 is outside its safe range" in page.locator("[data-testid=message]").inner_text()
     assert station.session.snapshot().gains.k_py == 4.9
 
 
 def test_metrics_table_appears_after_the_flight(page: Any, station: GroundStation) -> None:
     page.get_by_role("tab", name="Flight").click()
-    page.get_by_role("button", name="Stop").click()
+    stop = page.get_by_role("button", name="Stop")
+    retry_until(stop.click, lambda: station.session.snapshot().phase != "flying")
     table = page.locator("[data-testid=metrics-table]")
-    table.wait_for(timeout=30_000)
+    table.wait_for(timeout=60_000)
     assert table.locator("tbody tr").count() == 5
     snap = wait_snapshot(station, lambda v: v.last is not None)
     folder = snap.last.folder
