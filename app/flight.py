@@ -200,13 +200,15 @@ def fly_engine(
     started_at: str | None = None,
     seed: int = 0,
     supervision: Supervision | None = None,
+    station: bool = False,
 ) -> EngineFlight:
     """Fly ``sc`` in compiled code (``core.engine.run_flight``): the same ticks ``fly_sim`` records (with mocap
     faults, those the station records under its default settings), with the true state, the log metadata
     (``started_at`` when given) and the disturbance event. ``seed``: the per-flight seed of a sweep's row;
     ``supervision``: the station settings of a flight with faults (default: ``LiveSettings()``'s)."""
     validate(sc)
-    spec = FlightSpec(sc, controller_name, seed, supervision if supervision is not None else Supervision())
+    used = supervision if supervision is not None else Supervision()
+    spec = FlightSpec(sc, controller_name, seed, used, station)
     arrays = run_flight(spec)
     events: list[dict[str, Any]] = []
     d = sc.disturbance

@@ -7,7 +7,8 @@ Prints, in simulated seconds per wall second (``x real time`` for one flight):
   ``BASELINE``; the engine's trajectories are checked against it (max |difference| over 30 s);
 - one case-1 flight in the engine (``core.engine.run_flight``, every tick kept);
 - ``swingfree fly`` end to end (120 s of case 1, paper limits, log and metrics written; in-process after a
-  warm-up, and as a fresh process);
+  warm-up, and as a fresh process), and with the default vehicle limits (the compiled station) beside the
+  Python station (``fly_supervised``) it replaces;
 - batches of 100, 1000 and 10,000 flights (``core.engine.run_batch``, case 1 with varied gains);
 - the compile time cold (an empty ``NUMBA_CACHE_DIR``) and from the cache (a second process);
 - one adaptive step through the public API (``AdaptiveController.step``) beside the baseline's.
@@ -338,14 +339,15 @@ def batch_specs(n: int, limits: str = "paper", seed: int = 1) -> list[FlightSpec
     return specs
 
 
-def fly_in_process(folder: Path, seconds: float, report: bool) -> float:
-    """Wall time (s) of ``swingfree fly`` (case 1, paper limits) run in this process, output discarded."""
+def fly_in_process(folder: Path, seconds: float, report: bool, limits: str = "paper") -> float:
+    """Wall time (s) of ``swingfree fly`` (case 1; ``limits`` ``paper``, or ``vehicle``: the default, the
+    compiled station) run in this process, output discarded."""
     import contextlib
     import io
 
     from app.cli import main
 
-    args = ["fly", "--duration", f"{seconds:g}", "--set", "scenario.limits=paper", "--out", str(folder)]
+    args = ["fly", "--duration", f"{seconds:g}", "--set", f"scenario.limits={limits}", "--out", str(folder)]
     if not report:
         args.append("--no-report")
     start = time.perf_counter()
@@ -439,6 +441,18 @@ def main() -> None:
     fly_s = min(fly_in_process(tmp / f"fly{i}", 120.0, report=False) for i in range(2))
     print(
         f"swingfree fly, 120 s, log + metrics (in process):   {120 / fly_s:9.0f}x real time   ({fly_s:.2f} s; target >= 300x)"
+    )
+    # The default flight (vehicle limits): the compiled station, beside the Python station it replaces.
+    from app.station.settings import LiveSettings
+    from app.station.sim_port import fly_supervised
+
+    fly_in_process(tmp / "warmv", 1.0, report=False, limits="vehicle")
+    fly_v = min(fly_in_process(tmp / f"flyv{i}", 120.0, report=False, limits="vehicle") for i in range(2))
+    station_sc = apply_overrides(case(1), {"scenario.duration": 20.0})
+    station_s = best_of(1, lambda: fly_supervised(station_sc, "adaptive", LiveSettings())) / 20.0
+    print(
+        f"swingfree fly, 120 s, default (vehicle limits):     {120 / fly_v:9.0f}x real time   ({fly_v:.2f} s; "
+        f"the Python station it replaces: {1 / station_s:.0f}x, so {120 * station_s / fly_v:.0f}x faster)"
     )
     fly_r = fly_in_process(tmp / "flyr", 120.0, report=True)
     print(

@@ -88,12 +88,16 @@ class FlightSpec:
     """One flight: the scenario (gains, plant, start, target, duration, disturbance, ``t0``, limits...), the
     controller (``adaptive`` or ``lqr``), a per-flight seed (derived by the caller from
     ``numpy.random.SeedSequence``; mixed with ``scenario.seed`` for the wind and the mocap noise) and, for a
-    flight with mocap faults, how the station supervises it (``Supervision()``: the default settings)."""
+    flight with mocap faults, how the station supervises it (``Supervision()``: the default settings).
+    ``station``: a flight under ``scenario.limits=vehicle`` without faults is flown as the station flies it
+    too (its modes, failsafes and command limits on the true state, ``swingfree fly``); otherwise it is the
+    engine's plain limited flight (the law under the tilt and thrust limits, no modes; sweeps and tune)."""
 
     scenario: Scenario
     controller: str
     seed: int = 0
     supervision: Supervision = Supervision()
+    station: bool = False
 
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
@@ -120,7 +124,8 @@ throughout, swing below 89 deg and, with vehicle limits, the force within them; 
 fraction of ticks with the cable slack (``scenario.cable=hybrid``) or, rigid, with a negative tension (a
 real cable would have gone slack)."""
 
-assert len(SUMMARY_COLUMNS) == lay.N_SUMMARY and SUMMARY_COLUMNS[lay.R_OK] == "ok"
+# The summary record holds the table columns, then what only the station log needs (R_SANITIZED).
+assert len(SUMMARY_COLUMNS) == lay.R_SANITIZED and SUMMARY_COLUMNS[lay.R_OK] == "ok"
 assert (
     SUMMARY_COLUMNS[lay.R_TAIL_MEAN] == "tail.mean.x"
     and SUMMARY_COLUMNS[lay.R_MP_HAT_FINAL] == "mp_hat_final"
@@ -150,7 +155,8 @@ class FlightArrays:
     the cable tension (N) and ``slack`` (N,) bool whether the cable is (hybrid) or would be (rigid) slack.
     A supervised flight (mocap faults): ``q``, ``dq`` are the station's estimate the controller used (what
     its log records), ``t`` counts from the first accepted mocap frame, ``modes`` is the mode of every tick
-    and ``true_q``, ``true_dq`` the plant's true state (None for a plain flight, whose ``q`` is the truth)."""
+    and ``true_q``, ``true_dq`` the plant's true state (None for a plain flight, whose ``q`` is the truth);
+    ``sanitized_ticks`` how many ticks the station replaced a non-finite law force by the hold force."""
 
     t: Array
     q: Array
@@ -168,6 +174,7 @@ class FlightArrays:
     modes: tuple[str, ...] | None = None
     true_q: Array | None = None
     true_dq: Array | None = None
+    sanitized_ticks: int = 0
 
 
 def controller_for(sc: Scenario, name: str) -> AdaptiveController | LQRController:
@@ -250,15 +257,20 @@ def supervised(sc: Scenario) -> bool:
     return True
 
 
-def supervision_record(sc: Scenario, supervision: Supervision, scenario_seed: int, flight_seed: int) -> Array:
+def supervision_record(
+    sc: Scenario, supervision: Supervision, scenario_seed: int, flight_seed: int, station: bool = False
+) -> Array:
     """The supervision record (``core.kernels.supervision.V_*``) of a flight of ``sc``: its faults, the noise
-    seed and the settings of ``supervision``; all zeros (off) for a flight without faults."""
+    seed and the settings of ``supervision``; all zeros (off) for a flight without faults unless ``station``
+    (``FlightSpec.station``) asks for a vehicle flight on the true state (``V_TRUTH``)."""
     v = np.zeros(sv.N_SUPERVISION)
-    if not supervised(sc):
+    faults = supervised(sc)
+    if not faults and not (station and sc.limits == "vehicle"):
         return v
     f, s, e, g = sc.faults, supervision.safety, supervision.estimator, supervision.gate
     loop = supervision.loop_config(sc)
     v[sv.V_ON] = 1.0
+    v[sv.V_TRUTH] = 0.0 if faults else 1.0
     if f.mocap_loss is not None:
         v[sv.V_LOSS_ON], v[sv.V_LOSS_T], v[sv.V_LOSS_D] = 1.0, *f.mocap_loss
     if f.payload_loss is not None:
@@ -339,7 +351,7 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
         setup[i, lay.S_SEED] = wind_seed(sc.seed, spec.seed)
         plant[i] = lay.plant_record(sc.plant)
         gains[i] = lay.gain_record(sc.gains)
-        sup[i] = supervision_record(sc, spec.supervision, sc.seed, spec.seed)
+        sup[i] = supervision_record(sc, spec.supervision, sc.seed, spec.seed, spec.station)
         if spec.controller == "lqr":
             if lqr_flat is None:  # the same default K for every flight (linearised at the nominal payload)
                 lqr_flat = LQRController().k_flat
@@ -423,4 +435,7 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
         summary=summary_row(BatchSummary(columns=_columns(summary)), 0),
         tension=ticks[:, lay.C_TENSION].copy(),
         slack=ticks[:, lay.C_SLACK] != 0.0,
+        sanitized_ticks=int(summary[0, lay.R_SANITIZED])
+        if on and math.isfinite(summary[0, lay.R_SANITIZED])
+        else 0,
     )

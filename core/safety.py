@@ -107,6 +107,10 @@ def _outside(p: Vec3, lo: Vec3, hi: Vec3) -> bool:
     return any(not (lo[i] <= p[i] <= hi[i]) for i in range(3))
 
 
+#: The reason for ``track``: the quadrotor and the payload are measured, no limit is violated.
+TRACKING = "mocap and payload tracked"
+
+
 def demanded_mode(
     state: SafetyState, inp: SafetyInputs, cfg: SafetyConfig
 ) -> tuple[str, str, float | None, bool]:
@@ -144,7 +148,7 @@ def demanded_mode(
         return "hold", why, since, True
     if inp.payload_age > cfg.payload_stale_s:
         return "degraded", "payload not tracked", None, False
-    return "track", "mocap and payload tracked", None, False
+    return "track", TRACKING, None, False
 
 
 def link_demand(state: SafetyState, inp: SafetyInputs, cfg: SafetyConfig) -> tuple[str, str, float | None]:

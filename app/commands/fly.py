@@ -1,4 +1,5 @@
-"""``swingfree fly``: one headless flight, journaled while flying, then ``flight.parquet``, metrics and report."""
+"""``swingfree fly``: one headless flight (computed in compiled code, or journaled while the station flies it),
+then ``flight.parquet``, metrics and report."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from typing import Any
 
 from app.commands.mocap_bridge import add_ros2_arguments
 from app.config import load_config, scenario_from_args
-from app.flight import CONTROLLERS, flight_metadata, fly_engine, fly_sim
+from app.flight import CONTROLLERS, EngineFlight, flight_metadata, fly_engine, fly_sim
 from app.recording.library import finish_flight, flight_folder, flights_root, recover_folder
 from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
@@ -135,9 +136,15 @@ def run(args: argparse.Namespace) -> int:
     settings = None
     if sc.limits == "vehicle":  # supervised: the station's limits, modes, failsafes and command
         from app.station.settings import live_settings_from_config
-        from app.station.sim_port import fly_supervised
+        from app.station.sim_port import fly_supervised, fly_supervised_compiled
 
         settings = live_settings_from_config(load_config(args.config, args.assignments))
+        # Unpaced, the compiled station flies it, unless only the station can write its log.
+        compiled = (
+            None if args.realtime else fly_supervised_compiled(sc, args.controller, settings, started_at)
+        )
+        if compiled is not None:
+            return _report(args, sc, folder, save_engine_flight(folder, compiled, not args.no_report))
         if args.realtime:  # load the compiled kernels first (seconds in a new process): t = 0 is started_at
             warm = dataclasses.replace(sc, duration=2.0 / sc.control_rate, disturbance=None, t0=0.0)
             fly_supervised(warm, args.controller, settings, FlightRecorder(with_truth=True), None)
@@ -175,6 +182,12 @@ def fly_in_engine(
     if sc.faults.any:  # supervised, as the station would have flown it: its settings, for replay
         used = settings if settings is not None else LiveSettings()
         flight.metadata["live"] = {"settings": used.describe(), "faults": sc.faults.describe()}
+    return save_engine_flight(folder, flight, report)
+
+
+def save_engine_flight(folder: Path, flight: EngineFlight, report: bool) -> dict[str, Any]:
+    """Write a flight the engine computed: ``flight.parquet`` from its arrays (no journal: nothing is in the
+    air while it computes), ``metrics.json`` and ``report.html``; returns the metrics."""
     folder.mkdir(parents=True, exist_ok=True)
     modes = flight.arrays.modes if flight.arrays.modes is not None else flight.arrays.mode
     save_columns(folder / "flight.parquet", flight.columns(), modes, flight.metadata, flight.events)

@@ -22,12 +22,13 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from app.flight import FlightResult, flight_metadata, make_plant
+from app.flight import EngineFlight, FlightResult, flight_metadata, fly_engine, make_plant
 from app.recording.recorder import FlightRecorder
 from app.station.feed import Feed, MocapFeed, TruthFeed
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
 from app.station.station import NoMocapError, Station, StationTick
+from app.station.ticks import COUNTERS
 from core.cable import cable_reading, mocap_seed
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
@@ -35,6 +36,7 @@ from core.faults import parse_amount, parse_window
 from core.kernels.supervision import mocap_gauss
 from core.model import payload_position
 from core.params import ParameterError, PlantParams
+from core.safety import TRACKING
 from core.scenarios import FAULT_KEYS, Scenario
 
 Vec3 = tuple[float, float, float]
@@ -294,3 +296,30 @@ def fly_supervised(
         "counters": station.snapshot_counters(),
     }
     return FlightResult(recorder=rec, metadata=meta)
+
+
+def fly_supervised_compiled(
+    sc: Scenario, controller_name: str, settings: LiveSettings, started_at: str | None = None
+) -> EngineFlight | None:
+    """``fly_supervised`` in compiled code (``core.kernels.station_flight`` on the true state), with the
+    log the station writes: the same ticks, modes and true state, its ``start`` and ``failsafe`` events and
+    its counters under ``live``. None where only the station can write that log: a flight with mocap faults
+    (the gate's and the estimator's counters), or one in which the supervision acted (a failsafe or a
+    replaced force, whose events carry the station's reasons); ``swingfree fly`` then flies the station."""
+    if sc.faults.any or sc.limits != "vehicle":
+        return None
+    flight = fly_engine(sc, controller_name, started_at, 0, settings.supervision(), station=True)
+    a = flight.arrays
+    if a.modes is None or any(m != "track" for m in a.modes) or a.sanitized_ticks:
+        return None
+    # The station's own events of its first tick: the record starts, the mode goes from idle to track.
+    first = [
+        {"t": 0.0, "kind": "start", "details": {"q0": [float(v) for v in a.q[0]], "target": list(sc.target)}},
+        {"t": 0.0, "kind": "failsafe", "details": {"from": "idle", "to": "track", "reason": TRACKING}},
+    ]
+    counters: dict[str, Any] = dict.fromkeys(COUNTERS, 0)
+    counters["cmd_sent"] = int(a.t.size)  # one command per tick, each tick recorded
+    counters.update({"rejected": {}, "mailbox_dropped": 0})
+    meta = dict(flight.metadata)
+    meta["live"] = {"settings": settings.describe(), "faults": sc.faults.describe(), "counters": counters}
+    return dataclasses.replace(flight, metadata=meta, events=first + flight.events)

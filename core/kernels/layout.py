@@ -139,7 +139,10 @@ R_TAIL_SIGMA_D = 20
 R_TAIL_M_R = 25
 R_TAIL_MEAN = 30
 R_MP_HAT_FINAL, R_MAX_SWING_DEG, R_MAX_TILT_DEG, R_LIMIT_FRACTION, R_OK, R_SLACK_FRACTION = range(35, 41)
-N_SUMMARY = 41
+#: Supervised flights: ticks whose law force was not finite and got the hold force (the station's
+#: ``sanitized`` counter); 0 for a plain flight. Not a column of the summary table.
+R_SANITIZED = 41
+N_SUMMARY = 42
 
 # A recorded tick (one row per control tick of ``core.engine.run_flight``).
 C_T = 0  # s

@@ -1,6 +1,8 @@
-"""One supervised flight with mocap faults, compiled: ``app.station.sim_port.fly_station`` tick for tick.
+"""One supervised flight, compiled: ``app.station.sim_port.fly_station`` tick for tick.
 
-Station ticks at ``now = i / control_rate`` s from ``i = 0``. Per tick, in the station's order:
+Station ticks at ``now = i / control_rate`` s from ``i = 0``. Per tick, in the station's order (without mocap
+faults, ``V_TRUTH``: the station measures the plant's true state at age 0, as with its ``TruthFeed``, and
+the record starts at the first tick; step 1 is then only that):
 
 1. the vehicle measures: unless the mocap is lost (``scenario.mocap_loss``, on the plant's clock once it
    flies), a frame of the plant's quadrotor and payload positions is taken (noisy, the payload marker
@@ -48,6 +50,7 @@ from core.kernels.layout import (
     R_MAX_TILT_DEG,
     R_MP_HAT_FINAL,
     R_OK,
+    R_SANITIZED,
     R_SLACK_FRACTION,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
@@ -102,6 +105,7 @@ from core.kernels.supervision import (
     V_PLOSS_ON,
     V_PLOSS_T,
     V_STALE_HOLD,
+    V_TRUTH,
     V_WAIT_FOR_MOCAP,
     command_limit,
     estimator_update,
@@ -180,6 +184,7 @@ def fly_supervised(
     t_plant = 0.0
     kicked = setup[S_DIST_ON] == 0.0
     # The mocap: frames in flight, the gate, the estimator and the ages' receiver times.
+    truth = sup[V_TRUTH] != 0.0
     latency, sigma, seed = sup[V_LATENCY], sup[V_NOISE], int(sup[V_NOISE_SEED])
     capacity = int(latency * setup[S_CONTROL_RATE]) + 4
     queue = np.zeros((capacity, N_FRAME))
@@ -209,11 +214,17 @@ def fly_supervised(
     slack_ticks = 0
     rows = 0
     mp_final = nan
+    sanitized = 0
     i = 0
     while True:
         now = i * dt
         # 1. The vehicle measures.
-        if not (active and in_window(sup[V_LOSS_ON], sup[V_LOSS_T], sup[V_LOSS_D], t_plant)):
+        if truth:  # the true state, age 0; the first tick starts the record
+            last_quad = last_payload = now
+            if not started:
+                started = True
+                flight_t0 = now
+        elif not (active and in_window(sup[V_LOSS_ON], sup[V_LOSS_T], sup[V_LOSS_D], t_plant)):
             seq += 1
             lost = active and in_window(sup[V_PLOSS_ON], sup[V_PLOSS_T], sup[V_PLOSS_D], t_plant)
             sx, cx = math.sin(x[3]), math.cos(x[3])
@@ -232,7 +243,7 @@ def fly_supervised(
                     queue[slot, F_PAYLOAD + k] = p[k]
             queue[slot, F_PAYLOAD_VALID] = 0.0 if lost else 1.0
             queued += 1
-        while queued > 0 and queue[head, F_ARRIVAL] <= now + 1e-12:
+        while not truth and queued > 0 and queue[head, F_ARRIVAL] <= now + 1e-12:
             arrival = queue[head, F_ARRIVAL]
             f_seq, f_t = int(queue[head, F_SEQ]), queue[head, F_T]
             quad = (queue[head, F_QUAD], queue[head, F_QUAD + 1], queue[head, F_QUAD + 2])
@@ -251,9 +262,12 @@ def fly_supervised(
                 started = True
                 flight_t0 = arrival - 0.0
         # 2. The station ticks.
-        _seen, q, dq = measurement(
-            est_state, now - last_quad if last_quad > -math.inf else 0.0, sup[V_MAX_AHEAD]
-        )
+        if truth:
+            q, dq = (x[0], x[1], x[2], x[3], x[4]), (x[5], x[6], x[7], x[8], x[9])
+        else:
+            _seen, q, dq = measurement(
+                est_state, now - last_quad if last_quad > -math.inf else 0.0, sup[V_MAX_AHEAD]
+            )
         mocap_age, payload_age = now - last_quad, now - last_payload
         tick_dt = min(max(now - last_tick, 0.0), 0.1) if last_tick > -math.inf else 0.0
         last_tick = now
@@ -281,6 +295,7 @@ def fly_supervised(
                 est = new_est
             else:
                 raw = (0.0, 0.0, weight)
+                sanitized += 1
         if mode in (MODE_HOLD, MODE_LAND):
             known = estimate_ok and mocap_age <= sup[V_STALE_HOLD]
             raw = hold_or_land_force(sf, sup, mode, q, dq, known, weight, tick_dt)
@@ -404,6 +419,7 @@ def fly_supervised(
         summary[R_LIMIT_FRACTION] = at_limit_ticks / rows
         summary[R_SLACK_FRACTION] = slack_ticks / rows
     summary[R_OK] = 1.0 if ok and started and max_swing < SWING_LIMIT_DEG else 0.0
+    summary[R_SANITIZED] = sanitized
 
 
 @parallel_kernel

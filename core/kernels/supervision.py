@@ -31,7 +31,7 @@ Vec5 = tuple[float, float, float, float, float]
 
 # The supervision record: faults, gate, estimator, failsafes, hold and land, command limits.
 (
-    V_ON,  # 1.0: the flight is supervised through mocap samples (faults); 0.0: the plain engine flight
+    V_ON,  # 1.0: the flight is supervised (limits, modes, failsafes); 0.0: the plain engine flight
     V_LOSS_ON,  # 1.0: a mocap_loss window
     V_LOSS_T,  # s, its start on the plant's clock
     V_LOSS_D,  # s, its length
@@ -81,8 +81,9 @@ V_GEO_MAX = 32  # 3 entries, m
     V_TOTAL_MASS,  # kg, of the command limits
     V_CMD_TILT_MAX,  # rad
     V_CMD_FORCE_MAX,  # N
-) = range(35, 52)
-N_SUPERVISION = 52
+    V_TRUTH,  # 1.0: no mocap faults, the station measures the plant's true state (``TruthFeed``, age 0)
+) = range(35, 53)
+N_SUPERVISION = 53
 
 # Modes (``core.log_schema.MODES`` without kill, which needs an operator).
 MODE_IDLE, MODE_TRACK, MODE_DEGRADED, MODE_HOLD, MODE_LAND = 0.0, 1.0, 2.0, 3.0, 4.0
