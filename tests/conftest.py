@@ -98,6 +98,9 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
+    lock = config.stash.get(_LOCK, None)
+    if lock is not None:  # a worker whose session stopped early (-x, a crash) holding a paced module's turn
+        lock.release()
     stem = config.stash.get(_STEM, None)
     if stem is not None:
         for suffix in (".main", ".turn"):

@@ -26,6 +26,7 @@ from core.kernels.quat import (
     quat_normalize,
     quat_to_rotvec,
 )
+from core.kernels.trig import fast_sincos
 
 State10 = tuple[float, float, float, float, float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
@@ -37,7 +38,9 @@ Array = NDArray[np.float64]
 @inline_kernel
 def swing_trig(x: State10) -> Trig4:
     """``(sin gamma_x, cos gamma_x, sin gamma_y, cos gamma_y)`` of the state ``x``."""
-    return math.sin(x[3]), math.cos(x[3]), math.sin(x[4]), math.cos(x[4])
+    sx, cx = fast_sincos(x[3])
+    sy, cy = fast_sincos(x[4])
+    return sx, cx, sy, cy
 
 
 @inline_kernel

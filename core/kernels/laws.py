@@ -37,6 +37,7 @@ from core.kernels.layout import (
     N_LQR_STATE,
     Record,
 )
+from core.kernels.trig import fast_sin
 
 Vec3 = tuple[float, float, float]
 Vec5 = tuple[float, float, float, float, float]
@@ -54,7 +55,7 @@ def rho(s: float) -> float:
         return 1.0
     if s < -0.5 * math.pi:
         return -1.0
-    return math.sin(s)
+    return fast_sin(s)
 
 
 @inline_kernel

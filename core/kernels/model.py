@@ -5,15 +5,14 @@ The one implementation: ``core.model.accelerations`` and every plant and the eng
 
 from __future__ import annotations
 
-import math
-
 from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import P_C_GX, P_C_GY, P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q, Record
+from core.kernels.trig import fast_sincos
 
 Acc5 = tuple[float, float, float, float, float]
 
 
-#: Largest angle step (rad) that ``shifted`` takes by its series; beyond it, ``math.sin``/``math.cos``.
+#: Largest angle step (rad) that ``shifted`` takes by its series; beyond it, ``fast_sincos``.
 SHIFT_SERIES_MAX = 0.05
 
 
@@ -26,7 +25,7 @@ def shifted(s: float, c: float, a: float, d: float) -> tuple[float, float]:
     few multiplications where a call to the maths library costs tens of nanoseconds. Larger steps call it.
     """
     if abs(d) > SHIFT_SERIES_MAX:
-        return math.sin(a + d), math.cos(a + d)
+        return fast_sincos(a + d)
     d2 = d * d
     sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
     cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
@@ -54,9 +53,9 @@ def accelerations(
     form: the pendulum equations decouple after eliminating the quadrotor acceleration, because
     ``J^T J = diag(cos^2 gy, 1)`` for the cable direction Jacobian ``J``. Singular at ``gamma_y = +-90 deg``.
     """
-    return accelerations_trig(
-        math.sin(gx), math.cos(gx), math.sin(gy), math.cos(gy), xd, yd, zd, gxd, gyd, fx, fy, fz, p
-    )
+    sx, cx = fast_sincos(gx)
+    sy, cy = fast_sincos(gy)
+    return accelerations_trig(sx, cx, sy, cy, xd, yd, zd, gxd, gyd, fx, fy, fz, p)
 
 
 @inline_kernel
@@ -98,11 +97,13 @@ def accelerations_loaded(
 ) -> Acc5:
     """``accelerations`` with the force ``f`` (N) on the quadrotor and ``fp`` (N, world) on the payload (the
     wind's drag on it): ``fp`` on the translational rows and ``l J^T fp`` on the swing rows."""
+    sx, cx = fast_sincos(gx)
+    sy, cy = fast_sincos(gy)
     return accelerations_loaded_trig(
-        math.sin(gx),
-        math.cos(gx),
-        math.sin(gy),
-        math.cos(gy),
+        sx,
+        cx,
+        sy,
+        cy,
         xd,
         yd,
         zd,

@@ -37,6 +37,7 @@ from core.kernels.integrate import lag_end, lag_force, lag_geodesic
 from core.kernels.jit import kernel
 from core.kernels.layout import P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q
 from core.kernels.model import accelerations_loaded
+from core.kernels.trig import fast_sincos
 from core.kernels.wind import wind_at
 
 Array = NDArray[np.float64]
@@ -57,8 +58,8 @@ def payload_velocity(
     gx: float, gy: float, xd: float, yd: float, zd: float, gxd: float, gyd: float, l: float
 ) -> Vec3:
     """The payload's velocity (m/s, world) from the 5-DOF rates."""
-    sx, cx = math.sin(gx), math.cos(gx)
-    sy, cy = math.sin(gy), math.cos(gy)
+    sx, cx = fast_sincos(gx)
+    sy, cy = fast_sincos(gy)
     return (
         xd + l * (cx * cy * gxd - sx * sy * gyd),
         yd + l * cy * gyd,
@@ -101,8 +102,8 @@ def taut_rates(
     a = accelerations_loaded(gx, gy, xd, yd, zd, gxd, gyd, fx, fy, fz, fp[0], fp[1], fp[2], p)
     # Tension from the payload's radial balance m_p a_p = m_p g_vec + fp - T u, with
     # u . a_p = u . a_q - |du/dt|^2 l (the swing drag acts across the cable, not along it).
-    sx, cx = math.sin(gx), math.cos(gx)
-    sy, cy = math.sin(gy), math.cos(gy)
+    sx, cx = fast_sincos(gx)
+    sy, cy = fast_sincos(gy)
     ux, uy, uz = sx * cy, sy, -cx * cy
     m_p = p[P_M_P]
     spin2 = cy * cy * gxd * gxd + gyd * gyd
@@ -198,8 +199,8 @@ def _free_rk4(x: Array, fa: Vec3, fb: Vec3, fc: Vec3, w: Vec3, p: Array, c_p: fl
 def taut_to_free(x: Array, l: float) -> None:
     """Rewrite the taut state ``x`` in place as the two point masses (positions and velocities unchanged)."""
     gx, gy = x[3], x[4]
-    sx, cx = math.sin(gx), math.cos(gx)
-    sy, cy = math.sin(gy), math.cos(gy)
+    sx, cx = fast_sincos(gx)
+    sy, cy = fast_sincos(gy)
     vp = payload_velocity(gx, gy, x[5], x[6], x[7], x[8], x[9], l)
     qx, qy, qz, vx, vy, vz = x[0], x[1], x[2], x[5], x[6], x[7]
     x[0], x[1], x[2], x[3], x[4], x[5] = qx, qy, qz, vx, vy, vz
@@ -219,8 +220,8 @@ def free_coordinates(
     ux, uy, uz = rx / d, ry / d, rz / d
     gy = math.asin(min(1.0, max(-1.0, uy)))
     gx = math.atan2(ux, -uz)
-    sx, cx = math.sin(gx), math.cos(gx)
-    sy, cy = math.sin(gy), math.cos(gy)
+    sx, cx = fast_sincos(gx)
+    sy, cy = fast_sincos(gy)
     wx, wy, wz = x[9] - x[3], x[10] - x[4], x[11] - x[5]
     gxd = (cx * cy * wx + sx * cy * wz) / (d * cy * cy)
     gyd = (-sx * sy * wx + cy * wy + cx * sy * wz) / d
@@ -382,8 +383,8 @@ def hybrid_kick(x: Array, dgamma_x: float, dgamma_y: float) -> None:
         return
     c = free_coordinates(x)
     gx, gy, d = c[3], c[4], c[10]
-    sx, cx = math.sin(gx), math.cos(gx)
-    sy, cy = math.sin(gy), math.cos(gy)
+    sx, cx = fast_sincos(gx)
+    sy, cy = fast_sincos(gy)
     x[9] += d * (cx * cy * dgamma_x - sx * sy * dgamma_y)
     x[10] += d * cy * dgamma_y
     x[11] += d * (sx * cy * dgamma_x + cx * sy * dgamma_y)
