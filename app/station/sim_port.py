@@ -28,7 +28,7 @@ from app.station.feed import Feed, MocapFeed, TruthFeed
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
 from app.station.station import NoMocapError, Station, StationTick
-from app.station.ticks import COUNTERS
+from app.station.ticks import COUNTERS, counter_snapshot
 from core.cable import cable_reading, mocap_seed
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
@@ -317,9 +317,9 @@ def fly_supervised_compiled(
         {"t": 0.0, "kind": "start", "details": {"q0": [float(v) for v in a.q[0]], "target": list(sc.target)}},
         {"t": 0.0, "kind": "failsafe", "details": {"from": "idle", "to": "track", "reason": TRACKING}},
     ]
-    counters: dict[str, Any] = dict.fromkeys(COUNTERS, 0)
-    counters["cmd_sent"] = int(a.t.size)  # one command per tick, each tick recorded
-    counters.update({"rejected": {}, "mailbox_dropped": 0})
+    counts = dict.fromkeys(COUNTERS, 0)
+    counts["cmd_sent"] = int(a.t.size)  # one command per tick, each tick recorded
+    counters = counter_snapshot(counts, {}, 0)
     meta = dict(flight.metadata)
     meta["live"] = {"settings": settings.describe(), "faults": sc.faults.describe(), "counters": counters}
     return dataclasses.replace(flight, metadata=meta, events=first + flight.events)

@@ -34,6 +34,7 @@ from app.station.ticks import (
     barrier_warnings,
     cable_length_line,
     command_of,
+    counter_snapshot,
     next_deadline,
     state_message,
     warm_kernels,
@@ -178,8 +179,7 @@ class Station:
 
     def snapshot_counters(self) -> dict[str, Any]:
         """The counters, with the drops by reason and the mocap payloads the full mailbox dropped."""
-        drops = {"rejected": dict(self._drops.counts), "mailbox_dropped": self.mailbox.dropped}
-        return {**self.counters, **drops}
+        return counter_snapshot(self.counters, self._drops.counts, self.mailbox.dropped)
 
     def run(
         self,

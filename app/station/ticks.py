@@ -31,6 +31,14 @@ COUNTERS = (
 )
 
 
+def counter_snapshot(
+    counters: dict[str, int], rejected: dict[str, int], mailbox_dropped: int
+) -> dict[str, Any]:
+    """The station's counters as its log and ``state`` messages carry them: ``counters`` (``COUNTERS`` and the
+    mocap notes), the mocap drops by reason under ``rejected`` and the mailbox's drops."""
+    return {**counters, "rejected": dict(rejected), "mailbox_dropped": mailbox_dropped}
+
+
 class NoMocapError(ConnectionError):
     """No valid mocap arrived in time (a user's problem: wrong endpoint, vehicle name or bridge down)."""
 
