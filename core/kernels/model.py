@@ -7,12 +7,12 @@ from __future__ import annotations
 
 from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import P_C_GX, P_C_GY, P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q, Record
-from core.kernels.trig import fast_sincos
+from core.kernels.trig import cos_poly, fast_sincos, sin_poly
 
 Acc5 = tuple[float, float, float, float, float]
 
 
-#: Largest angle step (rad) that ``shifted`` takes by its series; beyond it, ``fast_sincos``.
+#: Largest angle step (rad) that ``shifted`` takes by the angle-addition formula; beyond it, ``fast_sincos``.
 SHIFT_SERIES_MAX = 0.05
 
 
@@ -21,14 +21,14 @@ def shifted(s: float, c: float, a: float, d: float) -> tuple[float, float]:
     """``(sin(a + d), cos(a + d))`` given ``s = sin(a)``, ``c = cos(a)`` (angles in rad).
 
     An RK4 stage moves a swing angle by ``d = h * rate``, a milliradian at 1 kHz; the angle-addition formula
-    with the Taylor series of ``sin d`` and ``cos d`` (truncation below 1e-22 for ``|d| <= 0.05``) costs a
-    few multiplications where a call to the maths library costs tens of nanoseconds. Larger steps call it.
+    with the sine and cosine polynomials of the small step costs a dozen multiply-adds where a call to the
+    maths library costs tens of nanoseconds. Larger steps take ``fast_sincos`` of the sum. (A Taylor series
+    written with divisions by the factorials cost more than the rest of the step: a division by a constant
+    that is not a power of two stays a division without fastmath.)
     """
     if abs(d) > SHIFT_SERIES_MAX:
         return fast_sincos(a + d)
-    d2 = d * d
-    sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
-    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
+    sd, cd = sin_poly(d), cos_poly(d)
     return s * cd + c * sd, c * cd - s * sd
 
 
