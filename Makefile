@@ -23,7 +23,7 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(VENV)/bin/pyright core web transports
+	$(VENV)/bin/pyright core transports web app
 
 format: $(STAMP)
 	$(VENV)/bin/ruff format .

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -74,8 +74,16 @@ def parse_window(window: str) -> float | None:
     return s
 
 
+class Columns(Protocol):
+    """Log columns by name: a ``pandas.DataFrame`` or a mapping of arrays."""
+
+    def __getitem__(self, name: str, /) -> ArrayLike: ...
+
+    def __contains__(self, name: object, /) -> bool: ...
+
+
 def compute_metrics(
-    columns: Mapping[str, ArrayLike],
+    columns: Columns,
     t0: float = 0.0,
     window: str = "steady",
     thresholds: Mapping[str, float] | None = None,

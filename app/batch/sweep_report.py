@@ -79,7 +79,7 @@ def curve(table: pa.Table, name: str, metrics: Mapping[str, np.ndarray]) -> Figu
     fig = Figure(figsize=(7.0, 4.0))
     ax = fig.add_subplot()
     for label, m in metrics.items():
-        means = [np.nanmean(m[xs == v]) if np.isfinite(m[xs == v]).any() else np.nan for v in ux]
+        means = [float(np.nanmean(m[xs == v])) if np.isfinite(m[xs == v]).any() else math.nan for v in ux]
         ax.plot(ux, means, marker="o", label=label)
     ax.set_xlabel(name)
     ax.set_ylabel("s")

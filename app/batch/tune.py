@@ -242,7 +242,7 @@ class Sampler:
 
             optuna.logging.set_verbosity(optuna.logging.WARNING)
             self.study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=setup.seed))
-            self.dist = {
+            self.dist: dict[str, optuna.distributions.BaseDistribution] = {
                 n: optuna.distributions.FloatDistribution(setup.box[n][0], setup.box[n][1], log=True)
                 for n in self.names
             }

@@ -153,6 +153,8 @@ def run(args: argparse.Namespace) -> int:
     pace = wall_clock_pacer() if args.realtime else None
     try:
         if settings is not None:
+            from app.station.sim_port import fly_supervised
+
             result = fly_supervised(sc, args.controller, settings, rec, pace)
         else:
             result = fly_sim(sc, args.controller, rec, pace=pace)

@@ -283,7 +283,8 @@ def write_parquet(
     pending_rows = 0
     try:
         dictionary = [name for name in base.names if name in DICTIONARY_COLUMNS]
-        with pq.ParquetWriter(tmp, target, use_dictionary=dictionary) as writer:
+        # pyarrow takes a list of column names here (its stubs say only bool)
+        with pq.ParquetWriter(tmp, target, use_dictionary=dictionary) as writer:  # pyright: ignore[reportArgumentType]
             for batch in batches():
                 pending.append(batch.replace_schema_metadata(None))
                 pending_rows += batch.num_rows

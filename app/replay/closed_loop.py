@@ -165,7 +165,7 @@ def live_offset(log: FlightLog) -> float:
     if not is_live(log.metadata):
         return 0.0
     tracked = log.frame[log.frame["mode"].isin(("track", "degraded"))]
-    return float((tracked if len(tracked) else log.frame)["t"].iloc[0])
+    return float(np.asarray((tracked if len(tracked) else log.frame)["t"])[0])
 
 
 def fly_like_fly(

@@ -317,7 +317,7 @@ def fly_supervised_compiled(
         {"t": 0.0, "kind": "start", "details": {"q0": [float(v) for v in a.q[0]], "target": list(sc.target)}},
         {"t": 0.0, "kind": "failsafe", "details": {"from": "idle", "to": "track", "reason": TRACKING}},
     ]
-    counts = dict.fromkeys(COUNTERS, 0)
+    counts: dict[str, int] = dict.fromkeys(COUNTERS, 0)
     counts["cmd_sent"] = int(a.t.size)  # one command per tick, each tick recorded
     counters = counter_snapshot(counts, {}, 0)
     meta = dict(flight.metadata)
