@@ -2,7 +2,7 @@
 ``swingfree tune`` found (``docs/tuned-gains.toml``), beside the paper's published adaptive ``T_a`` and our LQR.
 
 ``tuned_section()`` flies every case with the paper's gains and with the tuned ones (and the LQR on case 1),
-all through the compiled engine in one batch, and returns the markdown section with a verdict per axis.
+all through the compiled engine in one batch, as the station flies them (modes and failsafes), and returns the markdown section with a verdict per axis.
 
 Usage: ``.venv/bin/python scripts/tuned_section.py [--gains docs/tuned-gains.toml]`` prints the section.
 """
@@ -51,7 +51,7 @@ def fly_cases(
         if n == 1:
             runs.append(("lqr", sc, "lqr"))
         for who, s, controller in runs:
-            specs.append(FlightSpec(s, controller, 0))
+            specs.append(FlightSpec(s, controller, 0, station=True))  # as `swingfree fly` flies it
             keys.append((n, who))
     summary = run_batch(specs)
     return {k: {a: float(summary.columns[f"T_a.{a}"][i]) for a in AXES} for i, k in enumerate(keys)}

@@ -292,3 +292,44 @@ def test_a_sweep_draws_mocap_faults_and_a_row_reflies_with_its_own_noise(tmp_pat
     again = json.loads((tmp_path / "replay" / "metrics.json").read_text())
     for column in compared:
         assert metric_value(again, column) == pytest.approx(metric_value(metrics, column), rel=1e-6, abs=1e-9)
+
+
+def test_a_vehicle_sweep_flies_the_stations_failsafes_and_a_row_reflies_with_them(tmp_path: Path) -> None:
+    """Under vehicle limits a sweep flies each row as the station would: a start beyond the swing limit
+    (65 deg against 60) holds. Re-flown, the row's log shows the hold with the station's reason, and its
+    metrics are the row's."""
+    sweep = tmp_path / "swing"
+    r = run_cli(
+        "sweep",
+        "--duration",
+        "6",
+        "--vary",
+        "scenario.gamma_x0=10,65",
+        "--no-report",
+        "--out",
+        str(sweep),
+        cwd=ROOT,
+    )
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(sweep / "sweep.parquet").to_pylist()
+    assert [row["scenario.gamma_x0"] for row in rows] == [10.0, 65.0]
+    out = tmp_path / "refly"
+    r = run_cli("fly", "--from-sweep", str(sweep), "--row", "1", "--out", str(out), "--no-report", cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    frame = pq.read_table(out / "flight.parquet").to_pandas()
+    assert "hold" in set(frame["mode"])
+    meta = json.loads(pq.read_schema(out / "flight.parquet").metadata[b"swingfree"])
+    reasons = [e["details"]["reason"] for e in meta["events"] if e["kind"] == "failsafe"]
+    assert any("swing" in reason for reason in reasons), reasons
+    metrics = json.loads((out / "metrics.json").read_text())
+    compared = []
+    for column in METRIC_COLUMNS:
+        if "." not in column:
+            continue
+        want, got = rows[1][column], metric_value(metrics, column)
+        if want is None:
+            assert got is None, column
+        else:
+            assert got == pytest.approx(want, rel=1e-9, abs=1e-9), column
+            compared.append(column)
+    assert {"tail.sigma_d.x", "tail.M_r.gamma_x", "tail.mean.z"} <= set(compared)

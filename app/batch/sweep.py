@@ -67,7 +67,11 @@ def flight_specs(spec: SweepSpec) -> tuple[dict[str, list[Any]], list[FlightSpec
         sc = apply_overrides(base, overrides)
         specs.append(
             FlightSpec(
-                scenario=sc, controller=spec.controller, seed=flight_seed(spec.seed, i), supervision=sup
+                scenario=sc,
+                controller=spec.controller,
+                seed=flight_seed(spec.seed, i),
+                supervision=sup,
+                station=True,  # a vehicle flight as the station flies it: modes and failsafes too
             )
         )
     return values, specs
@@ -227,7 +231,7 @@ def row_flight(folder: Path, row: int) -> tuple[FlightSpec, dict[str, Any], Live
     sc = apply_overrides(case(spec.case), overrides)
     settings = LiveSettings.from_table(spec.live)
     return (
-        FlightSpec(sc, spec.controller, flight_seed(spec.seed, row), settings.supervision()),
+        FlightSpec(sc, spec.controller, flight_seed(spec.seed, row), settings.supervision(), station=True),
         record,
         settings,
     )

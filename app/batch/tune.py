@@ -184,7 +184,11 @@ def evaluate_generation(
     fly = [i for i, ok in enumerate(passes) if ok is not False]
     specs = [
         FlightSpec(
-            dataclasses.replace(sc, gains=gains_list[i]), "adaptive", flight_seed(setup, j), setup.supervision
+            dataclasses.replace(sc, gains=gains_list[i]),
+            "adaptive",
+            flight_seed(setup, j),
+            setup.supervision,
+            station=True,  # what the station would do with these gains, failsafes included
         )
         for i in fly
         for j, sc in enumerate(setup.flights)

@@ -22,7 +22,7 @@ from app.batch.engines import Engine, run_all
 from app.batch.html_page import RawHtml, figure_html, fmt, page, table_html
 from app.batch.tune import TuneRun, TuneSetup
 from core.conditions import evaluate
-from core.engine import SUMMARY_COLUMNS, FlightSpec
+from core.engine import SUMMARY_COLUMNS, FlightSpec, Supervision
 from core.metrics import AXES
 from core.params import GAIN_NAMES, Gains, as_dict
 from core.scenarios import Scenario
@@ -40,16 +40,29 @@ METRIC_ROWS = ("T_a", "sigma_d", "M_r")
 
 
 def evaluate_cases(
-    cases: Mapping[int, Scenario], default: Gains, tuned: Gains, engine: Engine
+    cases: Mapping[int, Scenario],
+    default: Gains,
+    tuned: Gains,
+    engine: Engine,
+    supervision: Supervision | None = None,
 ) -> dict[int, dict[str, dict[str, float]]]:
-    """Per case: ``{"default"|"tuned"|"lqr": {"T_a.x": s, ..., "ok": 1.0}}`` on the case's configured plant."""
+    """Per case: ``{"default"|"tuned"|"lqr": {"T_a.x": s, ..., "ok": 1.0}}`` on the case's configured plant,
+    flown as ``swingfree fly`` flies it (under vehicle limits: the station, with ``supervision``, by default
+    the default settings)."""
+    used = supervision if supervision is not None else Supervision()
     keys = [(n, who) for n in cases for who in ("default", "tuned", "lqr")]
     specs = []
     for n, who in keys:
         sc = cases[n]
         gains = tuned if who == "tuned" else default
         specs.append(
-            FlightSpec(dataclasses.replace(sc, gains=gains), "lqr" if who == "lqr" else "adaptive", 0)
+            FlightSpec(
+                dataclasses.replace(sc, gains=gains),
+                "lqr" if who == "lqr" else "adaptive",
+                0,
+                used,
+                station=True,
+            )
         )
     out: dict[int, dict[str, dict[str, float]]] = {n: {} for n in cases}
     for indices, summary in run_all(engine, specs, chunk=len(specs)):

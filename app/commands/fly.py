@@ -19,7 +19,6 @@ from app.recording.library import finish_flight, flight_folder, flights_root, re
 from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
 from app.recording.writing import write_flight
-from app.station.settings import LiveSettings
 from core.params import ParameterError
 from core.scenarios import Scenario, validate
 
@@ -116,9 +115,10 @@ def run(args: argparse.Namespace) -> int:
 
         return run_fly(args, sc)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
+    seed = getattr(args, "flight_seed", 0)  # a sweep row's per-flight seed (wind, mocap noise)
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
-    # the paper's model, unpaced, or a sweep's row (which the engine computed): one compiled run
-    if (sc.limits == "paper" or args.from_sweep is not None) and not args.realtime:
+    # the paper's model, unpaced: one compiled run (a sweep's row too, as the sweep flew it)
+    if sc.limits == "paper" and not args.realtime:
         return _report(
             args,
             sc,
@@ -129,8 +129,7 @@ def run(args: argparse.Namespace) -> int:
                 args.controller,
                 started_at,
                 not args.no_report,
-                getattr(args, "flight_seed", 0),
-                getattr(args, "flight_settings", None),
+                seed,
             ),
         )
     settings = None
@@ -138,10 +137,14 @@ def run(args: argparse.Namespace) -> int:
         from app.station.settings import live_settings_from_config
         from app.station.sim_port import fly_supervised, fly_supervised_compiled
 
-        settings = live_settings_from_config(load_config(args.config, args.assignments))
+        settings = getattr(args, "flight_settings", None)  # a sweep row's: the sweep's [live] settings
+        if settings is None:
+            settings = live_settings_from_config(load_config(args.config, args.assignments))
         # Unpaced, the compiled station flies it, unless only the station can write its log.
         compiled = (
-            None if args.realtime else fly_supervised_compiled(sc, args.controller, settings, started_at)
+            None
+            if args.realtime
+            else fly_supervised_compiled(sc, args.controller, settings, started_at, seed)
         )
         if compiled is not None:
             return _report(args, sc, folder, save_engine_flight(folder, compiled, not args.no_report))
@@ -155,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         if settings is not None:
             from app.station.sim_port import fly_supervised
 
-            result = fly_supervised(sc, args.controller, settings, rec, pace)
+            result = fly_supervised(sc, args.controller, settings, rec, pace, seed)
         else:
             result = fly_sim(sc, args.controller, rec, pace=pace)
     except KeyboardInterrupt:
@@ -169,22 +172,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def fly_in_engine(
-    folder: Path,
-    sc: Scenario,
-    controller: str,
-    started_at: str,
-    report: bool,
-    seed: int = 0,
-    settings: LiveSettings | None = None,
+    folder: Path, sc: Scenario, controller: str, started_at: str, report: bool, seed: int = 0
 ) -> dict[str, Any]:
-    """Fly ``sc`` in compiled code (``app.flight.fly_engine``; ``seed`` a sweep row's), then write
-    ``flight.parquet`` from its arrays (no journal: nothing is in the air while it computes), ``metrics.json``
-    and ``report.html``."""
-    flight = fly_engine(sc, controller, started_at, seed, settings.supervision() if settings else None)
-    if sc.faults.any:  # supervised, as the station would have flown it: its settings, for replay
-        used = settings if settings is not None else LiveSettings()
-        flight.metadata["live"] = {"settings": used.describe(), "faults": sc.faults.describe()}
-    return save_engine_flight(folder, flight, report)
+    """Fly ``sc`` (the paper's model) in compiled code (``app.flight.fly_engine``; ``seed`` a sweep row's),
+    then write ``flight.parquet`` from its arrays (no journal: nothing is in the air while it computes),
+    ``metrics.json`` and ``report.html``."""
+    return save_engine_flight(folder, fly_engine(sc, controller, started_at, seed), report)
 
 
 def save_engine_flight(folder: Path, flight: EngineFlight, report: bool) -> dict[str, Any]:

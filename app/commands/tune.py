@@ -164,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
         if sys.stderr.isatty():
             sys.stderr.write("\n")
         tuned = best_gains(setup, result)
-        results = evaluate_cases(cases, base, tuned, engine)
+        results = evaluate_cases(cases, base, tuned, engine, setup.supervision)
         info = {
             "cases": numbers,
             "samples": args.samples,

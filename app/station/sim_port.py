@@ -282,8 +282,9 @@ def fly_supervised(
     pace: Callable[[float], None] | None = None,
     seed: int = 0,
 ) -> FlightResult:
-    """``fly_station`` as a ``fly_sim`` (``seed``: a sweep row's per-flight seed of the wind and the noise): the flight's record and its metadata (with the supervision
-    settings, the faults and the station's counters under ``live``). ``NoMocapError`` (a user's problem)
+    """``fly_station`` as a ``fly_sim`` (``seed``: a sweep row's per-flight seed of the wind and the noise):
+    the flight's record and its metadata (with the supervision settings, the faults and the station's
+    counters under ``live``). ``NoMocapError`` (a user's problem)
     when the faults leave the station nothing to measure before ``settings.wait_for_mocap_s``."""
     rec = recorder if recorder is not None else FlightRecorder(with_truth=True)
     station = fly_station(sc, controller_name, settings, rec, pace, seed)
@@ -299,7 +300,11 @@ def fly_supervised(
 
 
 def fly_supervised_compiled(
-    sc: Scenario, controller_name: str, settings: LiveSettings, started_at: str | None = None
+    sc: Scenario,
+    controller_name: str,
+    settings: LiveSettings,
+    started_at: str | None = None,
+    seed: int = 0,
 ) -> EngineFlight | None:
     """``fly_supervised`` in compiled code (``core.kernels.station_flight`` on the true state), with the
     log the station writes: the same ticks, modes and true state, its ``start`` and ``failsafe`` events and
@@ -308,7 +313,7 @@ def fly_supervised_compiled(
     replaced force, whose events carry the station's reasons); ``swingfree fly`` then flies the station."""
     if sc.faults.any or sc.limits != "vehicle":
         return None
-    flight = fly_engine(sc, controller_name, started_at, 0, settings.supervision(), station=True)
+    flight = fly_engine(sc, controller_name, started_at, seed, settings.supervision(), station=True)
     a = flight.arrays
     if a.modes is None or any(m != "track" for m in a.modes) or a.sanitized_ticks:
         return None
