@@ -9,7 +9,8 @@ Prints, in simulated seconds per wall second (``x real time`` for one flight):
 - ``swingfree fly`` end to end (120 s of case 1, paper limits, log and metrics written; in-process after a
   warm-up, and as a fresh process), and with the default vehicle limits (the compiled station) beside the
   Python station (``fly_supervised``) it replaces;
-- batches of 100, 1000 and 10,000 flights (``core.engine.run_batch``, case 1 with varied gains);
+- batches of 100, 1000 and 10,000 flights (``core.engine.run_batch``, case 1 with varied gains), and of 1000
+  under vehicle limits: the law alone under the limits, and as the station flies them (sweeps and tune);
 - the compile time cold (an empty ``NUMBA_CACHE_DIR``) and from the cache (a second process);
 - one adaptive step through the public API (``AdaptiveController.step``) beside the baseline's.
 
@@ -325,8 +326,9 @@ def baseline_difference(numbers: Sequence[int]) -> float:
     return worst
 
 
-def batch_specs(n: int, limits: str = "paper", seed: int = 1) -> list[FlightSpec]:
-    """``n`` case-1 flights (30 s, adaptive) with the swing and position gains drawn at random."""
+def batch_specs(n: int, limits: str = "paper", seed: int = 1, station: bool = False) -> list[FlightSpec]:
+    """``n`` case-1 flights (30 s, adaptive) with the swing and position gains drawn at random; ``station``:
+    vehicle flights as the station flies them (what sweeps and tune fly)."""
     rng = np.random.default_rng(seed)
     base = apply_overrides(case(1), {"scenario.limits": limits})
     specs = []
@@ -335,7 +337,7 @@ def batch_specs(n: int, limits: str = "paper", seed: int = 1) -> list[FlightSpec
         gains = dataclasses.replace(
             base.gains, k_dgx=k_dg, k_dgy=k_dg, k_px=k_p, k_py=k_p, k_dx=k_d, k_dy=k_d
         )
-        specs.append(FlightSpec(dataclasses.replace(base, gains=gains), "adaptive"))
+        specs.append(FlightSpec(dataclasses.replace(base, gains=gains), "adaptive", station=station))
     return specs
 
 
@@ -474,7 +476,12 @@ def main() -> None:
     specs = batch_specs(1000, limits="vehicle")
     wall = best_of(1, lambda: run_batch(specs))
     print(
-        f"batch of   1000 flights, vehicle limits:            {30_000.0 / wall:9.0f} simulated s per wall s"
+        f"batch of   1000 flights, vehicle limits, law only:  {30_000.0 / wall:9.0f} simulated s per wall s"
+    )
+    specs = batch_specs(1000, limits="vehicle", station=True)
+    wall = best_of(1, lambda: run_batch(specs))
+    print(
+        f"batch of   1000 flights, as the station (sweeps):   {30_000.0 / wall:9.0f} simulated s per wall s"
     )
     one_thread = best_of(1, lambda: run_batch(batch_specs(200), threads=1))
     print(
