@@ -90,8 +90,9 @@ class FlightSpec:
     ``numpy.random.SeedSequence``; mixed with ``scenario.seed`` for the wind and the mocap noise) and, for a
     flight with mocap faults, how the station supervises it (``Supervision()``: the default settings).
     ``station``: a flight under ``scenario.limits=vehicle`` without faults is flown as the station flies it
-    too (its modes, failsafes and command limits on the true state, ``swingfree fly``); otherwise it is the
-    engine's plain limited flight (the law under the tilt and thrust limits, no modes; sweeps and tune)."""
+    too (its modes, failsafes and command limits on the true state: what ``fly``, sweeps and tune ask for);
+    otherwise it is the engine's plain limited flight (the law under the tilt and thrust limits, no modes,
+    about 14 % faster)."""
 
     scenario: Scenario
     controller: str

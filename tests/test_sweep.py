@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -28,6 +29,25 @@ GRID = [
     "--vary",
     "gains.k_px=2,4.9",
 ]
+
+
+def assert_metrics_are_the_rows(
+    metrics: dict[str, Any], row: dict[str, Any], also: tuple[str, ...] = ()
+) -> set[str]:
+    """Assert that every metric of a re-flown flight's ``metrics.json`` equals its sweep row's (1e-9; null
+    where the row has null), the per-axis columns and ``also`` (the engine's extras are not in metrics.json);
+    return the columns compared with a value."""
+    compared = set()
+    for column in METRIC_COLUMNS:
+        if "." not in column and column not in also:
+            continue
+        want, got = row[column], metric_value(metrics, column)
+        if want is None:
+            assert got is None, column
+        else:
+            assert got == pytest.approx(want, rel=1e-9, abs=1e-9), column
+            compared.add(column)
+    return compared
 
 
 @pytest.fixture(scope="module")
@@ -118,19 +138,8 @@ def test_from_sweep_reflies_a_row_as_a_logged_flight_with_the_rows_metrics(
         logged["gains"]["k_dgx"] == 3.0 and logged["gains"]["k_px"] == 2.0 and logged["scenario"] == "case1"
     )
     metrics = json.loads((out / "metrics.json").read_text())
-    compared = []
-    for column in METRIC_COLUMNS:
-        if "." not in column and column != "mp_hat_final":  # the engine's extras are not in metrics.json
-            continue
-        want, got = row[column], metric_value(metrics, column)
-        if want is None:
-            assert got is None, column
-        else:
-            assert got == pytest.approx(want, rel=1e-9, abs=1e-9), column
-            compared.append(column)
-    assert {"T_a.x", "T_a.gamma_x", "sigma_d.x", "M_r.gamma_x", "tail.sigma_d.y", "mp_hat_final"} <= set(
-        compared
-    )
+    compared = assert_metrics_are_the_rows(metrics, row, also=("mp_hat_final",))
+    assert {"T_a.x", "T_a.gamma_x", "sigma_d.x", "M_r.gamma_x", "tail.sigma_d.y", "mp_hat_final"} <= compared
 
 
 def test_from_sweep_needs_a_row_that_exists(grid_sweep: Path, tmp_path: Path) -> None:
@@ -273,17 +282,8 @@ def test_a_sweep_draws_mocap_faults_and_a_row_reflies_with_its_own_noise(tmp_pat
         float((frame["x"] - frame["true_x"]).abs().max()) > 1e-4
     )  # the log holds the estimate and the truth
     metrics = json.loads((out / "metrics.json").read_text())
-    compared = []
-    for column in METRIC_COLUMNS:
-        if "." not in column:  # the engine's extras are not in metrics.json
-            continue
-        want, got = rows[3][column], metric_value(metrics, column)
-        if want is None:
-            assert got is None, column
-        else:
-            assert got == pytest.approx(want, rel=1e-9, abs=1e-9), column
-            compared.append(column)
-    assert {"tail.sigma_d.x", "tail.M_r.gamma_y", "tail.mean.z"} <= set(compared)
+    compared = assert_metrics_are_the_rows(metrics, rows[3])
+    assert {"tail.sigma_d.x", "tail.M_r.gamma_y", "tail.mean.z"} <= compared
     # Replay re-flies it as it was: the row's own noise (flight_seed) under the sweep's settings.
     r = run_cli(
         "replay", str(out / "flight.parquet"), "--out", str(tmp_path / "replay"), "--no-report", cwd=ROOT
@@ -322,14 +322,5 @@ def test_a_vehicle_sweep_flies_the_stations_failsafes_and_a_row_reflies_with_the
     reasons = [e["details"]["reason"] for e in meta["events"] if e["kind"] == "failsafe"]
     assert any("swing" in reason for reason in reasons), reasons
     metrics = json.loads((out / "metrics.json").read_text())
-    compared = []
-    for column in METRIC_COLUMNS:
-        if "." not in column:
-            continue
-        want, got = rows[1][column], metric_value(metrics, column)
-        if want is None:
-            assert got is None, column
-        else:
-            assert got == pytest.approx(want, rel=1e-9, abs=1e-9), column
-            compared.append(column)
-    assert {"tail.sigma_d.x", "tail.M_r.gamma_x", "tail.mean.z"} <= set(compared)
+    compared = assert_metrics_are_the_rows(metrics, rows[1])
+    assert {"tail.sigma_d.x", "tail.M_r.gamma_x", "tail.mean.z"} <= compared
