@@ -117,12 +117,16 @@ def from_world(frame: str, p: Vec3) -> Vec3:
 
 def quat_to_world(frame: str, q: Quat) -> Quat:
     """A body-to-mocap-frame attitude as body-to-world, both sets of axes rotated by the frame change."""
+    if frame == "z_up":  # the world's own axes: the rotation is the identity (two products per sample saved)
+        return q
     r = FRAME_ROTATION[frame]
     return quat_multiply(quat_multiply(r, q), quat_conjugate(r))
 
 
 def quat_from_world(frame: str, q: Quat) -> Quat:
     """The inverse of ``quat_to_world``."""
+    if frame == "z_up":
+        return q
     r = FRAME_ROTATION[frame]
     return quat_multiply(quat_multiply(quat_conjugate(r), q), r)
 
