@@ -408,5 +408,9 @@ def force_to_attitude_thrust(
     if not usable or not math.isfinite(yaw) or not all(math.isfinite(c) for c in force_world):
         return level_attitude(yaw), hover
     t_max = weight * u_max / hover_thrust
-    sp = attitude_from_force(force_world, yaw, AttitudeLimits(tilt_max=tilt, thrust_max=t_max))
-    return sp.q, min(u_max, hover_thrust * sp.thrust / weight)
+    # ``attitude_from_force`` without its two dataclasses (this runs once per command): the limits are
+    # valid by construction (tilt in [1, 80] deg, 0 < t_max < inf) and the force is finite.
+    _valid, q, thrust, _f, _saturated, _tilt = _from_force(
+        float(force_world[0]), float(force_world[1]), float(force_world[2]), float(yaw), tilt, 0.0, t_max
+    )
+    return q, min(u_max, hover_thrust * thrust / weight)
