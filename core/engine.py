@@ -26,7 +26,7 @@ from core.attitude import AttitudeLimits
 from core.cable import is_richer, mocap_seed, scenario_wind, wind_seed
 from core.controllers.adaptive import AdaptiveController
 from core.controllers.lqr import LQRController
-from core.estimation import MAX_AHEAD_S, EstimatorConfig, GateConfig
+from core.estimation import EstimatorConfig, GateConfig, estimation_record
 from core.kernels import layout as lay
 from core.kernels import supervision as sv
 from core.kernels.flight import flight_ticks, fly, fly_batch
@@ -279,19 +279,7 @@ def supervision_record(
     v[sv.V_NOISE], v[sv.V_LATENCY] = f.mocap_noise, f.mocap_latency
     v[sv.V_NOISE_SEED] = mocap_seed(scenario_seed, flight_seed)
     v[sv.V_WAIT_FOR_MOCAP] = supervision.wait_for_mocap_s
-    v[sv.V_MAX_JUMP], v[sv.V_RESTART_AFTER], v[sv.V_REANCHOR] = (
-        g.max_jump_m,
-        g.restart_after_s,
-        g.reanchor_count,
-    )
-    v[sv.V_POS_NOISE], v[sv.V_POS_PSD], v[sv.V_SWING_PSD] = e.pos_noise_m, e.pos_accel_psd, e.swing_accel_psd
-    v[sv.V_REINIT_GAP], v[sv.V_LENGTH_TOL], v[sv.V_LENGTH_TAU] = (
-        e.reinit_gap_s,
-        e.length_tolerance,
-        e.length_tau_s,
-    )
-    v[sv.V_MIN_LENGTH_FRACTION], v[sv.V_INITIAL_RATE_VAR] = e.min_length_fraction, e.initial_rate_var
-    v[sv.V_SLACK_FRACTION], v[sv.V_MAX_AHEAD] = e.slack_fraction, MAX_AHEAD_S
+    estimation_record(g, e, out=v)
     v[sv.V_STALE_HOLD], v[sv.V_STALE_LAND], v[sv.V_PAYLOAD_STALE] = (
         s.stale_hold_s,
         s.stale_land_s,

@@ -4,7 +4,8 @@ Two stages, both driven by the mocap sender's clock ``t`` (s) and free of I/O:
 
 * ``gate_sample``: drops samples no real vehicle produces (``seq`` not increasing, sender time not
   increasing, a quadrotor jump of more than ``max_jump_m`` per sample period) and re-anchors after a restart
-  of the mocap stream or a run of mutually consistent "jumps" (the reference itself was the glitch).
+  of the mocap stream or a run of mutually consistent "jumps" (the reference itself was the glitch; the
+  filters then start again, ``estimator_restart``).
 * ``estimator_update``: swing angles from the quadrotor and payload positions (docs/paper-notes.md section 1:
   ``r = p - quad``, ``gamma_y = asin(r_y / |r|)``, ``gamma_x = atan2(r_x, -r_z)``), then one
   constant-velocity Kalman filter per coordinate. The filter is exact for uneven sample times (its gain is
@@ -13,6 +14,11 @@ Two stages, both driven by the mocap sender's clock ``t`` (s) and free of I/O:
   cable as slack while the measured quad-payload distance is shorter than ``l`` by more than 5 %.
 
 Positions in m and angles in rad, world frame (z up, docs/interfaces.md section 1); rates in m/s and rad/s.
+
+Every station (live, and the simulated plant with mocap faults) runs the compiled twins of the gate and the
+estimator (``core.kernels.supervision``, on float64 records; ``estimation_record`` writes their settings),
+as the compiled station does. The functions here are their readable reference on frozen values; the tests
+hold the two equal.
 """
 
 from __future__ import annotations
@@ -21,7 +27,10 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from core.controllers.base import Measurement
+from core.kernels import supervision as sv
 from core.kernels.supervision import wrap_pi
 
 Vec3 = tuple[float, float, float]
@@ -324,6 +333,13 @@ def estimator_update(
     return EstimatorState(quad, sample.t, swing, sample.t, smoothed, mismatch <= limit, slack)
 
 
+def estimator_restart(state: EstimatorState) -> EstimatorState:
+    """The estimate after the gate re-anchored (``reanchored``): the filters followed a reference that was
+    itself the glitch, so their positions and rates are wrong. They start again from the next frame (rates
+    zero, as at the first frame); the smoothed cable length restarts from the next measured one."""
+    return dataclasses.replace(state, quad=None, swing=None)
+
+
 def measurement(
     state: EstimatorState, ahead: float = 0.0, max_ahead: float = MAX_AHEAD_S
 ) -> Measurement | None:
@@ -344,4 +360,47 @@ def measurement(
     return Measurement(
         q=(ax.x + h * ax.v, ay.x + h * ay.v, az.x + h * az.v, gx, gy),
         dq=(ax.v, ay.v, az.v, dgx, dgy),
+    )
+
+
+def estimation_record(
+    gate: GateConfig, estimator: EstimatorConfig, out: np.ndarray | None = None
+) -> np.ndarray:
+    """The gate's and the estimator's settings as the supervision record the compiled twins read
+    (``core.kernels.supervision``: ``gate_sample``, ``estimator_update``, ``measurement``), written into
+    ``out`` (a fresh all-zero record if None) and returned. Units as in ``GateConfig`` and ``EstimatorConfig``."""
+    v = np.zeros(sv.N_SUPERVISION) if out is None else out
+    v[sv.V_MAX_JUMP], v[sv.V_RESTART_AFTER], v[sv.V_REANCHOR] = (
+        gate.max_jump_m,
+        gate.restart_after_s,
+        gate.reanchor_count,
+    )
+    e = estimator
+    v[sv.V_POS_NOISE], v[sv.V_POS_PSD], v[sv.V_SWING_PSD] = e.pos_noise_m, e.pos_accel_psd, e.swing_accel_psd
+    v[sv.V_REINIT_GAP], v[sv.V_LENGTH_TOL], v[sv.V_LENGTH_TAU] = (
+        e.reinit_gap_s,
+        e.length_tolerance,
+        e.length_tau_s,
+    )
+    v[sv.V_MIN_LENGTH_FRACTION], v[sv.V_INITIAL_RATE_VAR] = e.min_length_fraction, e.initial_rate_var
+    v[sv.V_SLACK_FRACTION], v[sv.V_MAX_AHEAD] = e.slack_fraction, MAX_AHEAD_S
+    return v
+
+
+def estimator_state_of(e: np.ndarray) -> EstimatorState:
+    """The compiled estimator record ``e`` (``core.kernels.supervision.ES_*``) as an ``EstimatorState``."""
+
+    def axis(o: int) -> Axis:
+        return Axis(float(e[o]), float(e[o + 1]), float(e[o + 2]), float(e[o + 3]), float(e[o + 4]))
+
+    quad = (axis(sv.ES_QUAD), axis(sv.ES_QUAD + 5), axis(sv.ES_QUAD + 10)) if e[sv.ES_QUAD_ON] else None
+    swing = (axis(sv.ES_SWING), axis(sv.ES_SWING + 5)) if e[sv.ES_SWING_ON] else None
+    return EstimatorState(
+        quad=quad,
+        t_quad=float(e[sv.ES_T_QUAD]),
+        swing=swing,
+        t_swing=float(e[sv.ES_T_SWING]),
+        length=float(e[sv.ES_LENGTH]),
+        length_ok=bool(e[sv.ES_LENGTH_OK]),
+        slack=bool(e[sv.ES_SLACK]),
     )

@@ -51,6 +51,8 @@ def run(args: list[str]) -> None:
 
 def call_public_kernels() -> None:
     """The kernels that the flights above reach only through another kernel, called once from Python."""
+    from app.station.feed import MocapFeed
+    from app.station.settings import LiveSettings
     from core.attitude import thrust_axis
     from core.controllers.adaptive import error_barrier, rho
     from core.frames import IDENTITY, quat_rotate
@@ -64,6 +66,7 @@ def call_public_kernels() -> None:
     rho(0.1)
     error_barrier(0.1, 0.5)
     shifted(0.0, 1.0, 0.0, 1e-3)
+    MocapFeed(1.0, LiveSettings())  # a live station's compiled gate and estimator (loaded when it is built)
 
 
 def main() -> None:

@@ -138,6 +138,8 @@ def test_untracked_bodies_need_no_position_and_may_carry_nan() -> None:
         (_msg(seq=1.5), "shape"),
         (_msg(seq=True), "shape"),
         (_msg(seq="7"), "shape"),
+        (_msg(seq=2**53), "shape"),  # the gate could not tell it from its neighbours
+        (_msg(seq=-(2**70)), "shape"),
         (_msg(frame="x_up"), "frame"),
         (_msg(quad={"p": [0.0, 1.0], "valid": True}), "shape"),
         (_msg(quad={"p": [0.0, "1", 2.0], "valid": True}), "shape"),
@@ -207,7 +209,7 @@ def test_arbitrary_json_shapes_never_give_a_non_finite_tracked_position(
         s = decode_mocap(msg.encode())
     except DecodeError:
         return
-    assert math.isfinite(s.t) and isinstance(s.seq, int)
+    assert math.isfinite(s.t) and isinstance(s.seq, int) and abs(s.seq) < 2**53
     for valid, p in ((s.quad_valid, s.quad_p), (s.payload_valid, s.payload_p)):
         if valid:
             assert all(math.isfinite(v) for v in p)

@@ -13,7 +13,15 @@ from app.station.station import command_of
 from core.controllers.adaptive import AdaptiveController, AdaptiveState
 from core.controllers.base import Controller, Measurement
 from core.controllers.lqr import LQRController
-from core.estimation import EstimatorState, GateState, MocapSample, estimator_update, gate_sample, measurement
+from core.estimation import (
+    EstimatorState,
+    GateState,
+    MocapSample,
+    estimator_restart,
+    estimator_update,
+    gate_sample,
+    measurement,
+)
 from core.log_schema import MODES
 from core.loop import LoopConfig, LoopInput, LoopOutput, LoopState, initial_loop_state, loop_step
 from core.params import GAIN_NAMES, Gains, field_meta
@@ -153,3 +161,91 @@ def test_any_mocap_stream_through_gate_estimator_and_loop_gives_valid_commands(
         inp = LoopInput(t=now, meas=meas, mocap_age=now - last_quad, payload_age=now - last_payload)
         out, state = loop_step(ADAPTIVE, state, inp, min(max(dnow, 0.0), 0.1))
         assert_command_ok(out, LCFG)
+
+
+_STEP = st.one_of(st.floats(min_value=-0.05, max_value=0.05), st.floats(min_value=-3.0, max_value=3.0))
+_FRAME = st.tuples(
+    st.floats(min_value=0.0, max_value=0.05),  # sender time step, s (0: not increasing)
+    st.sampled_from([1, 1, 1, 2, 0, -1]),  # seq step
+    st.tuples(_STEP, _STEP, _STEP),  # quadrotor step, m (small, or a jump)
+    st.tuples(_STEP, _STEP, _STEP),  # payload offset step, m
+    st.booleans(),
+    st.booleans(),
+    st.sampled_from([1 / 240, 1 / 240, 0.02, 1.5]),  # receiver time step, s (1.5: the stream restarts)
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(stream=st.lists(_FRAME, min_size=1, max_size=80))
+def test_the_stations_compiled_feed_gates_and_estimates_as_the_reference(
+    stream: list[tuple[float, int, tuple[float, ...], tuple[float, ...], bool, bool, float]],
+) -> None:
+    """``MocapFeed`` (the compiled gate and estimator) against ``core.estimation`` on streams with jumps,
+    re-anchoring runs, restarts, untracked bodies and seq or time going back: the same verdicts and notes,
+    and the same estimate to 1e-12."""
+    from app.station.feed import MocapFeed
+    from app.station.settings import LiveSettings
+
+    settings_ = LiveSettings()
+    feed = MocapFeed(1.085, settings_)
+    gate, est = GateState(), EstimatorState()
+    t_send, seq, now = 0.0, 0, 0.0
+    quad, offset = [0.0, 0.0, 1.5], [0.0, 0.0, -1.085]
+    last_quad = -math.inf
+    for dts, dseq, dq, dp, qv, pv, dnow in stream:
+        t_send, seq, now = t_send + dts, seq + dseq, now + dnow
+        quad = [a + b for a, b in zip(quad, dq, strict=True)]
+        offset = [a + 0.1 * b for a, b in zip(offset, dp, strict=True)]
+        payload = [a + b for a, b in zip(quad, offset, strict=True)]
+        nan3 = (math.nan,) * 3
+        sample = MocapSample(
+            t=t_send,
+            seq=seq,
+            quad_p=tuple(quad) if qv else nan3,  # type: ignore[arg-type]
+            quad_valid=qv,
+            payload_p=tuple(payload) if pv else nan3,  # type: ignore[arg-type]
+            payload_valid=pv,
+        )
+        offer = feed.offer_sample(now, sample)
+        result, gate = gate_sample(gate, sample, now, settings_.gate)
+        assert offer.reason == result.reason
+        if result.reason is not None:
+            continue
+        assert offer.notes == result.notes
+        if "reanchored" in result.notes:
+            est = estimator_restart(est)
+        est = estimator_update(est, result.sample, 1.085, settings_.estimator)
+        if result.sample.quad_valid:
+            last_quad = now
+        got = feed.estimate
+        assert (got.quad is None) == (est.quad is None) and (got.swing is None) == (est.swing is None)
+        assert (got.length_ok, got.slack) == (est.length_ok, est.slack)
+        assert math.isclose(got.length, est.length, abs_tol=1e-12) or (
+            math.isnan(got.length) and math.isnan(est.length)
+        )
+        ref = measurement(est, ahead=0.01)
+        m = feed.measurement(last_quad + 0.01)
+        assert (m is None) == (ref is None)
+        if m is not None and ref is not None:
+            for a, b in zip((*m.q, *m.dq), (*ref.q, *ref.dq), strict=True):
+                assert abs(a - b) <= 1e-12 * max(1.0, abs(b))
+
+
+def test_the_compiled_feed_reanchors_on_a_run_of_consistent_jumps() -> None:
+    """A marker swap moves the quadrotor 5 m for good: four samples are dropped as jumps, the fifth is taken
+    with the ``reanchored`` note, and the filters restart there: no rate made of the 5 m step."""
+    from app.station.feed import MocapFeed
+    from app.station.settings import LiveSettings
+
+    feed = MocapFeed(1.085, LiveSettings())
+    reasons, notes = [], []
+    for k in range(12):
+        x = 0.0 if k < 6 else 5.0
+        sample = MocapSample(t=k / 240, seq=k, quad_p=(x, 0.0, 1.5), quad_valid=True)
+        offer = feed.offer_sample(k / 240, sample)
+        reasons.append(offer.reason)
+        notes.append(offer.notes)
+    assert reasons == [None] * 6 + ["jump"] * 4 + [None, None]
+    assert notes[10] == ("reanchored",) and notes[11] == ()
+    m = feed.measurement(11 / 240)
+    assert m is not None and abs(m.q[0] - 5.0) < 1e-3 and abs(m.dq[0]) < 1e-3

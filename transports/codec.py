@@ -22,6 +22,8 @@ from core.log_schema import MODES
 from core.params import Gains, as_dict
 
 MAX_MESSAGE_BYTES = 65536
+#: Bound on the magnitude of a mocap ``seq`` (exclusive): every integer below it is exact in a float64.
+MAX_SEQ = 2**53
 FRAMES = ("z_up", "y_up", "ned")
 _S = math.sqrt(0.5)
 #: Rotation taking each mocap frame to the world frame, as a quaternion ``[w, x, y, z]``.
@@ -168,6 +170,8 @@ def decode_mocap(payload: bytes | bytearray | memoryview | str) -> MocapSample:
     msg = _object(_loads(payload), "mocap")
     t = _number(msg.get("t"), "t")
     seq = _integer(msg.get("seq"), "seq")
+    if not -MAX_SEQ < seq < MAX_SEQ:  # the gate keeps seq in a float64; beyond 2**53 it would round
+        raise DecodeError("shape", f"seq must be an integer of magnitude below 2**53, got {seq}")
     frame = msg.get("frame", "z_up")
     if frame not in FRAMES:
         raise DecodeError("frame", f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")

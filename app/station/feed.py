@@ -5,9 +5,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from app.station.settings import LiveSettings
 from core.controllers.base import Measurement
-from core.estimation import EstimatorState, GateState, MocapSample, estimator_update, gate_sample, measurement
+from core.estimation import MAX_AHEAD_S, EstimatorState, MocapSample, estimation_record, estimator_state_of
+from core.kernels import supervision as sv
 from core.loop import LoopInput
 from transports.codec import DecodeError, decode_mocap
 
@@ -72,18 +75,23 @@ class Offer:
 class MocapFeed:
     """The input side of a station on mocap: mocap payloads in, the controller's ``LoopInput`` out.
 
-    Decodes (``transports.codec``), gates and estimates (``core.estimation``) and keeps the receiver times
-    (s, monotonic) of the last samples with the quadrotor and the payload tracked, from which the ages the
-    failsafes read are computed. Used by one thread only (the loop's).
+    Decodes (``transports.codec``), then gates and estimates with the compiled gate and estimator
+    (``core.kernels.supervision``, the ones the compiled station flies; ``core.estimation`` documents them and
+    is their reference, to the bit), and keeps the receiver times (s, monotonic) of the last samples with the
+    quadrotor and the payload tracked, from which the ages the failsafes read are computed. Used by one
+    thread only (the loop's).
     """
 
     def __init__(self, cable_length: float, settings: LiveSettings) -> None:
         self.cable_length = cable_length
         self.settings = settings
-        self.gate = GateState()
-        self.estimate = EstimatorState()
+        self._record = estimation_record(settings.gate, settings.estimator)
+        self._gate = np.zeros(sv.N_GATE)
+        sv.gate_fresh(self._gate)
+        self._estimate = sv.new_estimator()
         self.last_quad = -math.inf
         self.last_payload = -math.inf
+        _warm(self._record)
 
     def offer(self, arrival: float, payload: bytes) -> Offer:
         """Take one payload that arrived at receiver time ``arrival`` (s)."""
@@ -95,33 +103,63 @@ class MocapFeed:
 
     def offer_sample(self, arrival: float, sample: MocapSample) -> Offer:
         """Take one decoded sample (world frame) that arrived at receiver time ``arrival`` (s)."""
-        result, self.gate = gate_sample(self.gate, sample, arrival, self.settings.gate)
-        if result.reason is not None:
-            what = {"seq": f"seq {sample.seq} not increasing", "time": "sender time not increasing"}
-            return Offer(result.reason, detail=what.get(result.reason, "a jump no vehicle can make"))
-        sample = result.sample
-        before = self.estimate
-        self.estimate = estimator_update(before, sample, self.cable_length, self.settings.estimator)
-        if sample.quad_valid:
-            self.last_quad = arrival
-        if self.estimate.t_swing == sample.t:
-            self.last_payload = arrival
-        return Offer(
-            None,
-            seq=sample.seq,
-            notes=result.notes,
-            cable_changed=self.estimate.length_ok != before.length_ok,
+        qx, qy, qz = sample.quad_p
+        px, py, pz = sample.payload_p
+        quad, payload = (float(qx), float(qy), float(qz)), (float(px), float(py), float(pz))
+        payload_in = sample.payload_valid
+        verdict, payload_valid, restarted, reanchored = sv.gate_sample(
+            self._gate,
+            self._record,
+            sample.seq,
+            sample.t,
+            quad,
+            sample.quad_valid,
+            payload,
+            payload_in,
+            arrival,
         )
+        notes = _NOTES[restarted, reanchored, payload_in and not payload_valid]
+        if verdict != sv.GATE_ACCEPTED:
+            reason = sv.GATE_REASONS[verdict]
+            what = {"seq": f"seq {sample.seq} not increasing", "time": "sender time not increasing"}
+            return Offer(reason, detail=what.get(reason, "a jump no vehicle can make"))
+        e = self._estimate
+        cable_changed = False
+        if reanchored:
+            sv.estimator_restart(e)
+        if sample.quad_valid:
+            length_ok = e[sv.ES_LENGTH_OK]
+            took_swing = sv.estimator_update(
+                e, self._record, sample.t, quad, payload, payload_valid, self.cable_length
+            )
+            self.last_quad = arrival
+            if took_swing:
+                self.last_payload = arrival
+            cable_changed = e[sv.ES_LENGTH_OK] != length_ok
+        return Offer(None, seq=sample.seq, notes=notes, cable_changed=cable_changed)
 
     @property
     def tracking(self) -> bool:
         """A sample with the quadrotor tracked has been accepted."""
-        return self.estimate.quad is not None
+        return bool(self._estimate[sv.ES_QUAD_ON])
+
+    @property
+    def estimate(self) -> EstimatorState:
+        """The estimate after the last accepted sample, as a value."""
+        return estimator_state_of(self._estimate)
+
+    @property
+    def cable(self) -> tuple[float, bool, bool]:
+        """The smoothed measured cable length (m, NaN before the payload was seen), whether it agrees with
+        the configured one, and whether the last sample with the payload measured it slack."""
+        e = self._estimate
+        return float(e[sv.ES_LENGTH]), bool(e[sv.ES_LENGTH_OK]), bool(e[sv.ES_SLACK])
 
     def measurement(self, now: float) -> Measurement | None:
         """The estimate extrapolated to receiver time ``now`` (s); None before the first sample."""
         age = now - self.last_quad
-        return measurement(self.estimate, ahead=age if math.isfinite(age) else 0.0)
+        seen, q, dq = sv.measurement(self._estimate, age if math.isfinite(age) else 0.0, MAX_AHEAD_S)
+        return Measurement(q=q, dq=dq) if seen else None
 
     def loop_input(
         self, now: float, t: float, kill: bool = False, confirm: bool = False, autopilot_ok: bool = True
@@ -140,6 +178,25 @@ class MocapFeed:
         ]
 
 
+#: The gate's notes by (restarted, reanchored, payload marked untracked as a jump), in ``GateResult`` order.
+_NOTES: dict[tuple[bool, bool, bool], tuple[str, ...]] = {
+    (r, a, j): tuple(n for n, on in (("restart", r), ("reanchored", a), ("payload_jump", j)) if on)
+    for r in (False, True)
+    for a in (False, True)
+    for j in (False, True)
+}
+
+
+def _warm(record: np.ndarray) -> None:
+    """Load the compiled gate and estimator (seconds on a first call in a process) on throwaway records,
+    so that the first mocap samples are not answered late."""
+    gate, est, p = np.zeros(sv.N_GATE), sv.new_estimator(), (0.0, 0.0, 1.0)
+    sv.gate_fresh(gate)
+    sv.gate_sample(gate, record, 0, 0.0, p, True, (0.0, 0.0, 0.0), True, 0.0)
+    sv.estimator_update(est, record, 0.0, p, (0.0, 0.0, 0.0), True, 1.0)
+    sv.measurement(est, 0.0, MAX_AHEAD_S)
+
+
 class TruthFeed:
     """The input side of a station on a simulated plant without mocap faults: the true state, age zero.
 
@@ -154,6 +211,12 @@ class TruthFeed:
         self.last_quad = -math.inf
         self.last_payload = -math.inf
         self._meas: Measurement | None = None
+
+    @property
+    def cable(self) -> tuple[float, bool, bool]:
+        """The configured cable length (m) at the start, which the true state agrees with, and not slack."""
+        e = self.estimate
+        return e.length, e.length_ok, e.slack
 
     def set(self, now: float, meas: Measurement) -> None:
         self._meas = meas

@@ -460,7 +460,7 @@ class Station:
             log.error("the controller's force was not finite; the hold force was sent instead")
         if out.transition is not None:
             self._transition(out.transition)
-        est = self.feed.estimate
+        length, length_ok, slack = self.feed.cable
         tick = StationTick(
             t=t_flight,
             meas=inp.meas,
@@ -470,9 +470,9 @@ class Station:
             target=self._loop.target,
             estimates=out.control.estimates,
             mocap_age=inp.mocap_age,
-            cable_length=est.length,
-            cable_length_ok=est.length_ok,
-            cable_slack=est.slack,
+            cable_length=length,
+            cable_length_ok=length_ok,
+            cable_slack=slack,
             recorded=rec is not None,
             compute_s=time.perf_counter() - t_start,
         )

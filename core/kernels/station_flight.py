@@ -81,6 +81,7 @@ from core.kernels.plant_tick import plant_advance, plant_inputs
 from core.kernels.quat import level_attitude
 from core.kernels.slack import N_HYBRID, hybrid_coordinates, hybrid_kick
 from core.kernels.supervision import (
+    GATE_ACCEPTED,
     MODE_DEGRADED,
     MODE_HOLD,
     MODE_IDLE,
@@ -108,6 +109,7 @@ from core.kernels.supervision import (
     V_TRUTH,
     V_WAIT_FOR_MOCAP,
     command_limit,
+    estimator_restart,
     estimator_update,
     gate_fresh,
     gate_sample,
@@ -251,9 +253,13 @@ def fly_supervised(
             valid = queue[head, F_PAYLOAD_VALID] != 0.0
             head = (head + 1) % capacity
             queued -= 1
-            accepted, valid, _restarted = gate_sample(gate, sup, f_seq, f_t, quad, pay, valid, arrival)
-            if not accepted:
+            verdict, valid, _restarted, reanchored = gate_sample(
+                gate, sup, f_seq, f_t, quad, True, pay, valid, arrival
+            )
+            if verdict != GATE_ACCEPTED:
                 continue
+            if reanchored:
+                estimator_restart(est_state)
             swing_taken = estimator_update(est_state, sup, f_t, quad, pay, valid, length)
             last_quad = arrival
             if swing_taken:

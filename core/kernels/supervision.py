@@ -190,6 +190,11 @@ def _dist(ax: float, ay: float, az: float, b: np.ndarray, o: int) -> float:
     return math.sqrt((ax - b[o]) ** 2 + (ay - b[o + 1]) ** 2 + (az - b[o + 2]) ** 2)
 
 
+#: ``gate_sample``'s verdicts: accepted, or the reason of ``core.estimation.GateResult`` (``GATE_REASONS``).
+GATE_ACCEPTED, GATE_SEQ, GATE_TIME, GATE_JUMP = 0, 1, 2, 3
+GATE_REASONS: dict[int, str] = {GATE_SEQ: "seq", GATE_TIME: "time", GATE_JUMP: "jump"}
+
+
 @kernel
 def gate_sample(
     gate: np.ndarray,
@@ -197,38 +202,44 @@ def gate_sample(
     seq: int,
     t: float,
     quad: Vec3,
+    quad_valid: bool,
     payload: Vec3,
     payload_valid: bool,
     now: float,
-) -> tuple[bool, bool, bool]:
-    """``core.estimation.gate_sample`` for a frame with the quadrotor tracked, arrived at receiver time
-    ``now`` (s); updates ``gate``. Returns ``(accepted, payload_valid, restarted)``: the payload may have
-    been marked untracked as a jump."""
+) -> tuple[int, bool, bool, bool]:
+    """``core.estimation.gate_sample`` on the gate record ``gate`` (updated) for a frame that arrived at
+    receiver time ``now`` (s). Returns ``(verdict, payload_valid, restarted, reanchored)``: ``GATE_*``, and
+    the payload may have been marked untracked as a jump (the ``payload_jump`` note)."""
     max_jump, reanchor = v[V_MAX_JUMP], v[V_REANCHOR]
-    restarted = False
+    restarted = reanchored = False
     if gate[GT_HAS_LAST] != 0.0 and now - gate[GT_ACCEPTED_AT] > v[V_RESTART_AFTER]:
         gate_fresh(gate)
         restarted = True
-    if gate[GT_HAS_LAST] != 0.0 and (seq <= gate[GT_LAST_SEQ] or not t > gate[GT_LAST_T]):
-        return False, payload_valid, restarted
-    qx, qy, qz = quad
-    if gate[GT_QUAD_REF_ON] != 0.0 and _dist(qx, qy, qz, gate, GT_QUAD_REF) > max_jump * (
-        seq - gate[GT_QUAD_REF_SEQ]
-    ):
-        # A run of samples that agree with each other but not with the reference: re-anchor on them.
-        consistent = gate[GT_QUAD_RUN_REF_ON] != 0.0 and _dist(
-            qx, qy, qz, gate, GT_QUAD_RUN_REF
-        ) <= max_jump * (seq - gate[GT_QUAD_RUN_SEQ])
-        run = gate[GT_QUAD_RUN] + 1.0 if consistent else 1.0
-        if run < reanchor:
-            gate[GT_QUAD_RUN] = run
-            gate[GT_QUAD_RUN_REF_ON] = 1.0
-            gate[GT_QUAD_RUN_REF], gate[GT_QUAD_RUN_REF + 1], gate[GT_QUAD_RUN_REF + 2] = qx, qy, qz
-            gate[GT_QUAD_RUN_SEQ] = seq
-            return False, payload_valid, restarted
-    gate[GT_QUAD_REF_ON] = 1.0
-    gate[GT_QUAD_REF], gate[GT_QUAD_REF + 1], gate[GT_QUAD_REF + 2] = qx, qy, qz
-    gate[GT_QUAD_REF_SEQ] = seq
+    if gate[GT_HAS_LAST] != 0.0:
+        if seq <= gate[GT_LAST_SEQ]:
+            return GATE_SEQ, payload_valid, restarted, False
+        if not t > gate[GT_LAST_T]:
+            return GATE_TIME, payload_valid, restarted, False
+    if quad_valid:
+        qx, qy, qz = quad
+        if gate[GT_QUAD_REF_ON] != 0.0 and _dist(qx, qy, qz, gate, GT_QUAD_REF) > max_jump * (
+            seq - gate[GT_QUAD_REF_SEQ]
+        ):
+            # A run of samples that agree with each other but not with the reference: re-anchor on them.
+            consistent = gate[GT_QUAD_RUN_REF_ON] != 0.0 and _dist(
+                qx, qy, qz, gate, GT_QUAD_RUN_REF
+            ) <= max_jump * (seq - gate[GT_QUAD_RUN_SEQ])
+            run = gate[GT_QUAD_RUN] + 1.0 if consistent else 1.0
+            if run < reanchor:
+                gate[GT_QUAD_RUN] = run
+                gate[GT_QUAD_RUN_REF_ON] = 1.0
+                gate[GT_QUAD_RUN_REF], gate[GT_QUAD_RUN_REF + 1], gate[GT_QUAD_RUN_REF + 2] = qx, qy, qz
+                gate[GT_QUAD_RUN_SEQ] = seq
+                return GATE_JUMP, payload_valid, restarted, False
+            reanchored = True
+        gate[GT_QUAD_REF_ON] = 1.0
+        gate[GT_QUAD_REF], gate[GT_QUAD_REF + 1], gate[GT_QUAD_REF + 2] = qx, qy, qz
+        gate[GT_QUAD_REF_SEQ] = seq
     payload_run = 0.0
     if payload_valid:
         px, py, pz = payload
@@ -245,7 +256,7 @@ def gate_sample(
     gate[GT_HAS_LAST], gate[GT_LAST_SEQ], gate[GT_LAST_T], gate[GT_ACCEPTED_AT] = 1.0, seq, t, now
     gate[GT_PAYLOAD_RUN] = payload_run
     gate[GT_QUAD_RUN], gate[GT_QUAD_RUN_REF_ON], gate[GT_QUAD_RUN_SEQ] = 0.0, 0.0, 0.0
-    return True, payload_valid, restarted
+    return GATE_ACCEPTED, payload_valid, restarted, reanchored
 
 
 # --------------------------------------------------------------------------------------- the estimator
@@ -326,6 +337,13 @@ def estimator_update(
     e[ES_LENGTH_OK] = 1.0 if mismatch <= limit else 0.0
     e[ES_SLACK] = 1.0 if length < (1.0 - v[V_SLACK_FRACTION]) * cable_length else 0.0
     return True
+
+
+@kernel
+def estimator_restart(e: np.ndarray) -> None:
+    """``core.estimation.estimator_restart`` in place: the filters start again from the next frame."""
+    e[ES_QUAD_ON] = 0.0
+    e[ES_SWING_ON] = 0.0
 
 
 @kernel
