@@ -100,7 +100,8 @@ class GateResult:
     """``reason`` is None when the sample is accepted (``sample`` is what to use; its payload may have been
     marked untracked); otherwise a short word: ``seq`` (not increasing), ``time`` (sender time not
     increasing), ``jump`` (quadrotor moved further than any vehicle can). ``notes`` lists what else happened:
-    ``payload_jump`` (payload marked untracked for this sample), ``reanchored``, ``restart``."""
+    ``payload_jump`` (payload marked untracked for this sample), ``reanchored``, ``payload_reanchored`` (a
+    run of consistent payload jumps taken as the truth), ``restart``."""
 
     reason: str | None
     sample: MocapSample
@@ -149,6 +150,8 @@ def gate_sample(
             notes.append("payload_jump")
             sample = dataclasses.replace(sample, payload_valid=False, payload_p=_NAN3)
         else:
+            if jumped:
+                notes.append("payload_reanchored")
             payload_ref, payload_ref_seq = sample.payload_p, seq
     new_state = GateState(
         last_seq=seq,
@@ -333,11 +336,14 @@ def estimator_update(
     return EstimatorState(quad, sample.t, swing, sample.t, smoothed, mismatch <= limit, slack)
 
 
-def estimator_restart(state: EstimatorState) -> EstimatorState:
-    """The estimate after the gate re-anchored (``reanchored``): the filters followed a reference that was
-    itself the glitch, so their positions and rates are wrong. They start again from the next frame (rates
+def estimator_restart(state: EstimatorState, quad: bool = True) -> EstimatorState:
+    """The estimate after the gate re-anchored (``reanchored``, or ``payload_reanchored`` with ``quad``
+    False): the filters followed a reference that was itself the glitch, so their values and rates are
+    wrong. The swing filters (and the position filters if ``quad``) start again from the next frame (rates
     zero, as at the first frame); the smoothed cable length restarts from the next measured one."""
-    return dataclasses.replace(state, quad=None, swing=None)
+    if quad:
+        return dataclasses.replace(state, quad=None, swing=None)
+    return dataclasses.replace(state, swing=None)
 
 
 def measurement(

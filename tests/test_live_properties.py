@@ -212,8 +212,8 @@ def test_the_stations_compiled_feed_gates_and_estimates_as_the_reference(
         if result.reason is not None:
             continue
         assert offer.notes == result.notes
-        if "reanchored" in result.notes:
-            est = estimator_restart(est)
+        if "reanchored" in result.notes or "payload_reanchored" in result.notes:
+            est = estimator_restart(est, quad="reanchored" in result.notes)
         est = estimator_update(est, result.sample, 1.085, settings_.estimator)
         if result.sample.quad_valid:
             last_quad = now
@@ -249,3 +249,24 @@ def test_the_compiled_feed_reanchors_on_a_run_of_consistent_jumps() -> None:
     assert notes[10] == ("reanchored",) and notes[11] == ()
     m = feed.measurement(11 / 240)
     assert m is not None and abs(m.q[0] - 5.0) < 1e-3 and abs(m.dq[0]) < 1e-3
+
+
+def test_the_compiled_feed_reanchors_the_payload_and_restarts_the_swing_filters() -> None:
+    """The payload marker moves 3 m for good: four frames keep the quadrotor and mark the payload untracked
+    (``payload_jump``), the fifth takes it (``payload_reanchored``) and the swing filters restart there."""
+    from app.station.feed import MocapFeed
+    from app.station.settings import LiveSettings
+
+    feed = MocapFeed(1.085, LiveSettings())
+    notes = []
+    for k in range(12):
+        payload = (0.0, 0.0, 0.415) if k < 6 else (3.0, 0.0, 0.415)
+        sample = MocapSample(
+            t=k / 240, seq=k, quad_p=(0.0, 0.0, 1.5), quad_valid=True, payload_p=payload, payload_valid=True
+        )
+        offer = feed.offer_sample(k / 240, sample)
+        assert offer.reason is None
+        notes.append(offer.notes)
+    assert notes[6:10] == [("payload_jump",)] * 4 and notes[10] == ("payload_reanchored",) and notes[11] == ()
+    m = feed.measurement(11 / 240)
+    assert m is not None and abs(m.q[3] - math.atan2(3.0, 1.085)) < 1e-3 and abs(m.dq[3]) < 1e-3

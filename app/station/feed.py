@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -107,7 +108,7 @@ class MocapFeed:
         px, py, pz = sample.payload_p
         quad, payload = (float(qx), float(qy), float(qz)), (float(px), float(py), float(pz))
         payload_in = sample.payload_valid
-        verdict, payload_valid, restarted, reanchored = sv.gate_sample(
+        verdict, payload_valid, restarted, reanchored, payload_reanchored = sv.gate_sample(
             self._gate,
             self._record,
             sample.seq,
@@ -118,15 +119,15 @@ class MocapFeed:
             payload_in,
             arrival,
         )
-        notes = _NOTES[restarted, reanchored, payload_in and not payload_valid]
+        notes = _NOTES[restarted, reanchored, payload_in and not payload_valid, payload_reanchored]
         if verdict != sv.GATE_ACCEPTED:
             reason = sv.GATE_REASONS[verdict]
             what = {"seq": f"seq {sample.seq} not increasing", "time": "sender time not increasing"}
             return Offer(reason, detail=what.get(reason, "a jump no vehicle can make"))
         e = self._estimate
         cable_changed = False
-        if reanchored:
-            sv.estimator_restart(e)
+        if reanchored or payload_reanchored:  # the filters followed the glitch: start them again
+            sv.estimator_restart(e, reanchored)
         if sample.quad_valid:
             length_ok = e[sv.ES_LENGTH_OK]
             took_swing = sv.estimator_update(
@@ -178,12 +179,15 @@ class MocapFeed:
         ]
 
 
-#: The gate's notes by (restarted, reanchored, payload marked untracked as a jump), in ``GateResult`` order.
-_NOTES: dict[tuple[bool, bool, bool], tuple[str, ...]] = {
-    (r, a, j): tuple(n for n, on in (("restart", r), ("reanchored", a), ("payload_jump", j)) if on)
-    for r in (False, True)
-    for a in (False, True)
-    for j in (False, True)
+#: The gate's notes by (restarted, reanchored, payload marked untracked as a jump, payload re-anchored), in
+#: ``GateResult`` order.
+_NOTES: dict[tuple[bool, ...], tuple[str, ...]] = {
+    flags: tuple(
+        n
+        for n, on in zip(("restart", "reanchored", "payload_jump", "payload_reanchored"), flags, strict=True)
+        if on
+    )
+    for flags in itertools.product((False, True), repeat=4)
 }
 
 
@@ -194,6 +198,7 @@ def _warm(record: np.ndarray) -> None:
     sv.gate_fresh(gate)
     sv.gate_sample(gate, record, 0, 0.0, p, True, (0.0, 0.0, 0.0), True, 0.0)
     sv.estimator_update(est, record, 0.0, p, (0.0, 0.0, 0.0), True, 1.0)
+    sv.estimator_restart(est, True)
     sv.measurement(est, 0.0, MAX_AHEAD_S)
 
 

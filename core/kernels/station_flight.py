@@ -253,13 +253,13 @@ def fly_supervised(
             valid = queue[head, F_PAYLOAD_VALID] != 0.0
             head = (head + 1) % capacity
             queued -= 1
-            verdict, valid, _restarted, reanchored = gate_sample(
+            verdict, valid, _restarted, reanchored, payload_reanchored = gate_sample(
                 gate, sup, f_seq, f_t, quad, True, pay, valid, arrival
             )
             if verdict != GATE_ACCEPTED:
                 continue
-            if reanchored:
-                estimator_restart(est_state)
+            if reanchored or payload_reanchored:
+                estimator_restart(est_state, reanchored)
             swing_taken = estimator_update(est_state, sup, f_t, quad, pay, valid, length)
             last_quad = arrival
             if swing_taken:

@@ -206,20 +206,20 @@ def gate_sample(
     payload: Vec3,
     payload_valid: bool,
     now: float,
-) -> tuple[int, bool, bool, bool]:
+) -> tuple[int, bool, bool, bool, bool]:
     """``core.estimation.gate_sample`` on the gate record ``gate`` (updated) for a frame that arrived at
-    receiver time ``now`` (s). Returns ``(verdict, payload_valid, restarted, reanchored)``: ``GATE_*``, and
-    the payload may have been marked untracked as a jump (the ``payload_jump`` note)."""
+    receiver time ``now`` (s). Returns ``(verdict, payload_valid, restarted, reanchored, payload_reanchored)``:
+    ``GATE_*``, and the payload may have been marked untracked as a jump (the ``payload_jump`` note)."""
     max_jump, reanchor = v[V_MAX_JUMP], v[V_REANCHOR]
-    restarted = reanchored = False
+    restarted = reanchored = payload_reanchored = False
     if gate[GT_HAS_LAST] != 0.0 and now - gate[GT_ACCEPTED_AT] > v[V_RESTART_AFTER]:
         gate_fresh(gate)
         restarted = True
     if gate[GT_HAS_LAST] != 0.0:
         if seq <= gate[GT_LAST_SEQ]:
-            return GATE_SEQ, payload_valid, restarted, False
+            return GATE_SEQ, payload_valid, restarted, False, False
         if not t > gate[GT_LAST_T]:
-            return GATE_TIME, payload_valid, restarted, False
+            return GATE_TIME, payload_valid, restarted, False, False
     if quad_valid:
         qx, qy, qz = quad
         if gate[GT_QUAD_REF_ON] != 0.0 and _dist(qx, qy, qz, gate, GT_QUAD_REF) > max_jump * (
@@ -235,7 +235,7 @@ def gate_sample(
                 gate[GT_QUAD_RUN_REF_ON] = 1.0
                 gate[GT_QUAD_RUN_REF], gate[GT_QUAD_RUN_REF + 1], gate[GT_QUAD_RUN_REF + 2] = qx, qy, qz
                 gate[GT_QUAD_RUN_SEQ] = seq
-                return GATE_JUMP, payload_valid, restarted, False
+                return GATE_JUMP, payload_valid, restarted, False, False
             reanchored = True
         gate[GT_QUAD_REF_ON] = 1.0
         gate[GT_QUAD_REF], gate[GT_QUAD_REF + 1], gate[GT_QUAD_REF + 2] = qx, qy, qz
@@ -250,13 +250,14 @@ def gate_sample(
             payload_run = gate[GT_PAYLOAD_RUN] + 1.0
             payload_valid = False
         else:
+            payload_reanchored = jumped
             gate[GT_PAYLOAD_REF_ON] = 1.0
             gate[GT_PAYLOAD_REF], gate[GT_PAYLOAD_REF + 1], gate[GT_PAYLOAD_REF + 2] = px, py, pz
             gate[GT_PAYLOAD_REF_SEQ] = seq
     gate[GT_HAS_LAST], gate[GT_LAST_SEQ], gate[GT_LAST_T], gate[GT_ACCEPTED_AT] = 1.0, seq, t, now
     gate[GT_PAYLOAD_RUN] = payload_run
     gate[GT_QUAD_RUN], gate[GT_QUAD_RUN_REF_ON], gate[GT_QUAD_RUN_SEQ] = 0.0, 0.0, 0.0
-    return GATE_ACCEPTED, payload_valid, restarted, reanchored
+    return GATE_ACCEPTED, payload_valid, restarted, reanchored, payload_reanchored
 
 
 # --------------------------------------------------------------------------------------- the estimator
@@ -340,9 +341,11 @@ def estimator_update(
 
 
 @kernel
-def estimator_restart(e: np.ndarray) -> None:
-    """``core.estimation.estimator_restart`` in place: the filters start again from the next frame."""
-    e[ES_QUAD_ON] = 0.0
+def estimator_restart(e: np.ndarray, quad: bool) -> None:
+    """``core.estimation.estimator_restart`` in place: the swing filters (and the position filters if
+    ``quad``) start again from the next frame."""
+    if quad:
+        e[ES_QUAD_ON] = 0.0
     e[ES_SWING_ON] = 0.0
 
 
