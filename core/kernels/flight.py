@@ -100,6 +100,24 @@ def _tilt_cos(fx: float, fy: float, fz: float) -> float:
     return max(-1.0, min(1.0, fz / t))
 
 
+@inline_kernel
+def plant_values(plant: np.ndarray) -> tuple[float, ...]:
+    """The plant record (``P_*``) as a tuple of its 11 values."""
+    return (
+        plant[0],
+        plant[1],
+        plant[2],
+        plant[3],
+        plant[4],
+        plant[5],
+        plant[6],
+        plant[7],
+        plant[8],
+        plant[9],
+        plant[10],
+    )
+
+
 @kernel
 def fly(
     setup: np.ndarray,
@@ -168,6 +186,9 @@ def fly(
         xh[j] = x[j]
     n_sub = substeps(dt, physics_dt)
     slack_ticks = 0
+    # The plant's constants as values, not loads from an array that the loop's stores might alias: the
+    # compiler can then keep them (and their reciprocals in the model) out of the tick.
+    pl = plant_values(plant)
     for i in range(n_ticks + 1):
         t = i * dt
         if rich and not kicked and t >= setup[S_DIST_T] - 1e-12:
@@ -210,7 +231,7 @@ def fly(
             else:
                 ok = False
         applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack = plant_inputs(
-            force, t, setup, plant, x, xh, attitude, series, wind_dt, rich, hybrid, lag
+            force, t, setup, pl, x, xh, attitude, series, wind_dt, rich, hybrid, lag
         )
         at_limit = at_limit or saturated
         if slack:
@@ -264,7 +285,7 @@ def fly(
                 a1,
                 t,
                 setup,
-                plant,
+                pl,
                 series,
                 wind_dt,
                 rich,

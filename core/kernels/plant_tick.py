@@ -36,6 +36,7 @@ from core.kernels.layout import (
     S_PLANT_THRUST_MAX,
     S_PLANT_TILT_MAX,
     S_YAW,
+    Record,
 )
 from core.kernels.model import Acc5, rigid_tension
 from core.kernels.slack import X_MODE, cable_tension, hybrid_advance, hybrid_coordinates, hybrid_lag_advance
@@ -51,7 +52,7 @@ def plant_inputs(
     force: Vec3,
     t: float,
     setup: np.ndarray,
-    plant: np.ndarray,
+    plant: Record,
     x: State10,
     xh: np.ndarray,
     attitude: Quat,
@@ -115,7 +116,7 @@ def plant_advance(
     a1: Acc5,
     t: float,
     setup: np.ndarray,
-    plant: np.ndarray,
+    plant: Record,
     series: np.ndarray,
     wind_dt: float,
     rich: bool,

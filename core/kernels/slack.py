@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from core.kernels.integrate import lag_end, lag_force, lag_geodesic
 from core.kernels.jit import kernel
-from core.kernels.layout import P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q
+from core.kernels.layout import P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q, Record
 from core.kernels.model import accelerations_loaded
 from core.kernels.trig import fast_sincos
 from core.kernels.wind import wind_at
@@ -88,7 +88,7 @@ def taut_rates(
     x: tuple[float, float, float, float, float, float, float, float, float, float],
     f: Vec3,
     w: Vec3,
-    p: Array,
+    p: Record,
     c_p: float,
 ) -> tuple[tuple[float, float, float, float, float, float, float, float, float, float], float]:
     """``d(q, dq)/dt`` of the taut model in wind ``w`` (m/s), and the cable tension (N) it implies."""
@@ -119,7 +119,7 @@ def taut_rates(
 
 
 @kernel
-def taut_tension(x: Array, f: Vec3, w: Vec3, p: Array, c_p: float) -> float:
+def taut_tension(x: Array, f: Vec3, w: Vec3, p: Record, c_p: float) -> float:
     """The cable tension (N) of the taut state ``x[0:10]`` under force ``f`` (N) in wind ``w`` (m/s)."""
     s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9])
     return taut_rates(s, f, w, p, c_p)[1]
@@ -133,7 +133,7 @@ def _taut_rk4(
     fb: Vec3,
     fc: Vec3,
     w: Vec3,
-    p: Array,
+    p: Record,
     c_p: float,
     h: float,
 ) -> None:
@@ -162,7 +162,7 @@ def _taut_rk4(
 
 
 @kernel
-def _free_rates(s: Array, f: Vec3, w: Vec3, p: Array, c_p: float, out: Array) -> None:
+def _free_rates(s: Array, f: Vec3, w: Vec3, p: Record, c_p: float, out: Array) -> None:
     """``d/dt`` of the two free point masses ``s[0:12]`` into ``out[0:12]``."""
     m_q, m_p, g = p[P_M_Q], p[P_M_P], p[P_G]
     fd = payload_drag(s[9], s[10], s[11], w[0], w[1], w[2], c_p)
@@ -177,7 +177,7 @@ def _free_rates(s: Array, f: Vec3, w: Vec3, p: Array, c_p: float, out: Array) ->
 
 
 @kernel
-def _free_rk4(x: Array, fa: Vec3, fb: Vec3, fc: Vec3, w: Vec3, p: Array, c_p: float, h: float) -> None:
+def _free_rk4(x: Array, fa: Vec3, fb: Vec3, fc: Vec3, w: Vec3, p: Record, c_p: float, h: float) -> None:
     """One RK4 step of ``h`` s of the two free masses on ``x[0:12]``, in place; the force (N) on the
     quadrotor ``fa`` at the start, ``fb`` at the midpoint, ``fc`` at the end."""
     k1, k2, k3, k4, s = np.empty(12), np.empty(12), np.empty(12), np.empty(12), np.empty(12)
@@ -229,7 +229,7 @@ def free_coordinates(
 
 
 @kernel
-def jerk(x: Array, p: Array, e: float, h: float) -> tuple[float, float]:
+def jerk(x: Array, p: Record, e: float, h: float) -> tuple[float, float]:
     """If the free masses ``x`` are at distance ``>= l`` and parting, apply the cable's jerk in place.
 
     Returns the impulse (N s, on the payload towards the quadrotor) and the kinetic energy lost (J); both 0
@@ -269,7 +269,7 @@ def hybrid_advance(
     series: Array,
     dt_w: float,
     t0: float,
-    p: Array,
+    p: Record,
     c_p: float,
     e: float,
     hybrid: bool,
@@ -297,7 +297,7 @@ def hybrid_advance(
 
 @kernel
 def hybrid_step(
-    y: Array, fa: Vec3, fb: Vec3, fc: Vec3, w: Vec3, p: Array, c_p: float, e: float, hybrid: bool, h: float
+    y: Array, fa: Vec3, fb: Vec3, fc: Vec3, w: Vec3, p: Record, c_p: float, e: float, hybrid: bool, h: float
 ) -> tuple[float, float]:
     """One physics step of ``h`` s of the hybrid state ``y`` in place, in the wind ``w`` (m/s) held, with the
     force (N, world) ``fa`` at the start, ``fb`` at the midpoint and ``fc`` at the end (the attitude lag turns
@@ -324,7 +324,7 @@ def hybrid_lag_advance(
     series: Array,
     dt_w: float,
     t0: float,
-    p: Array,
+    p: Record,
     c_p: float,
     e: float,
     hybrid: bool,
@@ -355,7 +355,7 @@ def hybrid_lag_advance(
 
 
 @kernel
-def cable_tension(x: Array, f: Vec3, w: Vec3, p: Array, c_p: float) -> float:
+def cable_tension(x: Array, f: Vec3, w: Vec3, p: Record, c_p: float) -> float:
     """The tension (N) of the hybrid state ``x`` under force ``f`` in wind ``w``: the model's when taut, 0 slack."""
     if x[X_MODE] != TAUT:
         return 0.0

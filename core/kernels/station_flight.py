@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, flight_ticks, fly
+from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, flight_ticks, fly, plant_values
 from core.kernels.integrate import substeps
 from core.kernels.jit import kernel, parallel_kernel, prange
 from core.kernels.laws import adaptive_step, lqr_force
@@ -156,6 +156,7 @@ def fly_supervised(
     lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
     target = (setup[S_TARGET], setup[S_TARGET + 1], setup[S_TARGET + 2])
     length = plant[P_L]
+    pl = plant_values(plant)  # values the compiler can keep out of the tick (``core.kernels.flight.fly``)
     nan = math.nan
     # The plant, on its stand until the first command that is not idle.
     x = (
@@ -310,7 +311,7 @@ def fly_supervised(
         force, limited = command_limit(sup, raw[0], raw[1], raw[2])
         # What the plant makes of it (the record's tension; the advance below, if the plant flies).
         applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack = plant_inputs(
-            force, t_plant, setup, plant, x, xh, attitude, series, wind_dt, rich, hybrid, lag
+            force, t_plant, setup, pl, x, xh, attitude, series, wind_dt, rich, hybrid, lag
         )
         # The record, from the tick of the first accepted frame on.
         if started:
@@ -383,7 +384,7 @@ def fly_supervised(
                 a1,
                 t_plant,
                 setup,
-                plant,
+                pl,
                 series,
                 wind_dt,
                 rich,
