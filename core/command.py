@@ -14,7 +14,9 @@ import math
 from dataclasses import dataclass
 
 from core.attitude import DEFAULT_TILT_MAX, AttitudeLimits, force_to_attitude_thrust, quat_rotate
-from core.attitude import limit_force as limit_force_vertical_first
+from core.kernels import attitude as _k
+from core.kernels.jit import FastCall
+from core.params import ParameterError
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -40,6 +42,14 @@ class CommandLimits:
     max_tilt_rad: float = DEFAULT_TILT_MAX
     max_thrust: float = 1.0
 
+    def __post_init__(self) -> None:
+        # Checked once here, so that the loop's tick, which uses them every time, need not.
+        for name in ("total_mass", "g", "hover_thrust", "max_thrust"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ParameterError(f"command limit {name} = {v!r} must be a positive number")
+        AttitudeLimits(tilt_max=self.max_tilt_rad, thrust_max=self.max_force)  # the tilt in (0, 89) deg
+
     @property
     def max_force(self) -> float:
         """The force in N that ``max_thrust`` produces."""
@@ -49,7 +59,15 @@ class CommandLimits:
 def limit_force(force: Vec3, limits: CommandLimits) -> Vec3:
     """``force`` (N, world) clipped to what the vehicle can produce, vertical component first
     (``core.attitude.limit_force``). A non-finite force gives the hover force."""
-    if not all(math.isfinite(c) for c in force):
+    fx, fy, fz = force
+    if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
         return (0.0, 0.0, limits.total_mass * limits.g)
-    bounds = AttitudeLimits(tilt_max=limits.max_tilt_rad, thrust_max=limits.max_force)
-    return limit_force_vertical_first(force, bounds)[0]
+    lx, ly, lz, _changed = _limit_vertical_first(
+        float(fx), float(fy), float(fz), limits.max_tilt_rad, 0.0, limits.max_force
+    )
+    return (lx, ly, lz)
+
+
+#: ``core.kernels.attitude.limit_force`` (``core.attitude.limit_force`` without its ``AttitudeLimits``, whose
+#: checks ``CommandLimits`` made once).
+_limit_vertical_first = FastCall(_k.limit_force, 0.0, 0.0, 1.0, 0.6, 0.0, 2.0)

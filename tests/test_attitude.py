@@ -304,3 +304,22 @@ def test_hover_throttle_needs_data() -> None:
 
 def test_angle_between() -> None:
     assert quat_angle_between(IDENTITY, quat_from_euler(0.1, 0.0, 0.0)) == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("max_tilt_rad", 0.0),
+        ("max_tilt_rad", math.radians(89.5)),
+        ("max_tilt_rad", math.nan),
+        ("hover_thrust", 0.0),
+        ("total_mass", -1.0),
+        ("max_thrust", math.inf),
+    ],
+)
+def test_command_limits_are_checked_when_made_not_at_every_tick(field: str, value: float) -> None:
+    """A limit no vehicle has fails where the configuration is built, with a one-line ``ParameterError``."""
+    from core.command import CommandLimits
+
+    with pytest.raises(ParameterError):
+        CommandLimits(**{"total_mass": 1.1, field: value})
