@@ -77,8 +77,8 @@ class MocapFeed:
     """The input side of a station on mocap: mocap payloads in, the controller's ``LoopInput`` out.
 
     Decodes (``transports.codec``), then gates and estimates with the compiled gate and estimator
-    (``core.kernels.supervision``, the ones the compiled station flies; ``core.estimation`` documents them and
-    is their reference, to the bit), and keeps the receiver times (s, monotonic) of the last samples with the
+    (``core.kernels.supervision``, the ones the compiled station flies; ``core.estimation`` is their readable
+    reference, held equal by a property test), and keeps the receiver times (s, monotonic) of the last samples with the
     quadrotor and the payload tracked, from which the ages the failsafes read are computed. Used by one
     thread only (the loop's).
     """
