@@ -143,7 +143,9 @@ def test_serve_mocap_zenoh_flies_tunes_failsafes_and_records(
         land = next(e["t"] for e in failsafes if e["details"]["to"] == "land")
         # The hold that led to the land (a loaded 2-core machine may show a short stale spell earlier).
         hold = max(e["t"] for e in failsafes if e["details"]["to"] == "hold" and e["t"] < land)
-        assert 0.85 <= land - hold <= 0.95, (hold, land)  # stale 100 ms -> hold, 1 s -> land
+        # Stale 100 ms -> hold, 1 s -> land: never early; late by at most what issue 10 allows the land (1.2 s
+        # after the loss), since a busy machine can wake the watchdog tick late (67 ms beside a CPU hog once).
+        assert 0.85 <= land - hold <= 1.1, (hold, land)
         assert {"hold", "land"} <= set(df["mode"])
         # One command per accepted mocap sample, ticked in the zenoh callback. (Samples that came while the
         # station was still starting went through its bounded mailbox, which drops the oldest and counts
