@@ -55,17 +55,21 @@ def rk4_step_from(
     h2, h6 = 0.5 * dt, dt / 6.0
     x0, x1, x2, x3, x4, v0, v1, v2, v3, v4 = x
     s3, c3, s4, c4 = trig
+    # The swing angles' steps of stages 3 and 4, h2 * (v + h2 a) and dt * (v + h2 a), are taken as
+    # h2 v + h2^2 a: one multiply-add after the acceleration instead of two operations on the chain of
+    # dependent operations that sets the speed of RK4.
+    hh, dh = h2 * h2, dt * h2
     b0, b1, b2, b3, b4 = v0 + h2 * a1[0], v1 + h2 * a1[1], v2 + h2 * a1[2], v3 + h2 * a1[3], v4 + h2 * a1[4]
     sx, cx = shifted(s3, c3, x3, h2 * v3)
     sy, cy = shifted(s4, c4, x4, h2 * v4)
     a2 = accelerations_trig(sx, cx, sy, cy, b0, b1, b2, b3, b4, fb[0], fb[1], fb[2], p)
     c0, c1, c2, c3_, c4_ = v0 + h2 * a2[0], v1 + h2 * a2[1], v2 + h2 * a2[2], v3 + h2 * a2[3], v4 + h2 * a2[4]
-    sx, cx = shifted(s3, c3, x3, h2 * b3)
-    sy, cy = shifted(s4, c4, x4, h2 * b4)
+    sx, cx = shifted(s3, c3, x3, h2 * v3 + hh * a1[3])
+    sy, cy = shifted(s4, c4, x4, h2 * v4 + hh * a1[4])
     a3 = accelerations_trig(sx, cx, sy, cy, c0, c1, c2, c3_, c4_, fb[0], fb[1], fb[2], p)
     d0, d1, d2, d3, d4 = v0 + dt * a3[0], v1 + dt * a3[1], v2 + dt * a3[2], v3 + dt * a3[3], v4 + dt * a3[4]
-    sx, cx = shifted(s3, c3, x3, dt * c3_)
-    sy, cy = shifted(s4, c4, x4, dt * c4_)
+    sx, cx = shifted(s3, c3, x3, dt * v3 + dh * a2[3])
+    sy, cy = shifted(s4, c4, x4, dt * v4 + dh * a2[4])
     a4 = accelerations_trig(sx, cx, sy, cy, d0, d1, d2, d3, d4, fc[0], fc[1], fc[2], p)
     return (
         x0 + h6 * (v0 + 2.0 * (b0 + c0) + d0),

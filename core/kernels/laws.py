@@ -105,14 +105,15 @@ def adaptive_step(
         s_x = error_barrier(e_x, k[G_EPS_X])
         s_y = error_barrier(e_y, k[G_EPS_Y])
         s_z = error_barrier(e_z, k[G_EPS_Z])
-    delta_x = k[G_KAPPA_X] * s_x * e_x
-    delta_y = k[G_KAPPA_Y] * s_y * e_y
-    delta_z = k[G_KAPPA_Z] * (s_z if barrier_in_z else 1.0) * e_z
+    # The barriers (a division each) end their chain last: the rest of the force is summed meanwhile.
+    delta_x = (k[G_KAPPA_X] * e_x) * s_x
+    delta_y = (k[G_KAPPA_Y] * e_y) * s_y
+    delta_z = (k[G_KAPPA_Z] * e_z) * (s_z if barrier_in_z else 1.0)
     mp_hat, cx_hat, cy_hat, cz_hat = est[E_MP_HAT], est[E_CX_HAT], est[E_CY_HAT], est[E_CZ_HAT]
     weight_hat = (m_q + mp_hat) * g
-    f_x = -k[G_K_PX] * e_x - k[G_K_DX] * xd - delta_x + k[G_K_DGX] * gxd + xd * cx_hat
-    f_y = -k[G_K_PY] * e_y - k[G_K_DY] * yd - delta_y + k[G_K_DGY] * gyd + yd * cy_hat
-    f_z = -k[G_K_PZ] * e_z - k[G_K_DZ] * zd - delta_z + weight_hat + zd * cz_hat
+    f_x = (-k[G_K_PX] * e_x - k[G_K_DX] * xd + k[G_K_DGX] * gxd + xd * cx_hat) - delta_x
+    f_y = (-k[G_K_PY] * e_y - k[G_K_DY] * yd + k[G_K_DGY] * gyd + yd * cy_hat) - delta_y
+    f_z = (-k[G_K_PZ] * e_z - k[G_K_DZ] * zd + weight_hat + zd * cz_hat) - delta_z
     # Eq (21): xi_hat_dot = -Gamma delta (alpha qdot + rho(e/2)).
     alpha = k[G_ALPHA]
     w_x = alpha * xd + rho(0.5 * e_x)

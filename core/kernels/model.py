@@ -7,28 +7,35 @@ from __future__ import annotations
 
 from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import P_C_GX, P_C_GY, P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q, Record
-from core.kernels.trig import cos_poly, fast_sincos, sin_poly
+from core.kernels.trig import fast_sincos
 
 Acc5 = tuple[float, float, float, float, float]
 
 
 #: Largest angle step (rad) that ``shifted`` takes by the angle-addition formula; beyond it, ``fast_sincos``.
-SHIFT_SERIES_MAX = 0.05
+SHIFT_SERIES_MAX = 0.005
+# Taylor coefficients of sin(d) / d - 1 and cos(d) - 1 in z = d^2. Inside |d| <= 0.005 the first terms left
+# out, d^7 / 7! and d^6 / 6!, are below 3e-18 of sin(d) and 2.2e-17 (a tenth of an ulp) of cos(d).
+_SIN3, _SIN5 = -1.0 / 6.0, 1.0 / 120.0
+_COS2, _COS4 = -0.5, 1.0 / 24.0
 
 
 @inline_kernel
 def shifted(s: float, c: float, a: float, d: float) -> tuple[float, float]:
     """``(sin(a + d), cos(a + d))`` given ``s = sin(a)``, ``c = cos(a)`` (angles in rad).
 
-    An RK4 stage moves a swing angle by ``d = h * rate``, a milliradian at 1 kHz; the angle-addition formula
-    with the sine and cosine polynomials of the small step costs a dozen multiply-adds where a call to the
-    maths library costs tens of nanoseconds. Larger steps take ``fast_sincos`` of the sum. (A Taylor series
-    written with divisions by the factorials cost more than the rest of the step: a division by a constant
-    that is not a power of two stays a division without fastmath.)
+    An RK4 stage moves a swing angle by ``d = h * rate``, a milliradian at 1 kHz (5 mrad is a swing rate of 5 rad/s at 1 kHz); the angle-addition formula
+    with short Taylor polynomials of the small step costs a few multiply-adds where a call to the maths
+    library costs tens of nanoseconds, and it sits on the chain of dependent operations that sets the speed
+    of RK4: short polynomials keep that chain short. Larger steps take ``fast_sincos`` of the sum. The
+    coefficients are constants: a division by a constant that is not a power of two stays a division
+    without fastmath.
     """
     if abs(d) > SHIFT_SERIES_MAX:
         return fast_sincos(a + d)
-    sd, cd = sin_poly(d), cos_poly(d)
+    z = d * d
+    sd = d + d * z * (_SIN3 + z * _SIN5)
+    cd = 1.0 + z * (_COS2 + z * _COS4)
     return s * cd + c * sd, c * cd - s * sd
 
 
@@ -143,32 +150,39 @@ def accelerations_loaded_trig(
     gets the same bits as if the terms were not there."""
     m_p, l, g = p[P_M_P], p[P_L], p[P_G]
     mt = p[P_M_Q] + m_p
-    # w = dJ/dt gamma_dot: the centripetal part of the payload acceleration per unit cable length.
-    gxd2, gyd2, gxy2 = gxd * gxd, gyd * gyd, 2.0 * gxd * gyd
-    wx = -sx * cy * (gxd2 + gyd2) - cx * sy * gxy2
-    wy = -sy * gyd2
-    wz = cx * cy * (gxd2 + gyd2) - sx * sy * gxy2
+    inv_mt = 1.0 / mt
     mpl = m_p * l
-    # Right-hand side of the translational equations: forces, drag, weight, payload centripetal reaction.
-    r1x = fx + fpx - p[P_C_X] * xd - mpl * wx
-    r1y = fy + fpy - p[P_C_Y] * yd - mpl * wy
-    r1z = fz + fpz - p[P_C_Z] * zd - mt * g - mpl * wz
-    # Cable-direction Jacobian columns J0 = du/dgx, J1 = du/dgy.
+    k = mpl * inv_mt
+    # 1 / (m_p l^2 m_q / m_t): the reduced inertia of the swing rows; k_red = k / that inertia.
+    inv_red = 1.0 / (mpl * l * (p[P_M_Q] * inv_mt))
+    k_red = k * inv_red
+    # Cable-direction Jacobian columns J0 = du/dgx, J1 = du/dgy (u = (sx cy, sy, -cx cy)).
     j0x, j0z = cx * cy, sx * cy
     j1x, j1y, j1z = -sx * sy, cy, cx * sy
-    lwz_g = l * wz + g
-    r2x = -mpl * (j0x * l * wx + j0z * lwz_g) - p[P_C_GX] * gxd + l * (j0x * fpx + j0z * fpz)
-    r2y = -mpl * (j1x * l * wx + j1y * l * wy + j1z * lwz_g) - p[P_C_GY] * gyd
-    r2y += l * (j1x * fpx + j1y * fpy + j1z * fpz)
-    # Reciprocals of the plant constants: multiplications keep the divisions off the critical path of RK4.
-    inv_mt = 1.0 / mt
-    k = mpl * inv_mt
-    inv_denom = 1.0 / (m_p * l * l * (p[P_M_Q] * inv_mt))
-    ggy = (r2y - k * (j1x * r1x + j1y * r1y + j1z * r1z)) * inv_denom
-    ggx = (r2x - k * (j0x * r1x + j0z * r1z)) * inv_denom / (cy * cy)
-    ax = (r1x - mpl * (j0x * ggx + j1x * ggy)) * inv_mt
-    ay = (r1y - mpl * (j1y * ggy)) * inv_mt
-    az = (r1z - mpl * (j0z * ggx + j1z * ggy)) * inv_mt
+    # Forces on the translational rows without the weight and without the payload's centripetal reaction;
+    # the commanded force added last, since it arrives last (the control law runs just before).
+    fqx = (fpx - p[P_C_X] * xd) + fx
+    fqy = (fpy - p[P_C_Y] * yd) + fy
+    fqz = (fpz - p[P_C_Z] * zd) + fz
+    # w = dJ/dt gamma_dot, the centripetal part of the payload acceleration per unit cable length, and its
+    # projections on J0, J1, which reduce (sx^2 + cx^2 = 1) to J0.w = -2 sy cy gxd gyd, J1.w = sy cy gxd^2.
+    gxd2, gyd2, gxy2 = gxd * gxd, gyd * gyd, 2.0 * gxd * gyd
+    spin = gxd2 + gyd2
+    wx = -sx * cy * spin - cx * sy * gxy2
+    wy = -sy * gyd2
+    wz = cx * cy * spin - sx * sy * gxy2
+    sycy = sy * cy
+    # The swing rows after eliminating the quadrotor's acceleration: the weight cancels (the quadrotor and
+    # the payload fall together). The terms known early are summed first, the commanded force's last: the
+    # sum sits on the chain of dependent operations that sets the speed of RK4.
+    own_x = sycy * gxy2 + (l * (j0x * fpx + j0z * fpz) - p[P_C_GX] * gxd) * inv_red
+    own_y = (l * (j1x * fpx + j1y * fpy + j1z * fpz) - p[P_C_GY] * gyd) * inv_red - sycy * gxd2
+    ggx = (own_x - k_red * (j0x * fqx + j0z * fqz)) * (1.0 / (cy * cy))
+    ggy = own_y - k_red * (j1x * fqx + j1y * fqy + j1z * fqz)
+    # The quadrotor: the forces less the payload's reaction m_p l (J ddgamma + w).
+    ax = (fqx * inv_mt - k * wx) - k * (j0x * ggx + j1x * ggy)
+    ay = (fqy * inv_mt - k * wy) - k * (j1y * ggy)
+    az = ((fqz - mt * g) * inv_mt - k * wz) - k * (j0z * ggx + j1z * ggy)
     return (ax, ay, az, ggx, ggy)
 
 
