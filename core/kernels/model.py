@@ -24,12 +24,12 @@ _COS2, _COS4 = -0.5, 1.0 / 24.0
 def shifted(s: float, c: float, a: float, d: float) -> tuple[float, float]:
     """``(sin(a + d), cos(a + d))`` given ``s = sin(a)``, ``c = cos(a)`` (angles in rad).
 
-    An RK4 stage moves a swing angle by ``d = h * rate``, a milliradian at 1 kHz (5 mrad is a swing rate of 5 rad/s at 1 kHz); the angle-addition formula
-    with short Taylor polynomials of the small step costs a few multiply-adds where a call to the maths
-    library costs tens of nanoseconds, and it sits on the chain of dependent operations that sets the speed
-    of RK4: short polynomials keep that chain short. Larger steps take ``fast_sincos`` of the sum. The
-    coefficients are constants: a division by a constant that is not a power of two stays a division
-    without fastmath.
+    An RK4 stage moves a swing angle by ``d = h * rate``: a milliradian at 1 kHz, and 5 mrad at a swing rate
+    of 5 rad/s. The angle-addition formula with short Taylor polynomials of the small step costs a few
+    multiply-adds where a call to the maths library costs tens of nanoseconds, and it sits on the chain of
+    dependent operations that sets the speed of RK4: short polynomials keep that chain short. Larger steps
+    take ``fast_sincos`` of the sum. The coefficients are constants: a division by a constant that is not a
+    power of two stays a division without fastmath.
     """
     if abs(d) > SHIFT_SERIES_MAX:
         return fast_sincos(a + d)
