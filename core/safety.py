@@ -186,7 +186,18 @@ def safety_step(
         return _enter(keep, inp.t, "land", "operator land")
     clear = SEVERITY[want] <= 1
     clear_since = (state.clear_since if state.clear_since is not None else inp.t) if clear else None
-    keep = SafetyState(state.mode, state.since, state.reason, vsince, violating, clear_since, link_since)
+    unchanged = (
+        not state.operator_land
+        and violating == state.violating
+        and vsince == state.violation_since
+        and clear_since == state.clear_since
+        and link_since == state.link_lost_since
+    )  # the common tick: no timer moved, so the state itself is kept (no new value built)
+    keep = (
+        state
+        if unchanged
+        else SafetyState(state.mode, state.since, state.reason, vsince, violating, clear_since, link_since)
+    )
     if state.operator_land and inp.confirm and clear:  # the operator confirmed: resume now
         return _enter(keep, inp.t, want, f"{reason} again (operator confirmed after land)")
     if mode == "kill":

@@ -12,10 +12,22 @@ from app.station.settings import LiveSettings
 from core.controllers.base import Measurement
 from core.estimation import MAX_AHEAD_S, EstimatorState, MocapSample, estimation_record, estimator_state_of
 from core.kernels import supervision as sv
+from core.kernels.jit import FastCall
 from core.loop import LoopInput
 from transports.codec import DecodeError, decode_mocap
 
-ZERO_MEAS = Measurement(q=(0.0, 0.0, 0.0, 0.0, 0.0), dq=(0.0, 0.0, 0.0, 0.0, 0.0))
+# The gate and the estimator run once per mocap sample: through their compiled entry points, which skip
+# numba's argument-type dispatch (about a third of the feed's time per sample on a cold cache).
+_P3 = (0.0, 0.0, 1.0)
+_gate_sample = FastCall(sv.gate_sample, np.zeros(sv.N_GATE), np.zeros(1), 0, 0.0, _P3, True, _P3, True, 0.0)
+_estimator_update = FastCall(
+    sv.estimator_update, np.zeros(sv.N_ESTIMATOR), np.zeros(1), 0.0, _P3, _P3, True, 1.0
+)
+_measurement = FastCall(sv.measurement, np.zeros(sv.N_ESTIMATOR), 0.0, 1.0)
+
+Vec5 = tuple[float, float, float, float, float]
+_ZERO5: Vec5 = (0.0, 0.0, 0.0, 0.0, 0.0)
+ZERO_MEAS = Measurement(q=_ZERO5, dq=_ZERO5)
 
 
 def tick_input(
@@ -108,7 +120,7 @@ class MocapFeed:
         px, py, pz = sample.payload_p
         quad, payload = (float(qx), float(qy), float(qz)), (float(px), float(py), float(pz))
         payload_in = sample.payload_valid
-        verdict, payload_valid, restarted, reanchored, payload_reanchored = sv.gate_sample(
+        verdict, payload_valid, restarted, reanchored, payload_reanchored = _gate_sample(
             self._gate,
             self._record,
             sample.seq,
@@ -130,7 +142,7 @@ class MocapFeed:
             sv.estimator_restart(e, reanchored)
         if sample.quad_valid:
             length_ok = e[sv.ES_LENGTH_OK]
-            took_swing = sv.estimator_update(
+            took_swing = _estimator_update(
                 e, self._record, sample.t, quad, payload, payload_valid, self.cable_length
             )
             self.last_quad = arrival
@@ -158,9 +170,13 @@ class MocapFeed:
 
     def measurement(self, now: float) -> Measurement | None:
         """The estimate extrapolated to receiver time ``now`` (s); None before the first sample."""
-        age = now - self.last_quad
-        seen, q, dq = sv.measurement(self._estimate, age if math.isfinite(age) else 0.0, MAX_AHEAD_S)
+        seen, q, dq = self.measured(now)
         return Measurement(q=q, dq=dq) if seen else None
+
+    def measured(self, now: float) -> tuple[bool, Vec5, Vec5]:
+        """``measurement(now)`` as ``(seen, q, dq)``, without building a ``Measurement``."""
+        age = now - self.last_quad
+        return _measurement(self._estimate, age if math.isfinite(age) else 0.0, MAX_AHEAD_S)
 
     def loop_input(
         self, now: float, t: float, kill: bool = False, confirm: bool = False, autopilot_ok: bool = True
@@ -236,6 +252,10 @@ class TruthFeed:
 
     def measurement(self, now: float) -> Measurement | None:
         return self._meas
+
+    def measured(self, now: float) -> tuple[bool, Vec5, Vec5]:
+        meas = self._meas
+        return (False, _ZERO5, _ZERO5) if meas is None else (True, meas.q, meas.dq)
 
     def loop_input(
         self, now: float, t: float, kill: bool = False, confirm: bool = False, autopilot_ok: bool = True

@@ -186,7 +186,8 @@ class SimStation:
 
     The station's clock is the driver's ``now`` (s); the flight's ``t = 0`` is the first measurement the
     station accepts, which it records into ``recorder``. ``supervised=False``: the paper's unlimited model
-    (``scenario.limits=paper``; ``Station``). One thread at a time.
+    (``scenario.limits=paper``; ``Station``); ``steady_kernel=False``: every tick by ``loop_step`` (tests
+    compare the two). One thread at a time.
     """
 
     def __init__(
@@ -199,6 +200,7 @@ class SimStation:
         mocap: bool = False,
         seed: int = 0,
         supervised: bool = True,
+        steady_kernel: bool = True,
     ) -> None:
         self.port = SimPlantPort(sc, seed, mocap=mocap)
         self.recorder = recorder
@@ -215,6 +217,7 @@ class SimStation:
             truth=self.port.truth,
             cable=self.port.cable,
             supervised=supervised,
+            steady_kernel=steady_kernel,
         )
 
     def measure_and_step(self, now: float) -> StationTick | None:

@@ -5,9 +5,10 @@ the clock. Outputs: ``publish_cmd`` / ``publish_state``, the ``FlightRecorder``,
 Driven by ``run()`` (real time: a tick per accepted mocap sample, a watchdog tick at least every
 ``watchdog_s`` and when a failsafe threshold falls due, so ``cmd`` never stops) or tick by tick in simulated
 time (``offer_sample`` / ``offer_truth`` then ``step``, ``app.station.sim_port``). One thread at a time owns
-the loop state. Each tick is the pure ``core.loop.loop_step``; bad messages are dropped, counted, logged
-(rate-limited) and recorded; so is every mode transition. Times: ``now`` the receiver's monotonic clock (s);
-loop ``t`` from ``run()``; flight ``t`` from the first sample.
+the loop state. Each tick is the pure ``core.loop.loop_step``, or, when it tracks with nothing for the
+failsafes to decide, its compiled equal (``app.station.steady``: the command sent before any value is built);
+bad messages are dropped, counted, logged (rate-limited) and recorded; so is every mode transition. Times:
+``now`` the receiver's monotonic clock (s); loop ``t`` from ``run()``; flight ``t`` from the first sample.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from app.recording.recorder import FlightRecorder
 from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed
 from app.station.mailbox import Item, Mailbox
 from app.station.settings import LiveSettings
+from app.station.steady import SteadyTicks
 from app.station.ticks import (
     COUNTERS,
     NoMocapError,
@@ -37,6 +39,7 @@ from app.station.ticks import (
     counter_snapshot,
     next_deadline,
     state_message,
+    station_tick,
     warm_kernels,
 )
 from core.controllers.base import Measurement
@@ -72,6 +75,7 @@ class Station:
     ``link_ok``); a lost link is a failsafe input (``core.safety``: hold, then land).
     ``supervised=False`` (only the simulated plant under ``scenario.limits=paper``): the law alone, without
     limits, modes or failsafes, ticked one control period at a time, as ``app.flight.fly_sim`` flies it.
+    ``steady_kernel=False``: every tick by ``loop_step`` (``tests/test_steady_tick.py`` compares the two).
     """
 
     def __init__(
@@ -91,6 +95,7 @@ class Station:
         truth: Callable[[], tuple[Measurement, float]] | None = None,
         cable: Callable[[Vec3], tuple[float, bool]] | None = None,
         supervised: bool = True,
+        steady_kernel: bool = True,
     ) -> None:
         self.scenario = sc
         self.supervised = supervised
@@ -129,6 +134,7 @@ class Station:
         self.first_sample: Measurement | None = None
         self.latest: StationTick | None = None
         self.gains_payload: bytes = encode_gains(sc.gains)
+        self.steady = SteadyTicks(steady_kernel and supervised)  # off only to compare it with loop_step
 
     def kill(self) -> None:
         """Operator kill: zero thrust at once, latched until ``confirm()``."""
@@ -430,20 +436,27 @@ class Station:
         t_start = time.perf_counter()
         t_loop = now - self._origin
         link_ok = self._autopilot_ok() if self._autopilot_ok is not None else True
-        inp = self.feed.loop_input(now, t_loop, kill=self._kill, confirm=self._confirm, autopilot_ok=link_ok)
-        if self._land:
-            inp = dataclasses.replace(inp, land=True)
-        self._kill = self._confirm = self._land = False
         if self.supervised:
             dt = now - self._last_tick if math.isfinite(self._last_tick) else 0.0
             dt = min(max(dt, 0.0), 0.1)
         else:  # the paper's model in simulated time: every tick, the first too, is one control period
             dt = 1.0 / self.scenario.control_rate
-        out, self._loop = loop_step(self._controller, self._loop, inp, dt)
+        done = None
+        if self._loop is self.steady.loop and link_ok and not (self._kill or self._confirm or self._land):
+            seqs, publish = (mocap_seq, self._cmd_seq), self._publish_cmd
+            done = self.steady.tick(self.feed, self._controller, self._loop, (now, t_loop, dt), seqs, publish)
+        if done is None:
+            inp = self.feed.loop_input(now, t_loop, self._kill, self._confirm, link_ok)
+            if self._land:
+                inp = dataclasses.replace(inp, land=True)
+            self._kill = self._confirm = self._land = False
+            out, self._loop = loop_step(self._controller, self._loop, inp, dt)
+            cmd = command_of(out, t_loop, self._cmd_seq, mocap_seq)
+            if self._publish_cmd is not None:  # None: the port takes the command from ``latest``
+                self._publish_cmd(encode_cmd(cmd))
+        else:
+            inp, out, self._loop, cmd = done
         self._last_tick = now
-        cmd = command_of(out, t_loop, self._cmd_seq, mocap_seq)
-        if self._publish_cmd is not None:  # None: the port takes the command from ``latest``
-            self._publish_cmd(encode_cmd(cmd))
         self._cmd_seq += 1
         self.counters["cmd_sent"] += 1
         t_flight = t_loop - self._flight_t0 if self._flight_t0 is not None else -math.inf
@@ -460,28 +473,15 @@ class Station:
             log.error("the controller's force was not finite; the hold force was sent instead")
         if out.transition is not None:
             self._transition(out.transition)
-        length, length_ok, slack = self.feed.cable
-        tick = StationTick(
-            t=t_flight,
-            meas=inp.meas,
-            output=out,
-            cmd=cmd,
-            gains=self._loop.gains,
-            target=self._loop.target,
-            estimates=out.control.estimates,
-            mocap_age=inp.mocap_age,
-            cable_length=length,
-            cable_length_ok=length_ok,
-            cable_slack=slack,
-            recorded=rec is not None,
-            compute_s=time.perf_counter() - t_start,
-        )
+        compute_s = time.perf_counter() - t_start
+        tick = station_tick(t_flight, inp, out, cmd, self._loop, self.feed.cable, rec is not None, compute_s)
         self.latest = tick
         if self._publish_state is not None and now - self._last_state >= self.settings.state_period_s:
             self._last_state = now
             self._publish_state(encode_state(self.state_message(tick)))
         if self.on_tick is not None:
             self.on_tick(tick)
+        self.steady.note(self._controller, self._loop)
 
     def state_message(self, tick: StationTick) -> dict[str, Any]:
         """The ``state`` message of ``tick`` (docs/interfaces.md section 4; non-finite numbers become null)."""

@@ -71,6 +71,36 @@ class StationTick:
     cable_slack: bool = False
 
 
+def station_tick(
+    t: float,
+    inp: LoopInput,
+    out: LoopOutput,
+    cmd: Command,
+    loop: LoopState,
+    cable: tuple[float, bool, bool],
+    recorded: bool,
+    compute_s: float,
+) -> StationTick:
+    """The ``StationTick`` of a tick at flight time ``t`` (s) that left ``loop``; ``cable`` is the feed's
+    (measured length m, agrees with the configured one, slack)."""
+    length, length_ok, slack = cable
+    return StationTick(
+        t=t,
+        meas=inp.meas,
+        output=out,
+        cmd=cmd,
+        gains=loop.gains,
+        target=loop.target,
+        estimates=out.control.estimates,
+        mocap_age=inp.mocap_age,
+        cable_length=length,
+        cable_length_ok=length_ok,
+        cable_slack=slack,
+        recorded=recorded,
+        compute_s=compute_s,
+    )
+
+
 def command_of(out: LoopOutput, t: float, seq: int, mocap_seq: int | None) -> Command:
     """The ``cmd`` message of a supervised tick's output."""
     attitude = out.attitude if out.attitude is not None else (1.0, 0.0, 0.0, 0.0)
