@@ -11,7 +11,9 @@ one is an operator's intent.
 from __future__ import annotations
 
 import collections
+import queue
 import threading
+import time
 from typing import Any, Literal
 
 MailKind = Literal["mocap", "gains", "operator", "local"]
@@ -36,16 +38,20 @@ class Mailbox:
         self.dropped = 0
         self._items: collections.deque[Item] = collections.deque()
         self._mocap = 0
-        self._ready = threading.Condition(threading.Lock())
+        self._lock = threading.Lock()
+        # One token per item put; the loop blocks on it. A SimpleQueue waits and wakes in C, where a
+        # Condition runs some twenty Python lines per hand-over on each side (the mailbox is on the path
+        # from every mocap sample to its command). A dropped payload leaves its token: a spurious wake-up.
+        self._tokens: queue.SimpleQueue[None] = queue.SimpleQueue()
 
     def _put(self, item: Item) -> None:
-        with self._ready:
+        with self._lock:
             if item[0] == "mocap":
                 if self._mocap >= self.capacity:
                     self._drop_oldest_mocap()
                 self._mocap += 1
             self._items.append(item)
-            self._ready.notify()
+        self._tokens.put(None)
 
     def _drop_oldest_mocap(self) -> None:
         for i, old in enumerate(self._items):
@@ -69,15 +75,25 @@ class Mailbox:
 
     def get(self, timeout: float) -> Item | None:
         """The oldest item, waiting at most ``timeout`` s (not at all if ``timeout <= 0``); None if none."""
-        with self._ready:
-            if not self._items and timeout > 0.0:
-                self._ready.wait(timeout)
-            if not self._items:
+        end = None
+        while True:
+            try:
+                if timeout > 0.0:
+                    self._tokens.get(timeout=timeout)
+                else:
+                    self._tokens.get_nowait()
+            except queue.Empty:
                 return None
-            item = self._items.popleft()
-            if item[0] == "mocap":
-                self._mocap -= 1
-            return item
+            with self._lock:
+                if self._items:
+                    item = self._items.popleft()
+                    if item[0] == "mocap":
+                        self._mocap -= 1
+                    return item
+            # The token of a payload dropped from a full box: wait on for the rest of the time.
+            now = time.monotonic()
+            end = end if end is not None else now + timeout
+            timeout = end - now
 
     def __len__(self) -> int:
         return len(self._items)
