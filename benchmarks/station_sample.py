@@ -21,7 +21,9 @@ import math
 import statistics
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,7 +61,7 @@ def main() -> int:
     sent: dict[str, float] = {}
     clock = time.perf_counter
 
-    def publisher(name: str):  # noqa: ANN202 - a closure
+    def publisher(name: str) -> Callable[[bytes], None]:
         return lambda _payload: sent.__setitem__(name, clock())
 
     for name, steady in (("steady", True), ("loop_step", False)):
@@ -91,7 +93,7 @@ def main() -> int:
             for name, st in stations.items():
                 for payload in msgs[i : i + block]:
                     t0 = clock()
-                    st._on_mocap(t0, payload, t0)  # noqa: SLF001 - what run() does for a mailbox item
+                    st._on_mocap(t0, payload, t0)
                     t1 = clock()
                     to_cmd, whole = results[regime, name]
                     to_cmd.append(sent[name] - t0)
@@ -123,9 +125,8 @@ def main() -> int:
     return 0
 
 
-def _already_set():  # noqa: ANN202
-    import threading
-
+def _already_set() -> threading.Event:
+    """A stop event already set: ``Station.run`` does its set-up and first tick, then returns."""
     stop = threading.Event()
     stop.set()
     return stop
