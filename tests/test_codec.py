@@ -19,6 +19,7 @@ from transports.codec import (
     decode_cmd,
     decode_gains_set,
     decode_mocap,
+    decode_mocap_checked,
     decode_operator,
     encode_cmd,
     encode_gains,
@@ -213,6 +214,78 @@ def test_arbitrary_json_shapes_never_give_a_non_finite_tracked_position(
     for valid, p in ((s.quad_valid, s.quad_p), (s.payload_valid, s.payload_p)):
         if valid:
             assert all(math.isfinite(v) for v in p)
+
+
+def _outcome(decode: object, raw: bytes) -> tuple[object, ...]:
+    try:
+        return ("sample", decode(raw))  # type: ignore[operator]
+    except DecodeError as exc:
+        return ("error", exc.reason, str(exc))
+
+
+_number = st.floats(allow_nan=False, allow_infinity=False, width=64) | st.integers(-(10**3), 10**3)
+_body = st.fixed_dictionaries(
+    {},
+    optional={
+        "p": st.lists(_number, min_size=3, max_size=3) | st.lists(_number | _json, max_size=4) | _json,
+        "valid": st.booleans() | _json,
+        "q": st.lists(st.floats(-1.5, 1.5), min_size=4, max_size=4) | st.none() | _json,
+        "extra": _json,
+    },
+)
+
+
+@settings(max_examples=500, deadline=None)
+@given(
+    t=_number | _json,
+    seq=st.integers(-(2**60), 2**60) | _json,
+    frame=st.sampled_from(FRAMES) | _json,
+    quad=_body | _json,
+    payload=_body | _json,
+    omit=st.sets(st.sampled_from(["t", "seq", "frame", "quad", "payload"])),
+)
+def test_the_fast_mocap_decoder_gives_what_the_checked_one_gives(
+    t: object, seq: object, frame: object, quad: object, payload: object, omit: set[str]
+) -> None:
+    # decode_mocap takes well-formed messages through msgspec's typed decoding: for every message, valid or
+    # not, it must return the same sample, or raise the same error, as the json-and-Python reference.
+    msg = {"t": t, "seq": seq, "frame": frame, "quad": quad, "payload": payload}
+    raw = json.dumps({k: v for k, v in msg.items() if k not in omit}).encode()
+    assert _outcome(decode_mocap, raw) == _outcome(decode_mocap_checked, raw)
+
+
+_good_body = st.fixed_dictionaries(
+    {"p": st.lists(_number, min_size=3, max_size=3)},
+    optional={
+        "valid": st.booleans(),
+        "q": st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4) | st.none(),
+    },
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    t=_number,
+    seq=st.integers(-(2**53) - 2, 2**53 + 2),
+    frame=st.sampled_from(FRAMES),
+    quad=_good_body,
+    payload=_good_body | st.none(),
+)
+def test_well_formed_mocap_decodes_alike_on_both_paths(
+    t: float, seq: int, frame: str, quad: dict[str, object], payload: dict[str, object] | None
+) -> None:
+    msg: dict[str, object] = {"t": t, "seq": seq, "frame": frame, "quad": quad}
+    if payload is not None:
+        msg["payload"] = payload
+    raw = json.dumps(msg).encode()
+    assert _outcome(decode_mocap, raw) == _outcome(decode_mocap_checked, raw)
+
+
+def test_the_fast_mocap_decoder_takes_the_usual_message() -> None:
+    raw = _msg(quad={"p": [0.1, 0.2, -1.6], "q": [0.0, 1.0, 0.0, 0.0]}, frame="ned")
+    assert decode_mocap(raw) == decode_mocap_checked(raw)
+    assert decode_mocap(memoryview(raw)) == decode_mocap_checked(raw)
+    assert decode_mocap(raw.decode()) == decode_mocap_checked(raw)
 
 
 def test_cmd_round_trips_and_carries_the_fields_of_the_interface() -> None:

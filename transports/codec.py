@@ -160,15 +160,75 @@ def _body(msg: Mapping[str, Any], key: str, frame: str, required: bool) -> tuple
     if "p" not in body:
         raise DecodeError("shape", f"{key}.p is missing")
     p = _vector(body["p"], 3, f"{key}.p")
-    p_world = to_world(frame, (p[0], p[1], p[2]))
-    q: Quat | None = None
-    if body.get("q") is not None:
-        qv = _vector(body["q"], 4, f"{key}.q")
-        n = math.sqrt(sum(v * v for v in qv))
-        if not 0.5 < n < 1.5:
-            raise DecodeError("shape", f"{key}.q is not a unit quaternion (norm {n:.3g})")
-        q = quat_to_world(frame, (qv[0] / n, qv[1] / n, qv[2] / n, qv[3] / n))
+    qv = _vector(body["q"], 4, f"{key}.q") if body.get("q") is not None else None
+    p_world, q = _world_body(key, frame, p, qv)
     return p_world, True, q
+
+
+def _world_body(
+    key: str, frame: str, p: tuple[float, ...], qv: tuple[float, ...] | None
+) -> tuple[Vec3, Quat | None]:
+    """A tracked body's position and attitude (if any) in the world frame; the attitude normalised."""
+    p_world = to_world(frame, (p[0], p[1], p[2]))
+    if qv is None:
+        return p_world, None
+    n = math.sqrt(sum(v * v for v in qv))
+    if not 0.5 < n < 1.5:
+        raise DecodeError("shape", f"{key}.q is not a unit quaternion (norm {n:.3g})")
+    return p_world, quat_to_world(frame, (qv[0] / n, qv[1] / n, qv[2] / n, qv[3] / n))
+
+
+class _BodyMessage(msgspec.Struct):
+    """A body of a ``mocap`` message as msgspec checks it (``_decode_mocap_typed``)."""
+
+    p: tuple[float, float, float] | msgspec.UnsetType = msgspec.UNSET
+    valid: bool = True
+    q: tuple[float, float, float, float] | None = None
+
+
+class _MocapMessage(msgspec.Struct):
+    """A ``mocap`` message as msgspec checks it: unknown keys ignored, as ``decode_mocap`` does."""
+
+    t: float
+    seq: int
+    quad: _BodyMessage
+    payload: _BodyMessage | msgspec.UnsetType = msgspec.UNSET
+    frame: str = "z_up"
+
+
+_MOCAP_DECODER = msgspec.json.Decoder(_MocapMessage)
+
+
+def _typed_body(
+    key: str, body: _BodyMessage | msgspec.UnsetType, frame: str
+) -> tuple[Vec3, bool, Quat | None] | None:
+    if isinstance(body, msgspec.UnsetType) or not body.valid:
+        return NAN3, False, None
+    if isinstance(body.p, msgspec.UnsetType):
+        return None
+    p_world, q = _world_body(key, frame, body.p, body.q)
+    return p_world, True, q
+
+
+def _decode_mocap_typed(payload: bytes | bytearray | memoryview | str) -> MocapSample | None:
+    """``decode_mocap`` of a well-formed message, checked by msgspec in C (a third of the time); None for
+    anything else (a malformed message, a NaN, an untracked body with odd fields): ``decode_mocap`` decides."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        return None
+    try:
+        msg = _MOCAP_DECODER.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):
+        return None
+    frame = msg.frame
+    if not -MAX_SEQ < msg.seq < MAX_SEQ or frame not in FRAMES:
+        return None
+    quad = _typed_body("quad", msg.quad, frame)  # the quadrotor first: its errors come first, as there
+    if quad is None:
+        return None
+    body = _typed_body("payload", msg.payload, frame)
+    if body is None:
+        return None
+    return MocapSample(msg.t, msg.seq, quad[0], quad[1], body[0], body[1], quad[2])
 
 
 def decode_mocap(payload: bytes | bytearray | memoryview | str) -> MocapSample:
@@ -177,6 +237,15 @@ def decode_mocap(payload: bytes | bytearray | memoryview | str) -> MocapSample:
     ``frame`` defaults to ``z_up``, ``valid`` to true, ``quad.q`` and ``payload`` may be omitted (an omitted
     payload is untracked). A body with ``valid: false`` needs no position.
     """
+    if isinstance(payload, memoryview):
+        payload = payload.tobytes()
+    sample = _decode_mocap_typed(payload)
+    return sample if sample is not None else decode_mocap_checked(payload)
+
+
+def decode_mocap_checked(payload: bytes | bytearray | memoryview | str) -> MocapSample:
+    """``decode_mocap`` by json and Python checks alone: its reference, and the path of every message msgspec's
+    typed decoding does not take (its errors name what was wrong)."""
     msg = _object(_loads(payload), "mocap")
     t = _number(msg.get("t"), "t")
     seq = _integer(msg.get("seq"), "seq")
