@@ -7,9 +7,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from app.recording.recorder import FlightRecorder
 from app.station.settings import LiveSettings
+from app.station.steady import adaptive_estimates, steady_law, steady_tick
 from core.controllers.base import Estimates, Measurement
+from core.kernels.steady_tick import N_OUT
 from core.loop import LoopInput, LoopOutput, LoopState, loop_step
 from core.params import Gains, as_dict
 from core.safety import SafetyState
@@ -202,3 +206,8 @@ def warm_kernels(controller: Any, loop: LoopState) -> None:
     meas = Measurement(q=(*loop.target, 0.0, 0.0), dq=(0.0, 0.0, 0.0, 0.0, 0.0))
     controller.step(controller.initial_state(), meas, loop.target, loop.gains, 1e-3)
     loop_step(controller, loop, LoopInput(0.0, meas), 1e-3)
+    # The steady tick's kernel too (app.station.steady): on a fresh clone it compiles for seconds, and its
+    # first call is the flight's first tracking tick.
+    law = steady_law(controller, loop, None)
+    if law is not None:
+        steady_tick(law.record, meas.q, meas.dq, 0.0, 0.0, adaptive_estimates(loop), 1e-3, np.zeros(N_OUT))
