@@ -12,7 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test,dev]'
 	touch $(STAMP)
 
+# A fresh clone compiles the kernels once first (about a minute), not in the middle of the first flight.
 run: $(STAMP)
+	$(PY) scripts/compile_kernels.py --if-cold
 	$(VENV)/bin/swingfree serve
 
 # The kernels compile once, in one process, before the test workers start (a second from the cache).

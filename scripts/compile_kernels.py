@@ -5,6 +5,10 @@ whole set), and processes started at the same moment each compile their own copy
 first, in one process, so that the test workers and the CLI processes the tests start load the kernels from
 the cache instead of compiling them two or three times over. It is also what to run after changing a kernel,
 before timing anything. Prints the wall time it took (s).
+
+``--if-cold`` (``make run``): only if this source tree's kernels have not all been compiled yet (a full run
+leaves a marker in their cache directory), so that a fresh clone's first flight on the dashboard does not
+stall while they compile; from a complete cache it returns at once.
 """
 
 from __future__ import annotations
@@ -19,7 +23,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.cli import main as swingfree  # noqa: E402 - after the path is set
+from core.kernels.jit import kernel_cache_dir  # noqa: E402 - after the path is set
+
+#: Left in the cache directory by a full run: every kernel of this source tree is compiled.
+MARKER = "compile_kernels.done"
 
 #: One short flight per plant, law, limit and cable path the engine and the station compile.
 FLIGHTS: tuple[tuple[str, ...], ...] = (
@@ -42,6 +49,8 @@ FLIGHTS: tuple[tuple[str, ...], ...] = (
 
 def run(args: list[str]) -> None:
     """``swingfree ARGS`` in this process, its output swallowed; a failure is printed and ends the script."""
+    from app.cli import main as swingfree
+
     out = io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
         status = swingfree(args)
@@ -70,6 +79,11 @@ def call_public_kernels() -> None:
 
 
 def main() -> None:
+    marker = kernel_cache_dir() / MARKER
+    if "--if-cold" in sys.argv[1:]:
+        if marker.exists():
+            return
+        print("compiling the numba kernels of this source tree once (about a minute) ...", flush=True)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         for i, flight in enumerate(FLIGHTS):
@@ -100,6 +114,8 @@ def main() -> None:
         run(["replay", f"{tmp}/fly0/flight.parquet", "--open-loop", "--json"])
         run(["replay", f"{tmp}/fly4/flight.parquet", "--out", f"{tmp}/replay", "--no-report"])
     call_public_kernels()
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    marker.write_text("every kernel of this source tree was compiled into this directory\n")
     print(
         f"compile_kernels: kernels compiled or loaded from the cache in {time.perf_counter() - start:.1f} s"
     )
