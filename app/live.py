@@ -74,7 +74,9 @@ def fly_live(
         make_recorder=make_recorder,
         mocap_source=mocap_source,
         # Through the mailbox: ticking in the zenoh callback thread (direct_mocap=True, Station.take_mocap)
-        # measured no faster here and lost ten times more commands on a loaded 2-core machine.
+        # saves the hand-over, but in alternated runs of benchmarks/mocap_latency.py with the steady tick it
+        # was not clearly faster (0.16-0.28 ms above the echo against 0.17-0.36), and it bypasses the
+        # mailbox's bound and its counted drops.
         direct_mocap=False,
     ) as live:
         loop = live.loop
