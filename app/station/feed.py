@@ -17,7 +17,7 @@ from core.loop import LoopInput
 from transports.codec import DecodeError, decode_mocap
 
 # The gate and the estimator run once per mocap sample: through their compiled entry points, which skip
-# numba's argument-type dispatch (about a third of the feed's time per sample on a cold cache).
+# numba's argument-type dispatch (a gate call 0.48 us instead of 0.66 back to back).
 _P3 = (0.0, 0.0, 1.0)
 _gate_sample = FastCall(sv.gate_sample, np.zeros(sv.N_GATE), np.zeros(1), 0, 0.0, _P3, True, _P3, True, 0.0)
 _estimator_update = FastCall(

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -116,7 +117,7 @@ def adaptive_estimates(loop: LoopState) -> tuple[float, float, float, float]:
 
 
 def steady_values(
-    controller: AdaptiveController | LQRController | object,
+    controller: Any,
     loop: LoopState,
     out: list[float],
     tick: tuple[float, int, int | None, Vec5, Vec5, float, float],
@@ -128,7 +129,7 @@ def steady_values(
     attitude = (out[k.O_ATTITUDE], out[k.O_ATTITUDE + 1], out[k.O_ATTITUDE + 2], out[k.O_ATTITUDE + 3])
     thrust = out[k.O_THRUST]
     cs = loop.controller_state
-    estimates = controller.estimates(cs)  # type: ignore[attr-defined]  # before the step, as loop_step
+    estimates = controller.estimates(cs)  # before the step, as loop_step
     if isinstance(cs, AdaptiveState):
         e = k.O_EST
         cs = AdaptiveState(out[e], out[e + 1], out[e + 2], out[e + 3])
