@@ -430,7 +430,10 @@ def main() -> None:
     )
 
     run_flight(FlightSpec(paper_case(1, 0.5), "adaptive"))  # load the kernels in this process
+    # load every batch kernel once, so that no timed batch below includes its first-call load from the cache
     run_batch(batch_specs(2))
+    run_batch(batch_specs(2, limits="vehicle"))
+    run_batch(batch_specs(2, limits="vehicle", station=True))
     base_s = 10.0
     base = best_of(1, lambda: baseline_fly_sim(paper_case(1, base_s), "adaptive")) / base_s
     print(f"baseline pure-Python fly_sim (case 1, recorder on): {1 / base:9.0f}x real time")
@@ -474,12 +477,12 @@ def main() -> None:
             f"batch of {n:6d} flights (30 s each, paper):       {n * 30.0 / wall:9.0f} simulated s per wall s{note}"
         )
     specs = batch_specs(1000, limits="vehicle")
-    wall = best_of(1, lambda: run_batch(specs))
+    wall = best_of(2, lambda: run_batch(specs))
     print(
         f"batch of   1000 flights, vehicle limits, law only:  {30_000.0 / wall:9.0f} simulated s per wall s"
     )
     specs = batch_specs(1000, limits="vehicle", station=True)
-    wall = best_of(1, lambda: run_batch(specs))
+    wall = best_of(2, lambda: run_batch(specs))
     print(
         f"batch of   1000 flights, as the station (sweeps):   {30_000.0 / wall:9.0f} simulated s per wall s"
     )
