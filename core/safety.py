@@ -103,6 +103,13 @@ class Transition:
     reason: str
 
 
+def failsafe_details(tr: Transition, mocap_age: float) -> dict[str, str | float | None]:
+    """The details of the log's ``failsafe`` event for ``tr``: the modes, the reason, and ``mocap_age``, the
+    age (s) of the last accepted mocap sample that the tick judged (None when none was ever accepted)."""
+    age = mocap_age if math.isfinite(mocap_age) else None
+    return {"from": tr.from_mode, "to": tr.to_mode, "reason": tr.reason, "mocap_age": age}
+
+
 def _outside(p: Vec3, lo: Vec3, hi: Vec3) -> bool:
     return any(not (lo[i] <= p[i] <= hi[i]) for i in range(3))
 

@@ -154,6 +154,13 @@ def test_mocap_loss_on_the_simulated_plant_holds_then_lands_as_live(tmp_path: Pa
         (e["details"].get("from"), e["details"].get("to")) for e in meta["events"] if e["kind"] == "failsafe"
     ]
     assert ("track", "hold") in kinds and ("hold", "land") in kinds
+    # Each failsafe event carries the mocap age its tick judged: past the threshold (never early), and
+    # the two ages apart by the events' own interval (no sample arrived between them).
+    by_to = {e["details"]["to"]: e for e in meta["events"] if e["kind"] == "failsafe" and e["t"] > 9.0}
+    hold, land = by_to["hold"], by_to["land"]
+    assert 0.1 < hold["details"]["mocap_age"] <= 0.15 and 1.0 < land["details"]["mocap_age"] <= 1.2
+    interval = land["t"] - hold["t"]
+    assert land["details"]["mocap_age"] - hold["details"]["mocap_age"] == pytest.approx(interval, abs=1e-9)
 
 
 @pytest.mark.parametrize(

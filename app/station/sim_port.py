@@ -36,7 +36,7 @@ from core.faults import parse_amount, parse_window
 from core.kernels.supervision import mocap_gauss
 from core.model import payload_position
 from core.params import ParameterError, PlantParams
-from core.safety import TRACKING
+from core.safety import TRACKING, Transition, failsafe_details
 from core.scenarios import FAULT_KEYS, Scenario
 
 Vec3 = tuple[float, float, float]
@@ -323,7 +323,11 @@ def fly_supervised_compiled(
     # The station's own events of its first tick: the record starts, the mode goes from idle to track.
     first = [
         {"t": 0.0, "kind": "start", "details": {"q0": [float(v) for v in a.q[0]], "target": list(sc.target)}},
-        {"t": 0.0, "kind": "failsafe", "details": {"from": "idle", "to": "track", "reason": TRACKING}},
+        {
+            "t": 0.0,
+            "kind": "failsafe",
+            "details": failsafe_details(Transition(0.0, "idle", "track", TRACKING), 0.0),
+        },
     ]
     counts: dict[str, int] = dict.fromkeys(COUNTERS, 0)
     counts["cmd_sent"] = int(a.t.size)  # one command per tick, each tick recorded

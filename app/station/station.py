@@ -46,7 +46,7 @@ from core.controllers.base import Measurement
 from core.estimation import MocapSample
 from core.loop import LoopConfig, LoopState, initial_loop_state, loop_step
 from core.params import ParameterError, with_values
-from core.safety import Transition
+from core.safety import Transition, failsafe_details
 from core.scenarios import Scenario
 from transports.codec import (
     DecodeError,
@@ -472,7 +472,7 @@ class Station:
             self.counters["sanitized"] += 1
             log.error("the controller's force was not finite; the hold force was sent instead")
         if out.transition is not None:
-            self._transition(out.transition)
+            self._transition(out.transition, inp.mocap_age)
         compute_s = time.perf_counter() - t_start
         tick = station_tick(t_flight, inp, out, cmd, self._loop, self.feed.cable, rec is not None, compute_s)
         self.latest = tick
@@ -487,11 +487,11 @@ class Station:
         """The ``state`` message of ``tick`` (docs/interfaces.md section 4; non-finite numbers become null)."""
         return state_message(tick, self.controller_name, self.snapshot_counters())
 
-    def _transition(self, tr: Transition) -> None:
+    def _transition(self, tr: Transition, mocap_age: float) -> None:
         calm = tr.to_mode in ("track", "degraded") and tr.from_mode != "kill"
         level = logging.INFO if calm else logging.WARNING
         log.log(level, "mode %s -> %s: %s", tr.from_mode, tr.to_mode, tr.reason)
-        self._event("failsafe", {"from": tr.from_mode, "to": tr.to_mode, "reason": tr.reason}, t_loop=tr.t)
+        self._event("failsafe", failsafe_details(tr, mocap_age), t_loop=tr.t)
 
     def _event(self, kind: str, details: dict[str, Any], t_loop: float | None = None) -> None:
         if self.recorder is None or self._flight_t0 is None:
