@@ -146,9 +146,9 @@ def test_serve_mocap_zenoh_flies_tunes_failsafes_and_records(
         ages = {e["details"]["to"]: e["details"]["mocap_age"] for e in failsafes if e["t"] in (hold, land)}
         assert ages["hold"] > 0.1 and ages["land"] > 1.0, ages
         assert {"hold", "land"} <= set(df["mode"])
-        # One command per accepted mocap sample, ticked in the zenoh callback. (Samples that came while the
-        # station was still starting went through its bounded mailbox, which drops the oldest and counts
-        # them: 11 were counted in a CI run beside a CPU hog.)
+        # One command per accepted mocap sample. (The bounded mailbox drops the oldest payloads when the
+        # loop falls behind and counts them; a dropped payload is never accepted. 11 were counted once in a
+        # CI run beside a CPU hog, while the station was starting.)
         counters = meta["live"]["counters"]
         sample_cmds = counters["cmd_sent"] - counters["watchdog_ticks"]
         assert counters["mocap_accepted"] > 240 * 3, counters
