@@ -234,10 +234,16 @@ def test_injected_mocap_loss_and_operator_land_act_on_the_simulated_flight(sessi
     session.start_flight()
     wait_for(lambda v: v.t > 1.0, session)
     session.inject_fault("mocap_loss", 1.5)
-    wait_for(lambda v: v.mode == "land", session)  # stale for 1 s: land (hold first)
-    wait_for(lambda v: v.mode == "track", session)  # mocap back: the station resumes
+    said = wait_for(lambda v: v.message.startswith("fault injected"), session).message
+    t_fault = float(said.split("from t = ")[1].split()[0])  # "... for 1.5 s from t = 1.50 s"
+    # The hold and the land last 0.5 s of flight between them: as fast as possible, that can fall between
+    # two snapshots (published every 20 ms of wall time), so they are judged on the log below. Here only
+    # what lasts: after the 1.5 s without mocap (and the 0.2 s of the automatic resume), tracking again.
+    wait_for(lambda v: v.t > t_fault + 1.7 and v.mode == "track", session)
     session.land()
-    wait_for(lambda v: v.mode == "land" and v.t > 5.0, session)
+    t_land = wait_for(lambda v: v.mode == "land", session).t  # the operator's land holds until confirmed
+    wait_for(lambda v: v.t > t_land + 1.0, session)
+    assert session.snapshot().mode == "land"
     session.stop_flight()
     snap = wait_for(saved(1), session)
     assert snap.last is not None
@@ -246,7 +252,13 @@ def test_injected_mocap_loss_and_operator_land_act_on_the_simulated_flight(sessi
     modes = df.loc[df["t"] > fault["t"], "mode"]
     t_hold = df.loc[(df["t"] > fault["t"]) & (df["mode"] == "hold"), "t"].min()
     assert fault["details"] == {"kind": "mocap_loss", "value": 1.5}
-    assert 0.0 < t_hold - fault["t"] <= 0.15
+    t_stale_land = df.loc[(df["t"] > fault["t"]) & (df["mode"] == "land"), "t"].min()
+    t_back = df.loc[(df["t"] > t_stale_land) & (df["mode"] == "track"), "t"].min()
+    # (The last sample came up to a mocap period before the loss began, hence the 10 ms below 1 s.)
+    assert 0.0 < t_hold - fault["t"] <= 0.15 and 0.99 < t_stale_land - fault["t"] <= 1.2
+    # Mocap back after 1.5 s; the automatic resume waits 0.2 s of clear inputs (swing inside its clear
+    # limit too: after the open-loop land that took 1.7 s more in one run), never less.
+    assert t_back - fault["t"] >= 1.5 + 0.2 - 0.01, (fault["t"], t_back)
     assert {"hold", "land", "track"} <= set(modes)
     reasons = [e["details"]["reason"] for e in meta["events"] if e["kind"] == "failsafe"]
     assert "operator land" in reasons
