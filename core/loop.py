@@ -15,7 +15,8 @@ from it. The forces of the modes:
   law (``hold_force``) about the position where the vehicle was when hold or land began, with a swing-damping
   term; in ``land`` its height setpoint descends at ``land_speed`` (m/s) at most to ``ground_z``, then the
   thrust is cut (``landed``). With stale mocap (or no finite estimate) both are open loop: level attitude,
-  hover thrust for the estimated total mass (``hold``) or ``land_fraction`` of it (``land``).
+  hover thrust (``hold``) or ``land_fraction`` of it (``land``). Both weigh the heavier of the estimated and
+  the configured payload.
 
 The command is finite whatever the inputs: a law that returns NaN or infinity gives the hold force.
 """
@@ -235,16 +236,17 @@ def _supervised_step(
             raw, sanitized = (0.0, 0.0, weight), True
     hold_point, landed = state.hold_point, state.landed
     known = estimate_ok and inp.mocap_age <= cfg.safety.stale_hold_s
+    # Hold and land carry the heavier of the estimate and the configured payload: an early, low estimate
+    # (the adaptive one converges over tens of seconds) must not sink the vehicle, least of all open loop.
+    held = max(weight, hover_weight(cfg, cfg.m_p_nominal))
     if mode in ("hold", "land") and known:
         if hold_point is None:  # where the vehicle is when hold or land begins
             hold_point, landed = (q[0], q[1], q[2]), False
         if mode == "land":
             hold_point, landed = land_setpoint(hold_point, (q[0], q[1], q[2]), dq[2], landed, cfg, dt)
-        # The heavier of the estimate and the configured payload: an early, low estimate must not sink it.
-        held = max(weight, hover_weight(cfg, cfg.m_p_nominal))
         raw = (0.0, 0.0, 0.0) if landed else hold_force(cfg, inp.meas, hold_point, held, mode == "land")
     elif mode in ("hold", "land"):
-        raw = (0.0, 0.0, weight if mode == "hold" else cfg.land_fraction * weight)
+        raw = (0.0, 0.0, held if mode == "hold" else cfg.land_fraction * held)
         if landed:
             raw = (0.0, 0.0, 0.0)
     else:  # track, degraded (the law's force), idle, kill (zero): no hold setpoint

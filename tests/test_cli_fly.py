@@ -148,6 +148,12 @@ def test_mocap_loss_on_the_simulated_plant_holds_then_lands_as_live(tmp_path: Pa
     assert 10.0 < t_hold <= 10.15 and 10.0 < t_land <= 11.2
     assert (df.loc[df["t"] < 10.0, "mode"] == "track").all()
     assert df["mode"].iloc[-1] == "track"  # mocap back at 12 s: the station resumes
+    # Open loop, level, at the hover thrust of the configured payload (case 1's true one; the adaptive
+    # estimate is still low at 10 s): the hold keeps its height, the land descends.
+    held = df.loc[df["mode"] == "hold", "true_z"].to_numpy()
+    landing = df.loc[df["mode"] == "land", "true_z"].to_numpy()
+    assert abs(held - held[0]).max() < 0.02, abs(held - held[0]).max()
+    assert landing[-1] < landing[0] - 0.2
     meta = json.loads(pq.read_schema(out / "flight.parquet").metadata[b"swingfree"])
     assert meta["live"]["faults"]["mocap_loss"] == [10.0, 2.0]
     kinds = [

@@ -246,19 +246,23 @@ def test_supervised_track_is_the_law_and_degraded_drops_the_swing_terms() -> Non
     assert out.mode == "degraded" and out.force == pytest.approx(expected.force)
 
 
-def test_hold_land_and_kill_forces() -> None:
+@pytest.mark.parametrize("m_p_start", [0.05, 0.12])
+def test_hold_land_and_kill_forces(m_p_start: float) -> None:
+    # Open loop (stale mocap): level, the hover force of the heavier of the estimated payload and the
+    # configured one (0.0761 kg), so that an early, low estimate does not sink the vehicle.
     state = initial_loop_state(CTRL, Gains(), TARGET, config=LCFG)
-    state = dataclasses.replace(state, controller_state=AdaptiveState(m_p_hat=0.05))
+    state = dataclasses.replace(state, controller_state=AdaptiveState(m_p_hat=m_p_start))
     _, state = _tick(state)
     frozen = state.controller_state
     m_p_hat = frozen.m_p_hat
-    assert m_p_hat == pytest.approx(0.05, abs=1e-3)
+    assert m_p_hat == pytest.approx(m_p_start, abs=1e-3)
+    m_p = max(m_p_hat, 0.0761)
     out, state = _tick(state, mocap_age=0.2)
-    assert out.mode == "hold" and out.force == pytest.approx((0.0, 0.0, (1.0082 + m_p_hat) * 9.81))
+    assert out.mode == "hold" and out.force == pytest.approx((0.0, 0.0, (1.0082 + m_p) * 9.81))
     assert out.attitude == (1.0, 0.0, 0.0, 0.0) and state.controller_state == frozen
-    assert out.thrust == pytest.approx(0.5 * (1.0082 + m_p_hat) / (1.0082 + 0.0761))
+    assert out.thrust == pytest.approx(0.5 * (1.0082 + m_p) / (1.0082 + 0.0761))
     out, state = _tick(state, mocap_age=1.5)
-    assert out.mode == "land" and out.force[2] == pytest.approx(0.9 * (1.0082 + m_p_hat) * 9.81)
+    assert out.mode == "land" and out.force[2] == pytest.approx(0.9 * (1.0082 + m_p) * 9.81)
     assert out.thrust is not None and out.thrust < 0.5
     out, state = _tick(state, kill=True)
     assert out.mode == "kill" and out.force == (0.0, 0.0, 0.0) and out.thrust == 0.0

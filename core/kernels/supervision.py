@@ -450,10 +450,12 @@ def hold_or_land_force(
     """The force (N, world) of ``hold`` or ``land`` (``core.loop``: closed loop about the hold point while the
     position is ``known``, else open loop), updating the hold point and touch-down in ``sf``."""
     landing = mode == MODE_LAND
+    # The heavier of the estimate and the configured payload: an early, low estimate must not sink it.
+    held = max(weight, hover_weight(v, v[V_M_P_NOMINAL]))
     if not known:
         if sf[SF_LANDED] != 0.0:
             return 0.0, 0.0, 0.0
-        return 0.0, 0.0, weight if not landing else v[V_LAND_FRACTION] * weight
+        return 0.0, 0.0, held if not landing else v[V_LAND_FRACTION] * held
     if sf[SF_HOLD_ON] == 0.0:  # where the vehicle is when hold or land begins
         sf[SF_HOLD_ON], sf[SF_LANDED] = 1.0, 0.0
         sf[SF_HOLD_POINT], sf[SF_HOLD_POINT + 1], sf[SF_HOLD_POINT + 2] = q[0], q[1], q[2]
@@ -463,8 +465,6 @@ def hold_or_land_force(
         z = q[2]
         down = z - v[V_GROUND_Z] <= 0.05 or (z - z_sp >= 0.25 and abs(dq[2]) < 0.05)
         sf[SF_HOLD_POINT + 2], sf[SF_LANDED] = z_sp, 1.0 if down else 0.0
-    # The heavier of the estimate and the configured payload: an early, low estimate must not sink it.
-    held = max(weight, hover_weight(v, v[V_M_P_NOMINAL]))
     if sf[SF_LANDED] != 0.0:
         return 0.0, 0.0, 0.0
     g = v[V_G]
