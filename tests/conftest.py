@@ -26,6 +26,7 @@ from chromium import CHROMIUM, CHROMIUM_ARGS, require_chromium
 REALTIME_MODULES = {
     "test_cable_status",
     "test_dashboard_browser",
+    "test_fault_buttons_browser",
     "test_mavlink_link",
     "test_mocap_bridge",
     "test_natnet_fake",

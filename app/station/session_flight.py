@@ -109,6 +109,12 @@ def new_flight(number: int, sc: Scenario, controller: str, settings: LiveSetting
     )
 
 
+def _reason(flight: Flight | None) -> str:
+    """Why the flight in the air is in its mode (the failsafes' reason; none for the paper's model)."""
+    safety = flight.sim.station.loop_state.safety if flight is not None else None
+    return safety.reason if safety is not None else ""
+
+
 def vehicle_fields(
     flight: Flight | None, ended: Flight | None, sc: Scenario, plant: PlantParams
 ) -> dict[str, Any]:
@@ -125,6 +131,7 @@ def vehicle_fields(
         meas, force, mp_hat, t = Measurement(sc.q0, sc.dq0), (0.0, 0.0, 0.0), math.nan, 0.0
     return {
         "mode": flight.sim.station.loop_state.mode if flight is not None else "idle",
+        "reason": _reason(flight),
         "scenario": sc.name,
         "scenario_notes": sc.notes,
         "t": t,
