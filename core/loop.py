@@ -235,20 +235,19 @@ def _supervised_step(
         else:
             raw, sanitized = (0.0, 0.0, weight), True
     hold_point, landed = state.hold_point, state.landed
-    known = estimate_ok and inp.mocap_age <= cfg.safety.stale_hold_s
-    # Hold and land carry the heavier of the estimate and the configured payload: an early, low estimate
-    # (the adaptive one converges over tens of seconds) must not sink the vehicle, least of all open loop.
-    held = max(weight, hover_weight(cfg, cfg.m_p_nominal))
-    if mode in ("hold", "land") and known:
-        if hold_point is None:  # where the vehicle is when hold or land begins
-            hold_point, landed = (q[0], q[1], q[2]), False
-        if mode == "land":
-            hold_point, landed = land_setpoint(hold_point, (q[0], q[1], q[2]), dq[2], landed, cfg, dt)
-        raw = (0.0, 0.0, 0.0) if landed else hold_force(cfg, inp.meas, hold_point, held, mode == "land")
-    elif mode in ("hold", "land"):
-        raw = (0.0, 0.0, held if mode == "hold" else cfg.land_fraction * held)
-        if landed:
-            raw = (0.0, 0.0, 0.0)
+    if mode in ("hold", "land"):
+        # The heavier of the estimate and the configured payload: an early, low estimate (the adaptive one
+        # converges over tens of seconds) must not sink the vehicle, least of all open loop.
+        held = max(weight, hover_weight(cfg, cfg.m_p_nominal))
+        if estimate_ok and inp.mocap_age <= cfg.safety.stale_hold_s:  # the position is known
+            if hold_point is None:  # where the vehicle is when hold or land begins
+                hold_point, landed = (q[0], q[1], q[2]), False
+            if mode == "land":
+                hold_point, landed = land_setpoint(hold_point, (q[0], q[1], q[2]), dq[2], landed, cfg, dt)
+            raw = (0.0, 0.0, 0.0) if landed else hold_force(cfg, inp.meas, hold_point, held, mode == "land")
+        else:  # open loop: level, the hover thrust or the land's fraction of it
+            open_loop = held if mode == "hold" else cfg.land_fraction * held
+            raw = (0.0, 0.0, 0.0 if landed else open_loop)
     else:  # track, degraded (the law's force), idle, kill (zero): no hold setpoint
         hold_point, landed = None, False
     force = limit_force(raw, cfg.limits)

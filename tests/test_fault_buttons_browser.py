@@ -9,7 +9,6 @@ flight's log records each injection as a ``fault`` event with the modes it cause
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ from typing import Any
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from test_dashboard_browser import open_page
+from test_dashboard_browser import open_page, wait_snapshot
 
 from app.serve import GroundStation, start_ground_station
 
@@ -29,17 +28,6 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[GroundStation]
     gs = start_ground_station(host="127.0.0.1", port=0, flights=tmp_path_factory.mktemp("flights"))
     yield gs
     gs.close()
-
-
-def wait_snapshot(station: GroundStation, pred: Any, timeout: float = 60.0) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        snap = station.session.snapshot()
-        if pred(snap):
-            return snap
-        time.sleep(0.02)
-    snap = station.session.snapshot()
-    raise AssertionError(f"timed out: phase {snap.phase}, mode {snap.mode}, message {snap.message!r}")
 
 
 def press(page: Any, label: str, said: str) -> float:
@@ -59,7 +47,7 @@ def test_fault_buttons_act_on_the_flight_and_reach_its_log(browser: Any, station
     page = open_page(browser, station)
     try:
         page.get_by_role("button", name="Start").click()
-        wait_snapshot(station, lambda v: v.phase == "flying" and v.mode == "track" and v.t > 1.0)
+        wait_snapshot(station, lambda v: v.phase == "flying" and v.mode == "track" and v.t > 1.0, 60.0)
         page.get_by_role("tab", name="Plant").click()
         page.get_by_text("Inject a fault (while flying)").click()  # a folder, closed at first
         press(page, "Lose mocap for 2 s", "fault injected: no mocap for 2 s")
@@ -73,14 +61,14 @@ def test_fault_buttons_act_on_the_flight_and_reach_its_log(browser: Any, station
             }""",
             timeout=20_000,
         )
-        wait_snapshot(station, lambda v: v.mode == "track")
+        wait_snapshot(station, lambda v: v.mode == "track", 60.0)
         t_marker = press(page, "Lose the payload marker for 2 s", "fault injected: no payload marker for 2 s")
-        wait_snapshot(station, lambda v: v.t > t_marker + 2.5)
+        wait_snapshot(station, lambda v: v.t > t_marker + 2.5, 60.0)
         press(page, "Mocap noise 5 mm", "fault injected: mocap noise 0.005 m")
         press(page, "Clear noise and latency", "fault injected: mocap latency 0 s")
         page.get_by_role("tab", name="Flight").click()
         page.get_by_role("button", name="Stop").click()
-        snap = wait_snapshot(station, lambda v: v.last is not None and v.saving == 0)
+        snap = wait_snapshot(station, lambda v: v.last is not None and v.saving == 0, 60.0)
         folder: Path = snap.last.folder
     finally:
         page.close()
