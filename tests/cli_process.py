@@ -8,6 +8,17 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
+#: ``swingfree`` as a child whose Ctrl-C (SIGINT) acts as in a terminal, however this process was started:
+#: a shell starts background jobs with SIGINT ignored, an ignored signal stays ignored across exec, and
+#: Python then installs no KeyboardInterrupt handler; a test that sends SIGINT must not depend on that.
+CLI_AS_IN_A_TERMINAL = [
+    sys.executable,
+    "-c",
+    "import signal, sys; signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT]); "
+    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "from app.cli import main; sys.exit(main(sys.argv[1:]))",
+]
+
 
 def run_cli(
     *args: str, cwd: Path, timeout: float = 120, env: Mapping[str, str] | None = None

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +15,7 @@ import pytest
 
 from app.batch.sweep import METRIC_COLUMNS, metric_value
 from app.cli import main
-from tests.cli_process import run_cli, run_cli_in_process
+from tests.cli_process import CLI_AS_IN_A_TERMINAL, run_cli, run_cli_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = [
@@ -205,9 +204,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_marks_the_sweep_partial(tmp_path: Pa
     out = tmp_path / "big"
     proc = subprocess.Popen(
         [
-            sys.executable,
-            "-m",
-            "app.cli",
+            *CLI_AS_IN_A_TERMINAL,
             "sweep",
             "--vary",
             "gains.k_dgx=0.5:2:60",

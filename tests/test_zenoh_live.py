@@ -15,7 +15,6 @@ import math
 import os
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from cli_process import CLI_AS_IN_A_TERMINAL
 
 from app.recording.logfile import read_log
 from transports.codec import DecodeError, decode_cmd, decode_json_object, decode_mocap, encode_operator
@@ -32,7 +32,7 @@ from transports.zenoh_link import GroundLink, Keys, VehicleLink, check_vehicle_n
 pytestmark = pytest.mark.network
 
 ROOT = Path(__file__).resolve().parents[1]
-SWINGFREE = [sys.executable, "-m", "app.cli"]
+SWINGFREE = CLI_AS_IN_A_TERMINAL  # some tests stop a child with Ctrl-C
 NEAR_START = ["--set", "scenario.x0=0.2", "--set", "scenario.y0=-0.7", "--set", "scenario.z0=-1.65"]
 SWAPPED_GAMMA_Z = ["--set", "gains.mu_mp=10", "--set", "gains.mu_z=1.2"]
 
