@@ -310,9 +310,12 @@ class LibraryPanel:
         current = next((o for o in options if chosen and o.endswith(chosen)), None)
         if current is None:
             current = self.choice.value if self.choice.value in options else options[-1]
-        self.choice.options = options
-        self.choice.value = current
-        self.table.content = library_html(rows, opened)
+        try:
+            self.choice.options = options
+            self.choice.value = current
+            self.table.content = library_html(rows, opened)
+        except RuntimeError:  # viser: the panel was removed (the station closed) while the library was read
+            return
 
     def _folder(self, option: str) -> Path | None:
         with self._lock:
