@@ -8,11 +8,14 @@ values are applied after the file's, so they win; ``--set live.KEY=VALUE`` lands
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from app.errors import ConfigError
+from core.mission import Mission, parse_mission
+from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, parse_assignment
 
 OVERRIDE_SECTIONS = ("gains", "plant", "scenario")
@@ -76,4 +79,37 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     overrides = overrides_from(config, args.assignments)
     if args.duration is not None:
         overrides["scenario.duration"] = args.duration
-    return apply_overrides(case(args.case), overrides)
+    sc = apply_overrides(case(args.case), overrides)
+    mission_file = getattr(args, "mission", None)
+    if mission_file is not None:
+        sc = with_mission(sc, load_mission(Path(mission_file)), args.duration)
+    return sc
+
+
+def load_mission(path: Path) -> Mission:
+    """The mission file at ``path`` (TOML, ``core.mission``); ``ConfigError`` (one line) if unreadable."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read mission file {path}: {exc.strerror or exc}") from None
+    try:
+        return parse_mission(text, path.stem)
+    except ParameterError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def with_mission(sc: Scenario, mission: Mission, duration: float | None) -> Scenario:
+    """``sc`` flying ``mission``: named after it; a mission with a take-off starts on the floor under its
+    hover point's x, y (unless the scenario already starts there); the flight lasts ``duration`` s, or by
+    default until the mission ends (at most ``MISSION_MAX_S``)."""
+    changes: dict[str, object] = {"mission": mission, "name": mission.name}
+    if mission.takeoff is not None and sc.ground_z is not None and sc.q0[2] > sc.ground_z + 1e-9:
+        hx, hy, _ = mission.takeoff.hover
+        changes["q0"] = (hx, hy, sc.ground_z, 0.0, 0.0)
+    if duration is None:
+        changes["duration"] = MISSION_MAX_S
+    return dataclasses.replace(sc, **changes)  # type: ignore[arg-type]
+
+
+#: A mission flies until it ends; this long at most (s) unless ``--duration`` says otherwise.
+MISSION_MAX_S = 600.0

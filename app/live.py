@@ -144,6 +144,8 @@ def run_fly(args: Any, sc: Scenario) -> int:
         raise
     meta = dict(rec.metadata)
     meta["live"] = {"settings": settings.describe(), "counters": loop.snapshot_counters()}
+    if loop.ended_at is not None and sc.mission is None:  # the station's own landing follows the flight
+        meta["metrics_until"] = loop.ended_at
     t_end = rec.t_last if math.isfinite(rec.t_last) else 0.0
     metrics = write_flight(
         folder, FlightResult(recorder=rec, metadata=meta), args.controller, report=not args.no_report

@@ -24,7 +24,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from app.flight import make_plant
+from core.cable import CablePlant, payload_point
 from core.estimation import MocapSample
 from core.model import payload_position
 from core.scenarios import Scenario
@@ -153,6 +156,9 @@ class MocapSim:
         s = self.settings
         c = self._plant.coordinates(self._state)
         payload = payload_position(c.q, self._plant.params)
+        plant = self._plant
+        if isinstance(plant, CablePlant) and plant.ground_z is not None and self._state.slack:
+            payload = np.array(payload_point(plant, self._state)[0])  # where it lies, not l along the cable
         self.stats.frames += 1
         seq = self._seq
         self._seq += 1

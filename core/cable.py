@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -80,21 +81,28 @@ class CablePlant:
     physics_dt: float = 1e-3
     #: ``(start, duration)`` s in which the plant loses its thrust (whatever the command), or None.
     thrust_cut: tuple[float, float] | None = None
+    #: The floor's height (m, world z) or None (no floor; the floor needs ``cable="hybrid"``), and where the
+    #: payload lies on it at the start (``floor_start``).
+    ground_z: float | None = None
+    payload_start: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.cable not in CABLE_MODELS:
             raise ParameterError(
                 f"scenario.cable must be one of {', '.join(CABLE_MODELS)}, got {self.cable!r}"
             )
+        if self.ground_z is not None and self.cable != "hybrid":
+            raise ParameterError("a floor (scenario.ground_z) needs the hybrid cable: it goes slack on it")
 
     def _record(self) -> Array:
-        return np.array(plant_record(self.params), dtype=np.float64)
+        return np.array(plant_record(self.params, self.ground_z), dtype=np.float64)
 
     def _series(self) -> Array:
         return _STILL_AIR if self.wind is None else self.wind
 
     def initial_state(self, q0: Vec5, dq0: Vec5) -> CableState:
-        return CableState(x=(*map(float, q0), *map(float, dq0), 0.0, 0.0, ks.TAUT))
+        """Taut at ``q0``, ``dq0``; with a floor, maybe the payload lying on it (``floor_start``)."""
+        return CableState(x=floor_start(self.params, q0, dq0, self.ground_z, self.payload_start))
 
     def advance(self, state: CableState, force: Vec3, duration: float) -> CableState:
         n = max(1, math.ceil(duration / self.physics_dt - 1e-9))
@@ -153,6 +161,54 @@ class CablePlant:
         return (tuple(free[0:3]), tuple(free[3:6]), tuple(free[6:9]), tuple(free[9:12]))  # type: ignore[return-value]
 
 
+def floor_start(
+    p: PlantParams,
+    q0: Sequence[float],
+    dq0: Sequence[float],
+    ground_z: float | None = None,
+    payload_start: tuple[float, float] | None = None,
+) -> tuple[float, ...]:
+    """The hybrid state (``core.kernels.slack`` layout) a flight starts from at ``q0``, ``dq0`` (m, rad, m/s,
+    rad/s) over the floor at ``ground_z`` m (None: none).
+
+    Without a floor, or with the payload hanging at ``q0`` above it and no ``payload_start``: taut at ``q0``,
+    ``dq0``. Otherwise both at rest in the slack layout: the quadrotor at ``q0``'s position (not below the
+    floor), the payload lying on the floor at ``payload_start`` (x, y m), by default beside the quadrotor
+    along +x, 0.7 l away or, for a quadrotor too high for that, where the cable just reaches.
+    """
+    taut = (*map(float, q0), *map(float, dq0), 0.0, 0.0, ks.TAUT)
+    if ground_z is None:
+        return taut
+    ground = float(ground_z)
+    x0, y0, z0 = float(q0[0]), float(q0[1]), max(float(q0[2]), ground)
+    hanging = z0 - p.l * math.cos(q0[3]) * math.cos(q0[4])
+    if payload_start is None and hanging >= ground and z0 == float(q0[2]):
+        return taut
+    if payload_start is None:
+        height = z0 - ground
+        reach = math.sqrt(max(0.0, p.l * p.l - height * height))
+        px, py = x0 + min(0.7 * p.l, reach), y0
+    else:
+        px, py = float(payload_start[0]), float(payload_start[1])
+    return (x0, y0, z0, 0.0, 0.0, 0.0, px, py, ground, 0.0, 0.0, 0.0, ks.SLACK)
+
+
+def payload_point(plant: CablePlant, state: CableState) -> tuple[Vec3, Vec3, float]:
+    """The payload's true position (m) and velocity (m/s), world frame, and the quad-payload distance (m):
+    taut, at ``l`` along the cable; slack, where the free payload is (on the floor, say)."""
+    pq, _, pp, vp = plant.bodies(state)
+    d = math.sqrt(sum((a - b) * (a - b) for a, b in zip(pp, pq, strict=True)))
+    return pp, vp, d
+
+
+def on_floor(plant: CablePlant, state: CableState) -> tuple[bool, bool]:
+    """Whether the quadrotor and the payload lie on the plant's floor (False, False without one)."""
+    if plant.ground_z is None:
+        return False, False
+    pq, _, pp, _ = plant.bodies(state)
+    return pq[2] <= plant.ground_z, pp[2] <= plant.ground_z
+
+
 def momentum(plant: CablePlant, state: CableState) -> Vec3:
     """Linear momentum of quadrotor and payload, kg m/s (world)."""
     _, vq, _, vp = plant.bodies(state)
@@ -179,8 +235,19 @@ def scenario_wind(sc: Scenario) -> WindSpec:
 
 
 def is_richer(sc: Scenario) -> bool:
-    """True when ``sc`` needs the richer plant: any wind, a cable that can go slack, or a thrust cut."""
-    return sc.cable == "hybrid" or sc.thrust_cut is not None or not scenario_wind(sc).still
+    """True when ``sc`` needs the richer plant: any wind, a cable that can go slack, a thrust cut, a floor."""
+    return (
+        sc.cable == "hybrid"
+        or sc.thrust_cut is not None
+        or sc.ground_z is not None
+        or not scenario_wind(sc).still
+    )
+
+
+def cable_model(sc: Scenario) -> str:
+    """The cable the plant of ``sc`` flies: ``scenario.cable``, but always ``hybrid`` over a floor (a payload
+    lying on it hangs from a slack cable; ``scenario.cable=rigid`` with a floor flies the hybrid cable)."""
+    return "hybrid" if sc.ground_z is not None else sc.cable
 
 
 def wind_seed(scenario_seed: int, flight_seed: int = 0) -> int:
@@ -203,7 +270,13 @@ def cable_plant(sc: Scenario, flight_seed: int = 0) -> CablePlant:
         )
     series = wind_series(scenario_wind(sc), wind_seed(sc.seed, flight_seed), sc.duration)
     return CablePlant(
-        sc.plant, cable=sc.cable, wind=series, physics_dt=1.0 / sc.physics_rate, thrust_cut=sc.thrust_cut
+        sc.plant,
+        cable=cable_model(sc),
+        wind=series,
+        physics_dt=1.0 / sc.physics_rate,
+        thrust_cut=sc.thrust_cut,
+        ground_z=sc.ground_z,
+        payload_start=sc.payload_start,
     )
 
 

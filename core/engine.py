@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.attitude import AttitudeLimits
-from core.cable import is_richer, mocap_seed, scenario_wind, wind_seed
+from core.cable import cable_model, floor_start, is_richer, mocap_seed, scenario_wind, wind_seed
 from core.controllers.adaptive import AdaptiveController
 from core.controllers.lqr import LQRController
 from core.estimation import EstimatorConfig, GateConfig, estimation_record
@@ -36,6 +36,7 @@ from core.kernels.wind import N_WIND
 from core.loop import LoopConfig
 from core.metrics import AXES, THRESHOLDS
 from core.params import Gains, ParameterError
+from core.phases import PhaseConfig
 from core.plant_attitude import default_limits
 from core.safety import SafetyConfig
 from core.scenarios import Scenario, validate
@@ -63,10 +64,28 @@ class Supervision:
     ground_z: float = -2.0
     land_speed: float = 0.3
     wait_for_mocap_s: float = 10.0
+    climb_mps: float = 0.5
+    lift_swing_rad: float = math.radians(5.0)
 
     def loop_config(self, sc: Scenario) -> LoopConfig:
-        """The supervision of ``core.loop`` for scenario ``sc`` (its plant is what the controller knows)."""
+        """The supervision of ``core.loop`` for scenario ``sc`` (its plant is what the controller knows).
+
+        A scenario with a floor (``ground_z``) lands on it; one with a mission flies its phases, with the
+        climb and descent speeds and the lift's swing limit of these settings."""
         p = sc.plant
+        ground_z = sc.ground_z if sc.ground_z is not None else self.ground_z
+        phases = None
+        if sc.mission is not None:
+            phases = PhaseConfig(
+                ground_z=ground_z,
+                cable_length=p.l,
+                m_q=p.m_q,
+                m_p=p.m_p,
+                g=p.g,
+                climb_mps=self.climb_mps,
+                descend_mps=self.land_speed,
+                lift_swing_rad=self.lift_swing_rad,
+            )
         return LoopConfig.for_plant(
             p.m_q,
             p.m_p,
@@ -77,9 +96,11 @@ class Supervision:
             land_fraction=self.land_fraction,
             yaw=self.yaw,
             m_p_max=max(5.0 * p.m_p, 0.5),
-            ground_z=self.ground_z,
+            ground_z=ground_z,
             land_speed=self.land_speed,
             cable_length=p.l,
+            mission=sc.mission,
+            phases=phases,
         )
 
 
@@ -237,8 +258,13 @@ def setup_record(sc: Scenario, controller: str) -> Array:
     s[lay.S_YAW] = 0.0
     if is_richer(sc):  # on either plant model: the attitude lag drives the richer plant too
         s[lay.S_RICH] = 1.0
-        s[lay.S_HYBRID] = 1.0 if sc.cable == "hybrid" else 0.0
+        s[lay.S_HYBRID] = 1.0 if cable_model(sc) == "hybrid" else 0.0
         s[lay.S_WIND : lay.S_WIND + N_WIND] = wind_record(scenario_wind(sc))
+        if sc.ground_z is not None:  # the plant starts as core.cable.CablePlant.initial_state does
+            s[lay.S_XH0_ON] = 1.0
+            s[lay.S_XH0 : lay.S_XH0 + lay.N_XH0] = floor_start(
+                sc.plant, sc.q0, sc.dq0, sc.ground_z, sc.payload_start
+            )
     s[lay.S_SEED] = wind_seed(sc.seed)
     if sc.thrust_cut is not None:
         s[lay.S_CUT_ON], s[lay.S_CUT_T], s[lay.S_CUT_D] = 1.0, *sc.thrust_cut
@@ -338,7 +364,7 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
         validate(sc)
         setup[i] = setup_record(sc, spec.controller)
         setup[i, lay.S_SEED] = wind_seed(sc.seed, spec.seed)
-        plant[i] = lay.plant_record(sc.plant)
+        plant[i] = lay.plant_record(sc.plant, sc.ground_z)
         gains[i] = lay.gain_record(sc.gains)
         sup[i] = supervision_record(sc, spec.supervision, sc.seed, spec.seed, spec.station)
         if spec.controller == "lqr":

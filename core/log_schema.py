@@ -37,7 +37,12 @@ NUMERIC_COLUMNS: tuple[str, ...] = (
 REQUIRED_COLUMNS: tuple[str, ...] = (*NUMERIC_COLUMNS, "mode")
 #: Columns that hold one value for long runs of ticks (gains, targets, the mode, the true payload mass, the
 #: slack flag): Parquet's dictionary encoding shrinks them; on the float signals it only costs time.
-DICTIONARY_COLUMNS: tuple[str, ...] = (*TARGET_COLUMNS, *GAIN_COLUMNS, "mode", "true_m_p", "slack")
-MODES: tuple[str, ...] = ("idle", "track", "degraded", "hold", "land", "kill")
+DICTIONARY_COLUMNS: tuple[str, ...] = (*TARGET_COLUMNS, *GAIN_COLUMNS, "mode", "true_m_p", "slack", "leg")
+#: The supervision's modes, then the phases of a mission (``core.phases``) that are modes of their own.
+MODES: tuple[str, ...] = (
+    "idle", "track", "degraded", "hold", "land", "kill", "ground", "takeoff", "lift", "setdown", "offset", "landing",
+)  # fmt: skip
+#: The leg of a mission each tick flies (1-based; 0: none), after every other column of the log.
+LEG_COLUMN = "leg"
 METADATA_KEY = "swingfree"
 LOG_VERSION = 1

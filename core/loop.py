@@ -18,6 +18,14 @@ from it. The forces of the modes:
   hover thrust (``hold``) or ``land_fraction`` of it (``land``). Both weigh the heavier of the estimated and
   the configured payload.
 
+With a mission (``LoopConfig.mission``, ``core.mission``) the flight goes through the phases of
+``core.phases`` while the failsafes allow (``track`` or ``degraded``): the phase is the tick's mode, the
+legs are flown by the law with the leg's target and gains, the other phases by ``core.phases.phase_force``.
+On the floor (``ground``) the thrust stays zero whatever the failsafes demand (stale mocap on the floor stays
+on the floor); in the air a failsafe's hold and land act as without a mission, and the phases go on from
+where the vehicle is when the failsafes clear. While the payload rests on the floor on a slack cable, the
+swing limit is not judged (``LoopOutput.swing_exempt``).
+
 The command is finite whatever the inputs: a law that returns NaN or infinity gives the hold force.
 """
 
@@ -31,7 +39,18 @@ from typing import Any
 from core.attitude import DEFAULT_TILT_MAX
 from core.command import CommandLimits, Quat, force_to_attitude_thrust, limit_force
 from core.controllers.base import Controller, ControlOutput, Measurement, Vec3
+from core.mission import Mission, leg_gains
 from core.params import Gains
+from core.phases import (
+    NAN3,
+    Observation,
+    PhaseConfig,
+    PhaseState,
+    initial_phase_state,
+    payload_resting,
+    phase_force,
+    phase_step,
+)
 from core.safety import SafetyConfig, SafetyInputs, SafetyState, Transition, safety_step
 
 
@@ -46,7 +65,8 @@ class LoopConfig:
     Closed-loop hold and land (``hold_force``): ``ground_z`` (m, world z) where the descent ends and the
     thrust is cut, ``land_speed`` (m/s) the fastest descent, ``hold_kp`` (1/s^2) and ``hold_kd`` (1/s) the
     position law per unit of total mass, ``swing_damping`` (1/s) the gain of the swing-damping term,
-    ``cable_length`` (m) the configured ``l``.
+    ``cable_length`` (m) the configured ``l``. ``mission`` and ``phases``: a flight in legs and phases
+    (``core.mission``, ``core.phases``), None for one step to the target.
     """
 
     m_q: float
@@ -63,6 +83,8 @@ class LoopConfig:
     hold_kd: float = 3.0
     swing_damping: float = 0.5
     cable_length: float = 1.0
+    mission: Mission | None = None
+    phases: PhaseConfig | None = None
 
     @staticmethod
     def for_plant(
@@ -95,7 +117,8 @@ class LoopState:
     ``controller_state`` is the law's own state (adaptive estimates, or None for the LQR); ``gains`` and
     ``target`` are the values in force; ``mode`` is one of ``core.log_schema.MODES``. ``config`` and
     ``safety`` are set in live mode (see the module docstring). ``hold_point`` (m, world) is the setpoint of
-    a closed-loop hold or land (its z descends in land), None otherwise; ``landed``: land touched down.
+    a closed-loop hold or land (its z descends in land), None otherwise; ``landed``: land touched down;
+    ``phases``: where a mission is (``core.phases.PhaseState``), None without one.
     """
 
     controller_state: Any
@@ -106,6 +129,7 @@ class LoopState:
     safety: SafetyState | None = None
     hold_point: Vec3 | None = None
     landed: bool = False
+    phases: PhaseState | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,7 +139,9 @@ class LoopInput:
     Live mode also reads: ``mocap_age`` / ``payload_age``, the time since the last accepted sample with the
     quadrotor / payload tracked (s, ``inf`` if never); ``kill`` / ``confirm`` / ``land``, operator actions
     this tick;
-    ``autopilot_ok``, the autopilot link is up (True without one; see ``core.safety`` for what a loss does).
+    ``autopilot_ok``, the autopilot link is up (True without one; see ``core.safety`` for what a loss does);
+    ``payload``, the payload's measured position (m, world; NaN when not tracked: the phases of a mission
+    read it); ``takeoff``, the operator's *Take off* this tick.
     """
 
     t: float
@@ -126,6 +152,8 @@ class LoopInput:
     confirm: bool = False
     autopilot_ok: bool = True
     land: bool = False
+    payload: Vec3 = NAN3
+    takeoff: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,7 +162,9 @@ class LoopOutput:
 
     In live mode also the attitude setpoint ``attitude`` (``[w, x, y, z]``, FLU body to world), the
     normalised thrust ``thrust`` (0-1), the mode ``transition`` of this tick (or None), the reason for the
-    mode, and ``sanitized`` when the law's force was not finite and the hold force replaced it.
+    mode, and ``sanitized`` when the law's force was not finite and the hold force replaced it. With a
+    mission: the ``leg`` flown (1-based, 0: none), the reason of a phase change this tick (``phase_reason``,
+    empty otherwise) and ``swing_exempt`` (the swing limit not judged: the payload rests on the floor).
     """
 
     force: Vec3
@@ -145,6 +175,9 @@ class LoopOutput:
     transition: Transition | None = None
     reason: str = ""
     sanitized: bool = False
+    leg: int = 0
+    phase_reason: str = ""
+    swing_exempt: bool = False
 
 
 def initial_loop_state(
@@ -164,6 +197,7 @@ def initial_loop_state(
         mode="idle",
         config=config,
         safety=SafetyState(),
+        phases=initial_phase_state(config.mission) if config.mission is not None else None,
     )
 
 
@@ -206,6 +240,15 @@ def _supervised_step(
 ) -> tuple[LoopOutput, LoopState]:
     q, dq = inp.meas.q, inp.meas.dq
     estimate_ok = _finite(q) and _finite(dq)
+    phases, pcfg, mission = state.phases, cfg.phases, cfg.mission
+    obs: Observation | None = None
+    exempt = False
+    if phases is not None and pcfg is not None and estimate_ok:
+        obs = Observation(
+            inp.t, (q[0], q[1], q[2]), (dq[0], dq[1], dq[2]), (q[3], q[4]), (dq[3], dq[4]), inp.payload,
+            phases.force_z,
+        )  # fmt: skip
+        exempt = payload_resting(obs, pcfg)
     sin = SafetyInputs(
         t=inp.t,
         mocap_age=inp.mocap_age,
@@ -217,6 +260,7 @@ def _supervised_step(
         confirm=inp.confirm,
         autopilot_ok=inp.autopilot_ok,
         land=inp.land,
+        swing_exempt=exempt,
     )
     safety, transition = safety_step(safety, sin, cfg.safety)
     mode = safety.mode
@@ -225,10 +269,29 @@ def _supervised_step(
     weight = hover_weight(cfg, estimates.m_p_hat)
     sanitized = False
     raw: Vec3 = (0.0, 0.0, 0.0)
-    if mode in ("track", "degraded"):
+    gains, target = state.gains, state.target
+    law_mode = mode in ("track", "degraded")
+    phase_reason, leg = "", 0
+    if phases is not None and mission is not None and pcfg is not None:
+        if law_mode and obs is not None:
+            resumed = state.mode in ("hold", "land")
+            phases, cmd = phase_step(mission, pcfg, phases, obs, dt, takeoff=inp.takeoff, resumed=resumed)
+            phase_reason, leg, target = cmd.reason, cmd.leg, cmd.setpoint
+            if cmd.leg_started:
+                gains = leg_gains(gains, mission.legs[cmd.leg - 1])
+            if cmd.law != "law":  # the phase's own force: no law this tick
+                law_mode = False
+                mode = cmd.phase
+                if cmd.law == "position":
+                    raw = phase_force(pcfg, cmd, obs.position, obs.velocity, obs.swing_rate)
+        elif phases.phase == "ground" and mode not in ("idle", "kill"):
+            mode = "ground"  # on the floor whatever the failsafes demand: zero thrust
+        else:
+            leg = phases.leg if mode in ("track", "degraded") else 0
+    if law_mode:
         meas = inp.meas if mode == "track" else without_swing(inp.meas)
         step_dt = dt if math.isfinite(dt) and dt > 0.0 else 0.0
-        out, new_cstate = controller.step(cstate, meas, state.target, state.gains, step_dt)
+        out, new_cstate = controller.step(cstate, meas, target, gains, step_dt)
         raw = out.force
         if _finite(raw):
             cstate = new_cstate
@@ -248,7 +311,7 @@ def _supervised_step(
         else:  # open loop: level, the hover thrust or the land's fraction of it
             open_loop = held if mode == "hold" else cfg.land_fraction * held
             raw = (0.0, 0.0, 0.0 if landed else open_loop)
-    else:  # track, degraded (the law's force), idle, kill (zero): no hold setpoint
+    else:  # track, degraded (the law's force), a phase's, idle, kill, ground (zero): no hold setpoint
         hold_point, landed = None, False
     force = limit_force(raw, cfg.limits)
     lim = cfg.limits
@@ -256,7 +319,9 @@ def _supervised_step(
         force, cfg.yaw, lim.total_mass, lim.g, lim.hover_thrust, lim.max_tilt_rad, lim.max_thrust
     )
     control = ControlOutput(force=force, estimates=estimates)
-    new_state = LoopState(cstate, state.gains, state.target, mode, cfg, safety, hold_point, landed)
+    if phases is not None:
+        phases = dataclasses.replace(phases, force_z=force[2])
+    new_state = LoopState(cstate, gains, target, mode, cfg, safety, hold_point, landed, phases)
     output = LoopOutput(
         force=force,
         mode=mode,
@@ -266,6 +331,9 @@ def _supervised_step(
         transition=transition,
         reason=safety.reason,
         sanitized=sanitized,
+        leg=leg,
+        phase_reason=phase_reason,
+        swing_exempt=exempt,
     )
     return output, new_state
 

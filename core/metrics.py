@@ -13,6 +13,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from core.params import GAIN_NAMES
+
 AXES: tuple[str, ...] = ("x", "y", "z", "gamma_x", "gamma_y")
 #: Bands ``Theta``: m for x, y, z; degrees for the swing angles.
 THRESHOLDS: dict[str, float] = {"x": 0.08, "y": 0.10, "z": 0.03, "gamma_x": 3.0, "gamma_y": 3.5}
@@ -137,3 +139,50 @@ def compute_metrics(
         finite = mp[np.isfinite(mp)]
         result["mp_hat_final"] = float(finite[-1]) if finite.size else None
     return result
+
+
+def leg_metrics(columns: Columns, thresholds: Mapping[str, float] | None = None) -> list[dict[str, Any]]:
+    """The metrics of every leg of a mission's log (the ``leg`` column, 1-based; 0 outside legs): each leg a
+    step response with ``T_a``, ``sigma_d`` and ``M_r`` counted from its start, against its own target.
+
+    Each entry: ``leg``, ``t_start`` and ``t_end`` (s, flight time), ``target`` (m, the leg's last target),
+    ``gains`` (the ``gain_*`` columns at its start, where the log has them) and ``axes`` (as in
+    ``compute_metrics``). An empty list for a log without legs.
+    """
+    if "leg" not in columns:
+        return []
+    legs = np.asarray(columns["leg"], dtype=np.int64)
+    t_all = np.asarray(columns["t"], dtype=float)
+    out: list[dict[str, Any]] = []
+    if legs.size == 0:
+        return out
+    # Runs of one leg number: a leg flown twice (it cannot be, legs only go forward) would be two entries.
+    edges = np.flatnonzero(np.diff(legs) != 0) + 1
+    starts = np.concatenate(([0], edges))
+    ends = np.concatenate((edges, [legs.size]))
+    for a, b in zip(starts, ends, strict=True):
+        number = int(legs[a])
+        if number <= 0 or b - a < 2:
+            continue
+        part = {name: np.asarray(columns[name])[a:b] for name in ("t", *AXES, *_TARGETS) if name in columns}
+        entry: dict[str, Any] = {
+            "leg": number,
+            "t_start": float(t_all[a]),
+            "t_end": float(t_all[b - 1]),
+            "target": [float(np.asarray(columns[c])[b - 1]) for c in _TARGETS],
+        }
+        entry["gains"] = {
+            name: float(np.asarray(columns[f"gain_{name}"])[a])
+            for name in GAIN_NAMES
+            if f"gain_{name}" in columns
+        }
+        try:
+            m = compute_metrics(part, t0=float(t_all[a]), thresholds=thresholds)
+        except MetricsError:
+            continue
+        entry["axes"] = m["axes"]
+        out.append(entry)
+    return out
+
+
+_TARGETS = ("x_d", "y_d", "z_d")

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.attitude import AttitudeLimits, attitude_from_force
-from core.cable import CablePlant, CableState, scenario_wind, wind_seed
+from core.cable import CablePlant, CableState, cable_model, floor_start, scenario_wind, wind_seed
 from core.frames import IDENTITY, Quat, level_attitude, thrust_axis
 from core.kernels import slack as ks
 from core.kernels.integrate import lag_force, lag_geodesic
@@ -53,8 +53,9 @@ class AttitudeCablePlant(CablePlant):
             raise ParameterError(f"attitude time constant tau={self.tau!r} s must lie in [0, 5]")
 
     def initial_state(self, q0: Vec5, dq0: Vec5) -> AttitudeCableState:
-        """Taut, level at yaw ``self.yaw``, with the generalised coordinates ``q0``, ``dq0``."""
-        x = (*map(float, q0), *map(float, dq0), 0.0, 0.0, ks.TAUT)
+        """Level at yaw ``self.yaw``, taut with the generalised coordinates ``q0``, ``dq0`` (with a floor,
+        maybe the payload lying on it: ``core.cable.floor_start``)."""
+        x = floor_start(self.params, q0, dq0, self.ground_z, self.payload_start)
         return AttitudeCableState(x=x, q=level_attitude(self.yaw))
 
     def _setpoint(self, state: CableState, force: Vec3) -> tuple[Quat, float]:
@@ -120,10 +121,12 @@ def attitude_cable_plant(
     series = wind_series(scenario_wind(sc), wind_seed(sc.seed, flight_seed), sc.duration)
     return AttitudeCablePlant(
         sc.plant,
-        cable=sc.cable,
+        cable=cable_model(sc),
         wind=series,
         physics_dt=1.0 / sc.physics_rate,
         thrust_cut=sc.thrust_cut,
+        ground_z=sc.ground_z,
+        payload_start=sc.payload_start,
         tau=sc.attitude_tau,
         limits=limits if limits is not None else default_limits(sc.plant),
     )

@@ -63,7 +63,9 @@ class SafetyInputs:
     ``t``: loop time (s); ``mocap_age`` / ``payload_age``: time since the last accepted sample with the
     quadrotor / payload tracked (s, ``inf`` if never); ``position`` (m) and ``swing`` (rad) the current
     estimate; ``estimate_ok``: the estimate is finite; ``kill`` / ``confirm``: operator actions this tick;
-    ``autopilot_ok``: the autopilot link is up (True where there is no autopilot link).
+    ``autopilot_ok``: the autopilot link is up (True where there is no autopilot link); ``swing_exempt``:
+    the payload rests on the floor on a slack cable (``core.phases.payload_resting``), so the swing angles
+    are not a swing and the swing limit is not judged (every other failsafe still is).
     """
 
     t: float
@@ -76,6 +78,7 @@ class SafetyInputs:
     confirm: bool = False
     autopilot_ok: bool = True
     land: bool = False
+    swing_exempt: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,7 +145,7 @@ def demanded_mode(
     if not inp.estimate_ok:
         return "hold", "estimate not finite", state.violation_since, state.violating
     limit = cfg.swing_clear_rad if state.violating else cfg.swing_limit_rad
-    swing = max(abs(inp.swing[0]), abs(inp.swing[1]))
+    swing = 0.0 if inp.swing_exempt else max(abs(inp.swing[0]), abs(inp.swing[1]))
     why = ""
     if not swing <= limit:
         why = f"swing {math.degrees(swing):.1f} deg beyond {math.degrees(cfg.swing_limit_rad):g} deg"

@@ -5,8 +5,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from core.faults import Faults, Window, parse_amount, parse_window
+from core.mission import FLOOR_MISSION
 from core.model import Vec5
 from core.params import GAIN_NAMES, PLANT_NAMES, Gains, ParameterError, PlantParams, with_values
 from core.wind import Gust, parse_gusts, parse_mean, parse_turbulence
@@ -56,6 +58,13 @@ class Scenario:
     seed: int = 0
     cable: str = "rigid"
     thrust_cut: Window | None = None
+    # The floor (m, world z; None: no floor, the paper's cases) and where the payload lies on it at the start
+    # ("x,y" in m, world; None: 0.7 l beside the quadrotor along +x when the hanging payload would be below
+    # it; core.cable.floor_start). A floor flies the hybrid cable (core.cable.cable_model).
+    ground_z: float | None = None
+    payload_start: tuple[float, float] | None = None
+    # A flight in legs and phases (core.mission.Mission); None: one step from q0 to target, as the paper flies.
+    mission: Any = None
     notes: str = field(default="", compare=False)
 
     def initial_error(self) -> Vec3:
@@ -116,9 +125,24 @@ NAMED_CASES: dict[str, Scenario] = {
         notes="thrust cut for 0.3 s in a climb: the cable goes slack and snaps back",
     )
 }
+#: Floor to floor (``core.mission.FLOOR_MISSION``): the quadrotor on the floor 3.2 m below the origin under
+#: case 1's start, the payload lying beside it; take off, case 1's leg, a 1 m step back along x, set down 1.5 m
+#: from the start, land beside it. Flown until the mission ends (at most ``duration`` s).
+NAMED_CASES["floor"] = Scenario(
+    name="floor",
+    q0=(START[0], START[1], -3.2, 0.0, 0.0),
+    target=TARGET,
+    duration=180.0,
+    cable="hybrid",
+    ground_z=-3.2,
+    mission=FLOOR_MISSION,
+    notes="floor to floor: take off with the payload on the floor, two legs, set down, land",
+)
 CABLE_MODELS: tuple[str, ...] = ("rigid", "hybrid")
 #: Keys of the richer plant; ``wind_x/_y/_z`` set one component of ``wind`` (for sweeps).
 RICHER_KEYS = ("wind", "wind_x", "wind_y", "wind_z", "turbulence", "seed", "gust", "cable", "thrust_cut")
+#: Keys of the floor: its height (m, world z) and the payload's resting place ("x,y", m).
+FLOOR_KEYS = ("ground_z", "payload_start")
 
 #: Faults on the simulated plant's mocap (``core.faults``): windows ``T:D`` in s, noise in m, latency in s.
 FAULT_KEYS = ("mocap_loss", "payload_loss", "mocap_noise", "mocap_latency")
@@ -143,6 +167,7 @@ SCENARIO_KEYS = (
     "z_d",
     *FAULT_KEYS,
     *RICHER_KEYS,
+    *FLOOR_KEYS,
 )
 
 
@@ -211,8 +236,9 @@ def apply_overrides(sc: Scenario, overrides: dict[str, object]) -> Scenario:
     if faults != sc.faults:
         changes["faults"] = faults
     changes.update(_richer(sc, {k: v for k, v in top.items() if k in RICHER_KEYS}))
+    changes.update(_floor({k: v for k, v in top.items() if k in FLOOR_KEYS}))
     for name, raw in top.items():
-        if name in FAULT_KEYS or name in RICHER_KEYS:
+        if name in FAULT_KEYS or name in RICHER_KEYS or name in FLOOR_KEYS:
             continue
         if name == "barrier":
             if raw not in ("error", "literal"):
@@ -283,6 +309,35 @@ def _richer(sc: Scenario, raw: dict[str, object]) -> dict[str, object]:
     return changes
 
 
+def _floor(raw: dict[str, object]) -> dict[str, object]:
+    """The changes the floor's keys ask for: ``ground_z`` (m) and ``payload_start`` (``"x,y"`` m; ``none``)."""
+    changes: dict[str, object] = {}
+    if "ground_z" in raw:
+        value = raw["ground_z"]
+        if isinstance(value, str) and value.strip().lower() in ("none", ""):
+            changes["ground_z"] = None
+        else:
+            z = _number("scenario.ground_z", value)
+            if not math.isfinite(z):
+                raise ParameterError(f"scenario.ground_z must be finite, got {value!r}")
+            changes["ground_z"] = z
+    if "payload_start" in raw:
+        value = raw["payload_start"]
+        if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "")):
+            changes["payload_start"] = None
+        else:
+            parts = value.split(",") if isinstance(value, str) else value
+            if not isinstance(parts, list | tuple) or len(parts) != 2:
+                raise ParameterError(f"scenario.payload_start must be x,y (two numbers, m), got {value!r}")
+            xy = tuple(
+                _number("scenario.payload_start", v.strip() if isinstance(v, str) else v) for v in parts
+            )
+            if not all(math.isfinite(v) for v in xy):
+                raise ParameterError(f"scenario.payload_start must be finite, got {value!r}")
+            changes["payload_start"] = xy
+    return changes
+
+
 def _faults(faults: Faults, raw: dict[str, object]) -> Faults:
     values: dict[str, object] = {}
     for name, value in raw.items():
@@ -298,7 +353,7 @@ def validate(sc: Scenario) -> None:
     """Checks that make a flight meaningless if they fail: eq (17) ``eps > |e(0)|`` and a sane start."""
     e0 = sc.initial_error()
     eps = (sc.gains.eps_x, sc.gains.eps_y, sc.gains.eps_z)
-    if sc.barrier == "error":
+    if sc.barrier == "error" and sc.mission is None:  # a mission's legs are checked by validate_mission
         for axis, e, bound in zip("xyz", e0, eps, strict=True):
             if bound <= abs(e):
                 raise ParameterError(
@@ -312,3 +367,26 @@ def validate(sc: Scenario) -> None:
         )
     if sc.physics_rate < sc.control_rate:
         raise ParameterError("scenario.physics_rate must be at least scenario.control_rate")
+    _validate_floor(sc)
+
+
+def _validate_floor(sc: Scenario) -> None:
+    """The floor: the quadrotor does not start below it; a payload lying on it is within the cable's reach."""
+    if sc.ground_z is None:
+        if sc.payload_start is not None:
+            raise ParameterError("scenario.payload_start needs a floor: set scenario.ground_z too")
+        return
+    ground, l = sc.ground_z, sc.plant.l
+    if sc.q0[2] < ground:
+        raise ParameterError(
+            f"the quadrotor starts below the floor: z0={sc.q0[2]:g} m < scenario.ground_z={ground:g} m"
+        )
+    if sc.payload_start is not None:
+        dx, dy = sc.payload_start[0] - sc.q0[0], sc.payload_start[1] - sc.q0[1]
+        dz = sc.q0[2] - ground
+        reach = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if reach > l * (1.0 + 1e-9):
+            raise ParameterError(
+                f"scenario.payload_start lies {reach:g} m from the quadrotor's start, beyond the cable's "
+                f"length l={l:g} m"
+            )

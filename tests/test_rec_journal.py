@@ -32,7 +32,7 @@ from app.recording.journal import (
 from app.recording.logfile import read_log
 from app.recording.recorder import FlightRecorder
 from core.controllers.base import ControlOutput, Estimates, Measurement
-from core.log_schema import CABLE_COLUMNS, NUMERIC_COLUMNS, TRUE_COLUMNS
+from core.log_schema import CABLE_COLUMNS, LEG_COLUMN, NUMERIC_COLUMNS, TRUE_COLUMNS
 from core.params import Gains
 
 RATE = 240.0
@@ -100,7 +100,8 @@ def test_save_writes_every_tick_with_events_and_removes_the_journal(tmp_path: Pa
     assert not (tmp_path / JOURNAL_FILE).exists() and not (tmp_path / LOCK_FILE).exists()
     log = read_log(tmp_path)
     df = log.frame
-    assert list(df.columns) == [*NUMERIC_COLUMNS, "mode", *TRUE_COLUMNS, *CABLE_COLUMNS]
+    assert list(df.columns) == [*NUMERIC_COLUMNS, "mode", *TRUE_COLUMNS, *CABLE_COLUMNS, LEG_COLUMN]
+    assert (df[LEG_COLUMN] == 0).all()  # no mission: no leg
     assert np.array_equal(df["t"].to_numpy(), np.arange(n) / RATE)
     assert np.array_equal(df["f_z"].to_numpy(), np.arange(n, dtype=float))
     assert (df["gain_k_px"].iloc[:200] == 4.9).all() and (df["gain_k_px"].iloc[200:] == 5.2).all()

@@ -340,8 +340,15 @@ def test_mocap_sim_and_fly_converge_to_the_target(runs: Runs) -> None:
     for axis in ("x", "y", "z", "gamma_x", "gamma_y"):
         assert metrics["axes"][axis]["T_a"] is not None, (axis, metrics["axes"][axis], text)
     log = read_log(runs.conv_folder)
-    df, meta = log.frame, log.metadata
+    df, meta = log.measured, log.metadata  # the flight up to its end; then the station's own landing
     assert meta["source"] == "zenoh"
+    assert meta["metrics_until"] == pytest.approx(8.0, abs=0.1)
+    landing = log.frame[log.frame["t"] > meta["metrics_until"]]
+    assert len(landing) > 0 and set(landing["mode"]) == {"land"}  # [live] on_end = land: commands go on
+    assert landing["z"].iloc[-1] < df["z"].iloc[-1] - 0.1  # down towards live.ground_z (-2 m)
+    assert any(
+        e["kind"] == "operator" and e["details"]["source"].startswith("station") for e in meta["events"]
+    )
     tail = df[df["t"] >= df["t"].iloc[-1] - 1.0]
     target = (0.5, -1.0, -1.7)
     for col, goal, band in zip(("x", "y", "z"), target, (0.08, 0.10, 0.03), strict=True):

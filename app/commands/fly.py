@@ -19,6 +19,7 @@ from app.recording.library import finish_flight, flight_folder, flights_root, re
 from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
 from app.recording.writing import write_flight
+from app.station.settings import check_mission, live_settings_from_config
 from core.params import ParameterError
 from core.scenarios import Scenario, validate
 
@@ -30,7 +31,9 @@ __all__ = ["flight_folder", "flights_root", "run", "scenario_from_args", "write_
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--case", default="1", help="paper case 1-4, or slack (thrust cut, slack cable; default 1)"
+        "--case",
+        default="1",
+        help="paper case 1-4, slack (thrust cut, slack cable) or floor (floor to floor; default 1)",
     )
     p.add_argument("--controller", default="adaptive", help="adaptive or lqr (default adaptive)")
     p.add_argument("--duration", type=float, default=None, help="flight length in s (default: the case's)")
@@ -46,6 +49,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="pace the simulated flight to the wall clock (t = 0 at the log's started_at)",
     )
     p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument(
+        "--mission",
+        default=None,
+        metavar="FILE",
+        help="fly the legs (and take-off, set-down) of a mission file (TOML; docs/interfaces.md)",
+    )
     p.add_argument(
         "--from-sweep", default=None, metavar="DIR", help="fly row --row N of the sweep in DIR again"
     )
@@ -104,8 +113,19 @@ def run(args: argparse.Namespace) -> int:
         from app.station.mavlink_flight import run_fly_mavlink
 
         return run_fly_mavlink(args)
+    if args.mission is not None and args.from_sweep is not None:
+        raise ParameterError("--mission does not combine with --from-sweep")
     sc = scenario_from_args(args) if args.from_sweep is None else _sweep_row(args)
     validate(sc)
+    if sc.mission is not None:
+        if sc.limits != "vehicle":
+            raise ParameterError("a mission flies through the station: it needs scenario.limits=vehicle")
+        check_mission(sc, live_settings_from_config(load_config(args.config, args.assignments)))
+        other = [leg.controller for leg in sc.mission.legs if leg.controller not in (None, args.controller)]
+        if other:
+            raise ParameterError(
+                f"a leg's controller {other[0]!r} differs from the flight's: not supported yet"
+            )
     if sc.faults.any and (sc.limits != "vehicle" or args.mocap != "sim"):
         raise ParameterError(
             "scenario.mocap_* and payload_loss faults need the simulated plant with scenario.limits=vehicle"
@@ -134,7 +154,6 @@ def run(args: argparse.Namespace) -> int:
         )
     settings = None
     if sc.limits == "vehicle":  # supervised: the station's limits, modes, failsafes and command
-        from app.station.settings import live_settings_from_config
         from app.station.sim_port import fly_supervised, fly_supervised_compiled
 
         settings = getattr(args, "flight_settings", None)  # a sweep row's: the sweep's [live] settings

@@ -23,7 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     log = read_log(args.log)
     t0 = float(log.metadata.get("t0", 0.0)) if args.t0 is None else args.t0
-    m = compute_metrics(log.frame, t0=t0, window=args.window)
+    m = compute_metrics(log.measured, t0=t0, window=args.window)
     m["controller"] = log.metadata.get("controller")
     m["scenario"] = log.metadata.get("scenario")
     if "true_m_p" in log.frame:

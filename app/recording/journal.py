@@ -38,7 +38,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from app.errors import LogError
-from core.log_schema import CABLE_COLUMNS, DICTIONARY_COLUMNS, METADATA_KEY, NUMERIC_COLUMNS, TRUE_COLUMNS
+from core.log_schema import (
+    CABLE_COLUMNS,
+    DICTIONARY_COLUMNS,
+    LEG_COLUMN,
+    METADATA_KEY,
+    NUMERIC_COLUMNS,
+    TRUE_COLUMNS,
+)
 
 JOURNAL_FILE = "journal.arrows"
 EVENTS_FILE = "journal.events.jsonl"
@@ -50,12 +57,14 @@ ROW_GROUP_ROWS = 131_072
 
 
 def log_schema(with_truth: bool, metadata: Mapping[str, Any] | None = None) -> pa.Schema:
-    """Arrow schema of a log: float64 ``NUMERIC_COLUMNS``, string ``mode``, then the ``true_*`` columns."""
+    """Arrow schema of a log: float64 ``NUMERIC_COLUMNS``, string ``mode``, then the ``true_*`` columns,
+    then the int16 ``leg``."""
     fields = [pa.field(name, pa.float64()) for name in NUMERIC_COLUMNS]
     fields.append(pa.field("mode", pa.string()))
     if with_truth:
         fields += [pa.field(name, pa.float64()) for name in TRUE_COLUMNS]
         fields += [pa.field(CABLE_COLUMNS[0], pa.float64()), pa.field(CABLE_COLUMNS[1], pa.bool_())]
+    fields.append(pa.field(LEG_COLUMN, pa.int16()))  # the mission's leg (1-based; 0: none)
     schema = pa.schema(fields)
     if metadata is not None:
         schema = schema.with_metadata({METADATA_KEY: json.dumps(dict(metadata))})

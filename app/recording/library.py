@@ -26,8 +26,8 @@ from app.config import load_config
 from app.errors import USER_ERRORS, ConfigError
 from app.recording.journal import JOURNAL_FILE, LOG_FILE, JournalState, journal_state, read_header, recover
 from app.recording.logfile import read_log, read_metadata
-from core.log_schema import STATE_COLUMNS, TARGET_COLUMNS
-from core.metrics import AXES, MetricsError, compute_metrics
+from core.log_schema import GAIN_COLUMNS, STATE_COLUMNS, TARGET_COLUMNS
+from core.metrics import AXES, MetricsError, compute_metrics, leg_metrics
 
 DEFAULT_ROOT = "flights"
 
@@ -62,11 +62,15 @@ def finish_flight(folder: Path, metadata: Mapping[str, Any], report: bool = True
     (a flight too short to settle) is skipped with a note on stderr.
     """
     # Without a report only the columns the metrics read (half the time of reading the whole log).
-    wanted = None if report else ("t", *STATE_COLUMNS[:5], *TARGET_COLUMNS, "mp_hat", "true_m_p")
+    wanted = (
+        None
+        if report
+        else ("t", *STATE_COLUMNS[:5], *TARGET_COLUMNS, "mp_hat", "true_m_p", "leg", *GAIN_COLUMNS)
+    )
     log = read_log(folder / "flight.parquet", columns=wanted)
     thresholds = log.metadata.get("thresholds")
     metrics = compute_metrics(
-        log.frame,
+        log.measured,  # a live flight's own landing at its end is not part of the step response
         t0=float(log.metadata.get("t0", 0.0) or 0.0),
         thresholds=thresholds if isinstance(thresholds, dict) else None,
     )
@@ -74,6 +78,8 @@ def finish_flight(folder: Path, metadata: Mapping[str, Any], report: bool = True
     metrics["scenario"] = metadata.get("scenario")
     if "true_m_p" in log.frame:
         metrics["true_m_p"] = float(log.frame["true_m_p"].iloc[-1])
+    if "leg" in log.frame and bool((log.frame["leg"] > 0).any()):
+        metrics["legs"] = leg_metrics(log.frame, thresholds if isinstance(thresholds, dict) else None)
     tmp = folder / "metrics.json.tmp"
     tmp.write_text(json.dumps(metrics, indent=2) + "\n")
     tmp.replace(folder / "metrics.json")
@@ -193,7 +199,7 @@ def summarize(folder: Path) -> FlightSummary:
 def _t_a_from_log(log_path: Path, meta: Mapping[str, Any]) -> dict[str, float | None]:
     try:
         log = read_log(log_path, columns=["t", *AXES, "x_d", "y_d", "z_d"])
-        m = compute_metrics(log.frame, t0=float(meta.get("t0", 0.0) or 0.0))
+        m = compute_metrics(log.measured, t0=float(meta.get("t0", 0.0) or 0.0))
     except (*USER_ERRORS, MetricsError):
         return {}
     return {a: m["axes"][a]["T_a"] for a in AXES}

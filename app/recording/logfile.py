@@ -25,6 +25,15 @@ class FlightLog:
     frame: pd.DataFrame
     metadata: dict[str, Any]
 
+    @property
+    def measured(self) -> pd.DataFrame:
+        """The ticks the whole-flight metrics count: before the metadata's ``metrics_until`` (s) where a live
+        flight ended with the station's own landing (``[live] on_end = land``), else every tick."""
+        until = self.metadata.get("metrics_until")
+        if isinstance(until, int | float) and not isinstance(until, bool) and until == until:
+            return self.frame[self.frame["t"] < until]
+        return self.frame
+
 
 def resolve_log_path(path: str | Path) -> Path:
     """A log path, or a flight folder holding ``flight.parquet``."""

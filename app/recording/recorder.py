@@ -36,7 +36,7 @@ from app.recording.journal import (
     write_parquet,
 )
 from core.controllers.base import ControlOutput, Measurement
-from core.log_schema import GAIN_COLUMNS, METADATA_KEY, NUMERIC_COLUMNS
+from core.log_schema import GAIN_COLUMNS, LEG_COLUMN, METADATA_KEY, NUMERIC_COLUMNS
 from core.params import GAIN_NAMES, Gains, as_dict
 
 
@@ -108,10 +108,12 @@ class FlightRecorder:
         truth: Measurement | None = None,
         true_m_p: float = math.nan,
         cable: tuple[float, bool] = (math.nan, False),
+        leg: int = 0,
     ) -> None:
         """Record one tick: time in s, the measurement the controller used, its output and the gains in force.
 
-        With the truth, also ``cable``: the tension (N) and whether the cable is slack (``core.cable``).
+        With the truth, also ``cable``: the tension (N) and whether the cable is slack (``core.cable``);
+        ``leg``: the mission's leg the tick flies (1-based; 0: none).
         """
         if gains is not self._gains:
             self._gains_changed(t, gains)
@@ -133,7 +135,7 @@ class FlightRecorder:
         if self.with_truth:
             tr = truth if truth is not None else meas
             row = (*row, *tr.q, *tr.dq, true_m_p, cable[0], 1.0 if cable[1] else 0.0)
-        self._rows.append(row)
+        self._rows.append((*row, float(leg)))
         self._modes.append(mode)
         self.t_last = t
         if t >= self._next_flush_t:
@@ -182,8 +184,13 @@ class FlightRecorder:
         arrays: list[pa.Array] = [pa.array(cols[i]) for i in range(n_num)]
         arrays.append(pa.array(self._modes, type=pa.string()))
         for i in range(n_num, cols.shape[0]):
-            boolean = self.schema.field(i + 1).type == pa.bool_()
-            arrays.append(pa.array(cols[i] != 0.0) if boolean else pa.array(cols[i]))
+            kind = self.schema.field(i + 1).type
+            if kind == pa.bool_():
+                arrays.append(pa.array(cols[i] != 0.0))
+            elif kind == pa.int16():
+                arrays.append(pa.array(cols[i].astype(np.int16)))
+            else:
+                arrays.append(pa.array(cols[i]))
         batch = pa.RecordBatch.from_arrays(arrays, schema=self.schema)
         if self._journal is not None and not self._closed:
             self._journal.write(batch)
@@ -261,6 +268,8 @@ def save_columns(
         if name == "mode":
             modes = [mode] * n if isinstance(mode, str) else list(mode)
             arrays.append(pa.array(modes, type=pa.string()))
+        elif name == LEG_COLUMN:
+            arrays.append(pa.array(np.asarray(columns.get(name, np.zeros(n)), dtype=np.int16)))
         elif schema.field(name).type == pa.bool_():
             arrays.append(pa.array(np.asarray(columns[name], dtype=bool)))
         else:

@@ -26,6 +26,8 @@ _estimator_update = FastCall(
 _measurement = FastCall(sv.measurement, np.zeros(sv.N_ESTIMATOR), 0.0, 1.0)
 
 Vec5 = tuple[float, float, float, float, float]
+Vec3 = tuple[float, float, float]
+NAN3: Vec3 = (math.nan, math.nan, math.nan)
 _ZERO5: Vec5 = (0.0, 0.0, 0.0, 0.0, 0.0)
 ZERO_MEAS = Measurement(q=_ZERO5, dq=_ZERO5)
 
@@ -39,9 +41,11 @@ def tick_input(
     kill: bool,
     confirm: bool,
     autopilot_ok: bool,
+    payload: Vec3 = NAN3,
 ) -> LoopInput:
     """The ``LoopInput`` of a tick at receiver time ``now`` and loop time ``t`` (s); ages from the receiver
-    times (s) of the last sample with the quadrotor / the payload tracked."""
+    times (s) of the last sample with the quadrotor / the payload tracked; ``payload`` (m, world) the
+    payload's last measured position (NaN: not tracked)."""
     return LoopInput(
         t=t,
         meas=meas if meas is not None else ZERO_MEAS,
@@ -50,6 +54,7 @@ def tick_input(
         kill=kill,
         confirm=confirm,
         autopilot_ok=autopilot_ok,
+        payload=payload,
     )
 
 
@@ -104,6 +109,8 @@ class MocapFeed:
         self._estimate = sv.new_estimator()
         self.last_quad = -math.inf
         self.last_payload = -math.inf
+        #: The payload's last accepted position (m, world; NaN when the last sample did not track it).
+        self.payload_p: Vec3 = NAN3
         _warm(self._record)
 
     def offer(self, arrival: float, payload: bytes) -> Offer:
@@ -146,6 +153,7 @@ class MocapFeed:
                 e, self._record, sample.t, quad, payload, payload_valid, self.cable_length
             )
             self.last_quad = arrival
+            self.payload_p = payload if payload_valid else NAN3
             if took_swing:
                 self.last_payload = arrival
             cable_changed = e[sv.ES_LENGTH_OK] != length_ok
@@ -183,7 +191,9 @@ class MocapFeed:
     ) -> LoopInput:
         """The input of a tick at receiver time ``now`` and loop time ``t`` (s)."""
         meas = self.measurement(now)
-        return tick_input(meas, now, t, self.last_quad, self.last_payload, kill, confirm, autopilot_ok)
+        return tick_input(
+            meas, now, t, self.last_quad, self.last_payload, kill, confirm, autopilot_ok, self.payload_p
+        )
 
     def thresholds(self) -> list[float]:
         """Receiver times (s) at which a staleness threshold falls due."""
@@ -232,6 +242,7 @@ class TruthFeed:
         self.last_quad = -math.inf
         self.last_payload = -math.inf
         self._meas: Measurement | None = None
+        self._payload: Vec3 = NAN3
 
     @property
     def cable(self) -> tuple[float, bool, bool]:
@@ -239,8 +250,10 @@ class TruthFeed:
         e = self.estimate
         return e.length, e.length_ok, e.slack
 
-    def set(self, now: float, meas: Measurement) -> None:
+    def set(self, now: float, meas: Measurement, payload: Vec3 = NAN3) -> None:
+        """The true state at receiver time ``now`` (s), and the payload's true position (m, world)."""
         self._meas = meas
+        self._payload = payload
         self.last_quad = self.last_payload = now
 
     def offer(self, arrival: float, payload: bytes) -> Offer:
@@ -261,7 +274,9 @@ class TruthFeed:
         self, now: float, t: float, kill: bool = False, confirm: bool = False, autopilot_ok: bool = True
     ) -> LoopInput:
         meas = self._meas
-        return tick_input(meas, now, t, self.last_quad, self.last_payload, kill, confirm, autopilot_ok)
+        return tick_input(
+            meas, now, t, self.last_quad, self.last_payload, kill, confirm, autopilot_ok, self._payload
+        )
 
     def thresholds(self) -> list[float]:
         s = self.settings.safety

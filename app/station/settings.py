@@ -16,6 +16,7 @@ from app.errors import ConfigError
 from core.engine import Supervision
 from core.estimation import EstimatorConfig, GateConfig
 from core.loop import LoopConfig
+from core.mission import validate_mission
 from core.safety import SafetyConfig
 from core.scenarios import Scenario
 
@@ -32,7 +33,11 @@ class LiveSettings:
     ``realtime_priority``: 1-99 runs ``fly`` under the Linux real-time scheduler (``SCHED_FIFO``) at that
     priority, so a busy machine cannot delay a command by tens of ms (0, the default: the normal scheduler).
     ``ground_z`` (m, world z up): where a closed-loop land ends and cuts the thrust (the paper's cases fly
-    at z = -1.6 to -1.7 m; set it to your floor); ``land_speed`` (m/s): the fastest closed-loop descent.
+    at z = -1.6 to -1.7 m; set it to your floor); ``land_speed`` (m/s): the fastest closed-loop descent
+    (and a mission's set-down and landing); ``climb_mps`` (m/s): a mission's fastest climb and move in its
+    phases; ``lift_swing_rad``: the swing a lift waits for before it carries the payload (``lift_swing_deg``);
+    ``on_end``: what a live flight does at its end (``land``: the station's own set-down and landing, then
+    ``ground``; ``hold``: go on holding the last target; ``none``: stop commanding).
     """
 
     watchdog_s: float = 0.04
@@ -45,6 +50,9 @@ class LiveSettings:
     yaw: float = 0.0
     ground_z: float = -2.0
     land_speed: float = 0.3
+    climb_mps: float = 0.5
+    lift_swing_rad: float = math.radians(5.0)
+    on_end: str = "land"
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     gate: GateConfig = field(default_factory=GateConfig)
@@ -89,6 +97,20 @@ class LiveSettings:
                 if v > 2.0:
                     raise ConfigError("[live] land_speed must be at most 2 m/s")
                 top[key] = v
+            elif key == "climb_mps":
+                v = _positive(key, value)
+                if v > 2.0:
+                    raise ConfigError("[live] climb_mps must be at most 2 m/s")
+                top[key] = v
+            elif key == "lift_swing_deg":
+                v = _positive(key, value)
+                if v >= 30.0:
+                    raise ConfigError("[live] lift_swing_deg must be below 30")
+                top["lift_swing_rad"] = math.radians(v)
+            elif key == "on_end":
+                if value not in ("land", "hold", "none"):
+                    raise ConfigError("[live] on_end must be 'land', 'hold' or 'none'")
+                top[key] = value
             elif key == "yaw_deg":
                 top["yaw"] = math.radians(_finite(key, value))
             elif key == "state_rate_hz":
@@ -138,6 +160,8 @@ class LiveSettings:
             ground_z=self.ground_z,
             land_speed=self.land_speed,
             wait_for_mocap_s=self.wait_for_mocap_s,
+            climb_mps=self.climb_mps,
+            lift_swing_rad=self.lift_swing_rad,
         )
 
     def describe(self) -> dict[str, Any]:
@@ -164,6 +188,9 @@ _LIVE_KEYS = (
     "yaw_deg",
     "ground_z",
     "land_speed",
+    "climb_mps",
+    "lift_swing_deg",
+    "on_end",
     *_SAFETY_SECONDS,
     "swing_limit_deg",
     "geofence_min",
@@ -217,3 +244,18 @@ def live_table(config: Mapping[str, Any]) -> dict[str, object]:
 def live_settings_from_config(config: Mapping[str, Any]) -> LiveSettings:
     """The ``[live]`` table of a loaded config file as ``LiveSettings``."""
     return LiveSettings.from_table(config.get("live", {}))
+
+
+def check_mission(sc: Scenario, settings: LiveSettings) -> None:
+    """``core.mission.validate_mission`` for the mission of ``sc`` under these settings' geofence and floor
+    (the scenario's ``ground_z``, or live, ``[live] ground_z``); ``ParameterError`` (one line) when it
+    cannot be flown."""
+    if sc.mission is None:
+        return
+    m = sc.mission
+    floor_needed = m.takeoff is not None or m.setdown is not None
+    ground_z = sc.ground_z if sc.ground_z is not None else (settings.ground_z if floor_needed else None)
+    s = settings.safety
+    validate_mission(
+        sc.mission, sc.gains, sc.barrier, ground_z, sc.plant.l, (s.geofence_min, s.geofence_max), sc.q0[:3]
+    )

@@ -29,7 +29,7 @@ from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
 from app.station.station import NoMocapError, Station, StationTick
 from app.station.ticks import COUNTERS, counter_snapshot
-from core.cable import cable_reading, mocap_seed
+from core.cable import CablePlant, cable_reading, mocap_seed, payload_point
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
 from core.faults import parse_amount, parse_window
@@ -116,6 +116,15 @@ class SimPlantPort:
         c = self._plant.coordinates(self._state)
         return Measurement(c.q, c.dq), self._plant.params.m_p
 
+    def payload_truth(self) -> Vec3:
+        """The payload's true position (m, world), taut or slack (taut: at ``l`` along the cable, computed as
+        the compiled station computes it, so that its mocap frames agree bit for bit)."""
+        plant = self._plant
+        if isinstance(plant, CablePlant) and plant.ground_z is not None and self._state.slack:
+            return payload_point(plant, self._state)[0]
+        p = payload_position(self._plant.coordinates(self._state).q, self._plant.params)
+        return (float(p[0]), float(p[1]), float(p[2]))
+
     def cable(self, force: Vec3) -> tuple[float, bool]:
         """The cable's tension (N) and slack under ``force`` (N, world) now (``core.cable.cable_reading``)."""
         return cable_reading(self._plant, self._state, force)
@@ -124,7 +133,7 @@ class SimPlantPort:
         """Hand ``station`` what its vehicle measures at receiver time ``now`` (s)."""
         faults = self.faults
         if not self.mocap:
-            station.offer_truth(now, self.truth()[0])
+            station.offer_truth(now, self.truth()[0], self.payload_truth())
             return
         t = self.t_sim
         if faults.mocap_lost(t) and self.active:
@@ -155,7 +164,7 @@ class SimPlantPort:
             seq=seq,
             quad_p=noisy(c.q, 0),
             quad_valid=True,
-            payload_p=NAN3 if lost else noisy(payload_position(c.q, self._plant.params), 3),
+            payload_p=NAN3 if lost else noisy(self.payload_truth(), 3),
             payload_valid=not lost,
         )
 
@@ -261,6 +270,7 @@ def fly_station(
     start: int | None = None
     n_ticks = math.floor(sc.duration * sc.control_rate + 1e-9)
     i = 0
+    done_at: int | None = None
     while True:
         now = i * dt
         if pace is not None:
@@ -270,6 +280,10 @@ def fly_station(
             start = i
         if start is not None and i - start >= n_ticks:
             break
+        if sim.station.mission_done:  # landed (or the last leg held): a second more on the record, then stop
+            done_at = i if done_at is None else done_at
+            if i - done_at >= round(sc.control_rate):
+                break
         if start is None and now > settings.wait_for_mocap_s + sc.faults.mocap_latency:
             break  # never measured anything: the caller finds no recorder
         sim.actuate(dt)
@@ -314,8 +328,8 @@ def fly_supervised_compiled(
     its counters under ``live``. None where only the station can write that log: a flight with mocap faults
     (the gate's and the estimator's counters), or one in which the supervision acted (a failsafe or a
     replaced force, whose events carry the station's reasons); ``swingfree fly`` then flies the station."""
-    if sc.faults.any or sc.limits != "vehicle":
-        return None
+    if sc.faults.any or sc.limits != "vehicle" or sc.mission is not None:
+        return None  # a mission's phases and legs are the Python station's alone (so far)
     flight = fly_engine(sc, controller_name, started_at, seed, settings.supervision(), station=True)
     a = flight.arrays
     if a.modes is None or any(m != "track" for m in a.modes) or a.sanitized_ticks:

@@ -26,6 +26,7 @@ from app.flight import make_controller
 from app.recording.recorder import FlightRecorder
 from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed
 from app.station.mailbox import Item, Mailbox
+from app.station.requests import StationRequests
 from app.station.settings import LiveSettings
 from app.station.steady import SteadyTicks
 from app.station.ticks import (
@@ -37,6 +38,8 @@ from app.station.ticks import (
     cable_length_line,
     command_of,
     counter_snapshot,
+    flight_end,
+    mission_events,
     next_deadline,
     state_message,
     station_tick,
@@ -46,6 +49,7 @@ from core.controllers.base import Measurement
 from core.estimation import MocapSample
 from core.loop import LoopConfig, LoopState, initial_loop_state, loop_step
 from core.params import ParameterError, with_values
+from core.phases import NAN3
 from core.safety import Transition, failsafe_details
 from core.scenarios import Scenario
 from transports.codec import (
@@ -62,7 +66,7 @@ log = logging.getLogger("swingfree.live")
 Vec3 = tuple[float, float, float]
 
 
-class Station:
+class Station(StationRequests):
     """The supervised control loop of one vehicle (see the module docstring).
 
     A recorded flight starts at the first accepted mocap sample if ``make_recorder`` is given (``fly``), or
@@ -125,6 +129,10 @@ class Station:
         self._kill = False
         self._confirm = False
         self._land = False
+        self._takeoff = False
+        self._swing_exempt = False
+        #: Flight time (s) at which the flight's end began (``[live] on_end``: its landing then); None before.
+        self.ended_at: float | None = None
         self._drops = DropCounter()
         self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self._pending_seq: int | None = None
@@ -136,43 +144,11 @@ class Station:
         self.gains_payload: bytes = encode_gains(sc.gains)
         self.steady = SteadyTicks(steady_kernel and supervised)  # off only to compare it with loop_step
 
-    def kill(self) -> None:
-        """Operator kill: zero thrust at once, latched until ``confirm()``."""
-        self.mailbox.put_local(("kill", None))
-
-    def confirm(self) -> None:
-        """Operator confirmation: leave hold/land/kill once the conditions are clear."""
-        self.mailbox.put_local(("confirm", None))
-
-    def land(self) -> None:
-        """Operator land: a closed-loop descent from where the vehicle is (open loop if mocap is stale),
-        latched until ``confirm()``."""
-        self.mailbox.put_local(("land", None))
-
-    def set_gains(self, changes: Mapping[str, object]) -> None:
-        """Change some gains (validated by ``core.params.with_values`` in the loop, like ``gains/set``)."""
-        self.mailbox.put_local(("gains", dict(changes)))
-
-    def set_target(self, target: Vec3) -> None:
-        """Move the target (m, world frame)."""
-        self.mailbox.put_local(("target", tuple(float(v) for v in target)))
-
-    def configure(self, sc: Scenario, controller_name: str) -> Future[str | None]:
-        """Fly ``sc`` with ``controller_name`` from the next tick (fresh controller state, ``idle`` until the
-        next mocap sample); refused while a flight is recorded: the future gives None, or why."""
-        done: Future[str | None] = Future()
-        self.mailbox.put_local(("configure", (sc, controller_name, done)))
-        return done
-
-    def begin_flight(self, make_recorder: RecorderFactory) -> None:
-        """Start recording a flight now (or at the first mocap sample); ignored while one is recorded."""
-        self.mailbox.put_local(("begin", make_recorder))
-
-    def end_flight(self) -> Future[FlightRecorder | None]:
-        """Stop recording; the future gives the flight's recorder (None if none was recorded)."""
-        done: Future[FlightRecorder | None] = Future()
-        self.mailbox.put_local(("end", done))
-        return done
+    @property
+    def mission_done(self) -> bool:
+        """The mission has ended (landed on the floor, or its last leg held without a set-down)."""
+        phases = self._loop.phases
+        return phases is not None and phases.done
 
     def _loop_config(self, sc: Scenario) -> LoopConfig | None:
         """The supervision of ``sc``; None for an unsupervised station (the law alone)."""
@@ -226,12 +202,14 @@ class Station:
             if self.first_sample is None:
                 if wait_for_mocap is not None and now - self._origin > wait_for_mocap:
                     raise NoMocapError(f"no valid mocap arrived within {wait_for_mocap:g} s")
-            elif (
-                duration is not None
-                and self._flight_t0 is not None
-                and now - self._origin - self._flight_t0 >= duration
-            ):
-                return
+            elif self._flight_t0 is not None:  # the flight's end: [live] on_end, a mission's landing
+                with self._owner:
+                    t, on_end = now - self._origin - self._flight_t0, self.settings.on_end
+                    over, self.ended_at, land = flight_end(t, duration, self._loop, on_end, self.ended_at)
+                    if land:  # the station lands the vehicle itself
+                        self._operator("land", "station: flight over", now)
+                if over:
+                    return
             with self._owner:
                 deadline = self._deadline()
             item = self.mailbox.get(deadline - now)
@@ -270,7 +248,7 @@ class Station:
             self._operator(action, "zenoh", now)
         else:
             request, value = payload
-            if request in ("kill", "confirm", "land"):
+            if request in ("kill", "confirm", "land", "takeoff"):
                 self._operator(request, "local", now)
             elif request == "gains":
                 self._apply_gains(value, "local")
@@ -315,6 +293,8 @@ class Station:
             self._kill = True
         elif action == "land":
             self._land = True
+        elif action == "takeoff":
+            self._takeoff = True
         else:
             self._confirm = True
         if not self._stepping:
@@ -383,13 +363,14 @@ class Station:
         else:
             self._pending_seq = offer.seq
 
-    def offer_truth(self, now: float, meas: Measurement) -> None:
+    def offer_truth(self, now: float, meas: Measurement, payload: Vec3 = NAN3) -> None:
         """Simulated-time drive without mocap faults: the plant's true state at ``now`` (s) is the
-        measurement (the feed is a ``TruthFeed``). Loop thread only."""
+        measurement, ``payload`` (m, world) the payload's true position (the feed is a ``TruthFeed``).
+        Loop thread only."""
         feed = self.feed
         if not isinstance(feed, TruthFeed):
             raise TypeError("offer_truth needs a station built with a TruthFeed")
-        feed.set(now, meas)
+        feed.set(now, meas, payload)
         self._accepted(now)
 
     def _accepted(self, arrival: float) -> None:
@@ -428,7 +409,7 @@ class Station:
         target = self._loop.target
         where = "first mocap: quadrotor at (%.3f, %.3f, %.3f) m; target (%.3f, %.3f, %.3f) m"
         log.info(where, *meas.q[:3], *target)
-        if self.scenario.barrier == "error":
+        if self.scenario.barrier == "error" and self.scenario.mission is None:  # legs: validate_mission
             for line in barrier_warnings(meas, target, self._loop.gains):
                 log.warning(line)
 
@@ -442,15 +423,22 @@ class Station:
         else:  # the paper's model in simulated time: every tick, the first too, is one control period
             dt = 1.0 / self.scenario.control_rate
         done = None
-        if self._loop is self.steady.loop and link_ok and not (self._kill or self._confirm or self._land):
+        actions = self._kill or self._confirm or self._land or self._takeoff
+        if self._loop is self.steady.loop and link_ok and not actions:
             seqs, publish = (mocap_seq, self._cmd_seq), self._publish_cmd
             done = self.steady.tick(self.feed, self._controller, self._loop, (now, t_loop, dt), seqs, publish)
         if done is None:
             inp = self.feed.loop_input(now, t_loop, self._kill, self._confirm, link_ok)
-            if self._land:
-                inp = dataclasses.replace(inp, land=True)
-            self._kill = self._confirm = self._land = False
+            if self._land or self._takeoff:
+                inp = dataclasses.replace(inp, land=self._land, takeoff=self._takeoff)
+            self._kill = self._confirm = self._land = self._takeoff = False
+            mode_before = self._loop.mode
             out, self._loop = loop_step(self._controller, self._loop, inp, dt)
+            if out.phase_reason or out.swing_exempt != self._swing_exempt:
+                for kind, details in mission_events(mode_before, out, self._swing_exempt):
+                    log.info("%s: %s", kind.replace("_", " "), details["reason"])
+                    self._event(kind, details)
+                self._swing_exempt = out.swing_exempt
             cmd = command_of(out, t_loop, self._cmd_seq, mocap_seq)
             if self._publish_cmd is not None:  # None: the port takes the command from ``latest``
                 self._publish_cmd(encode_cmd(cmd))
@@ -466,7 +454,16 @@ class Station:
             cable = self._cable(out.force) if self._cable is not None else (math.nan, False)
             loop = self._loop
             rec.append(
-                t_flight, inp.meas, loop.target, out.control, out.mode, loop.gains, truth, true_m_p, cable
+                t_flight,
+                inp.meas,
+                loop.target,
+                out.control,
+                out.mode,
+                loop.gains,
+                truth,
+                true_m_p,
+                cable,
+                out.leg,
             )
         if out.sanitized:
             self.counters["sanitized"] += 1

@@ -105,6 +105,7 @@ def steady_state(loop: LoopState) -> bool:
         and not s.operator_land
         and loop.hold_point is None
         and not loop.landed
+        and loop.phases is None  # a mission's phases and legs change with time: every tick is loop_step's
     )
 
 

@@ -211,3 +211,49 @@ def warm_kernels(controller: Any, loop: LoopState) -> None:
     law = steady_law(controller, loop, None)
     if law is not None:
         steady_tick(law.record, meas.q, meas.dq, 0.0, 0.0, adaptive_estimates(loop), 1e-3, np.zeros(N_OUT))
+
+
+def mission_events(
+    mode_before: str, out: LoopOutput, exempt_before: bool
+) -> list[tuple[str, dict[str, Any]]]:
+    """The events of a mission's tick: a ``phase`` change (from the mode before it, with its reason and
+    leg), and a ``swing_failsafe`` change (whether the swing limit is judged: not while the payload rests
+    on the floor on a slack cable)."""
+    events: list[tuple[str, dict[str, Any]]] = []
+    if out.phase_reason:
+        events.append(
+            ("phase", {"from": mode_before, "to": out.mode, "reason": out.phase_reason, "leg": out.leg})
+        )
+    if out.swing_exempt != exempt_before:
+        why = (
+            "payload on the floor, cable slack" if out.swing_exempt else "payload off the floor or cable taut"
+        )
+        events.append(("swing_failsafe", {"judged": not out.swing_exempt, "reason": why}))
+    return events
+
+
+#: The longest a station's landing at the end of a live flight may take (s) before ``run`` returns anyway.
+END_LAND_S = 60.0
+
+
+def flight_end(
+    t: float, duration: float | None, loop: LoopState, on_end: str, ended_at: float | None
+) -> tuple[bool, float | None, bool]:
+    """Whether a station's ``run`` ends at flight time ``t`` (s): ``(over, ended_at, start_landing)``.
+
+    A mission back on the ground ends a second later. Once ``duration`` s have passed (or a mission's last
+    leg was held), ``on_end`` (``[live] on_end``) decides: ``none`` ends at once, ``hold`` never (the last
+    target is held until the operator stops the station), ``land`` (the default) starts the station's own
+    closed-loop land and ends once it has touched down (or ``END_LAND_S`` later). ``ended_at``: the flight
+    time the end began (None before), carried by the caller from one call to the next."""
+    phases = loop.phases
+    if phases is not None and phases.done and phases.phase == "ground":
+        since = t if ended_at is None else ended_at
+        return t - since >= 1.0, since, False
+    if not ((duration is not None and t >= duration) or (phases is not None and phases.done)):
+        return False, ended_at, False
+    if on_end != "land":
+        return on_end == "none", ended_at, False
+    if ended_at is None:
+        return False, t, True
+    return loop.landed or loop.mode == "kill" or t - ended_at >= END_LAND_S, ended_at, False

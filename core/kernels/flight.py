@@ -63,6 +63,8 @@ from core.kernels.layout import (
     S_TILT_MAX,
     S_VEHICLE_LIMITS,
     S_WIND,
+    S_XH0,
+    S_XH0_ON,
     S_YAW,
 )
 from core.kernels.metrics import add_tick, finish, new_accumulators
@@ -102,7 +104,7 @@ def _tilt_cos(fx: float, fy: float, fz: float) -> float:
 
 @inline_kernel
 def plant_values(plant: np.ndarray) -> tuple[float, ...]:
-    """The plant record (``P_*``) as a tuple of its 11 values."""
+    """The plant record (``P_*``) as a tuple of its 13 values."""
     return (
         plant[0],
         plant[1],
@@ -115,6 +117,8 @@ def plant_values(plant: np.ndarray) -> tuple[float, ...]:
         plant[8],
         plant[9],
         plant[10],
+        plant[11],
+        plant[12],
     )
 
 
@@ -184,6 +188,10 @@ def fly(
     xh = np.zeros(N_HYBRID)
     for j in range(10):
         xh[j] = x[j]
+    if rich and setup[S_XH0_ON] != 0.0:  # a floor: the start of ``core.cable.floor_start``
+        for j in range(N_HYBRID):
+            xh[j] = setup[S_XH0 + j]
+        x = hybrid_coordinates(xh)
     n_sub = substeps(dt, physics_dt)
     slack_ticks = 0
     # The plant's constants as values, not loads from an array that the loop's stores might alias: the

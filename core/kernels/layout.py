@@ -16,9 +16,10 @@ from core.params import GAIN_NAMES, PLANT_NAMES, Gains, PlantParams
 Record = Any
 
 # Plant parameters (``core.params.PlantParams``, same order): kg, kg, m, m/s^2, N s/m x3, N m s/rad x2,
-# kg/m (payload quadratic drag), 1 (the cable's restitution).
-P_M_Q, P_M_P, P_L, P_G, P_C_X, P_C_Y, P_C_Z, P_C_GX, P_C_GY, P_C_P, P_CABLE_E = range(11)
-N_PLANT = 11
+# kg/m (payload quadratic drag), 1 (the cable's restitution); then the floor of the simulated world (not a
+# ``PlantParams`` field: the scenario's ``ground_z``): 1.0 when there is one, and its height (m, world z).
+P_M_Q, P_M_P, P_L, P_G, P_C_X, P_C_Y, P_C_Z, P_C_GX, P_C_GY, P_C_P, P_CABLE_E, P_FLOOR, P_GROUND_Z = range(13)
+N_PLANT = 13
 
 # Gains (``core.params.Gains``, same order).
 (
@@ -59,9 +60,10 @@ PlantRecord = tuple[float, ...]
 GainRecord = tuple[float, ...]
 
 
-def plant_record(p: PlantParams) -> PlantRecord:
-    """``p`` as the flat record the kernels index with ``P_*``."""
-    return (p.m_q, p.m_p, p.l, p.g, p.c_x, p.c_y, p.c_z, p.c_gx, p.c_gy, p.c_p, p.cable_e)
+def plant_record(p: PlantParams, ground_z: float | None = None) -> PlantRecord:
+    """``p`` as the flat record the kernels index with ``P_*``, with the floor at ``ground_z`` m (None: none)."""
+    floor = (0.0, 0.0) if ground_z is None else (1.0, float(ground_z))
+    return (p.m_q, p.m_p, p.l, p.g, p.c_x, p.c_y, p.c_z, p.c_gx, p.c_gy, p.c_p, p.cable_e, *floor)
 
 
 def gain_record(k: Gains) -> GainRecord:
@@ -124,7 +126,12 @@ S_TARGET = 10  # 3 entries: x_d, y_d, z_d (m)
     S_CUT_D,  # s, how long it lasts
 ) = range(13, 41)
 S_WIND = 41  # N_WIND entries: the wind record of core.kernels.wind
-N_SETUP = S_WIND + N_WIND
+#: 1.0 when the richer plant starts from the hybrid state at ``S_XH0`` (a floor: the payload may start lying
+#: on it, the quadrotor on it), not from ``S_Q0``, ``S_DQ0``.
+S_XH0_ON = S_WIND + N_WIND
+S_XH0 = S_XH0_ON + 1  # N_XH0 entries: the hybrid state of core.kernels.slack (``core.cable.floor_start``)
+N_XH0 = 13  # == core.kernels.slack.N_HYBRID (checked there)
+N_SETUP = S_XH0 + N_XH0
 
 CONTROLLER_ADAPTIVE, CONTROLLER_LQR = 0.0, 1.0
 PLANT_POINT, PLANT_ATTITUDE = 0.0, 1.0

@@ -24,6 +24,11 @@ Switching, checked at the start of every physics step:
   positions are first brought back to distance ``l`` along the cable about the centre of mass (the step's
   overshoot, at most ``v_r dt``). With ``e = 0``, or a rebound slower than ``g dt`` (which the next step would
   undo), the cable is taut again.
+
+The floor (plant record ``P_FLOOR`` 1.0, at ``z = P_GROUND_Z``): ``core.kernels.floor``. With none, nothing
+above changes (the same operations, bit for bit). Its contacts are in the slack layout; a taut step that ends
+with the payload or the quadrotor below it is rewritten as the two free masses first, and the contact's
+impulses bring the taut layout back when the cable holds both bodies off the floor.
 """
 
 from __future__ import annotations
@@ -33,9 +38,22 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from core.kernels.floor import below_floor, floor_contacts
 from core.kernels.integrate import lag_end, lag_force, lag_geodesic
 from core.kernels.jit import kernel
-from core.kernels.layout import P_C_X, P_C_Y, P_C_Z, P_G, P_L, P_M_P, P_M_Q, Record
+from core.kernels.layout import (
+    N_XH0,
+    P_C_X,
+    P_C_Y,
+    P_C_Z,
+    P_FLOOR,
+    P_G,
+    P_GROUND_Z,
+    P_L,
+    P_M_P,
+    P_M_Q,
+    Record,
+)
 from core.kernels.model import accelerations_loaded
 from core.kernels.trig import fast_sincos
 from core.kernels.wind import wind_at
@@ -51,6 +69,7 @@ TAUT = 0.0
 SLACK = 1.0
 #: The tension (as a fraction of the payload's weight) at or below which the cable counts as slack.
 SLACK_TENSION_FRACTION = 1e-9
+assert N_XH0 == N_HYBRID
 
 
 @kernel
@@ -302,15 +321,39 @@ def hybrid_step(
     """One physics step of ``h`` s of the hybrid state ``y`` in place, in the wind ``w`` (m/s) held, with the
     force (N, world) ``fa`` at the start, ``fb`` at the midpoint and ``fc`` at the end (the attitude lag turns
     it within the step). Switches as the module says; returns the jerk's impulse (N s) and energy lost (J)."""
+    floor = p[P_FLOOR] != 0.0
     if y[X_MODE] == TAUT:
         s0 = (y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7], y[8], y[9])
         k1, tension = taut_rates(s0, fa, w, p, c_p)
         if not (hybrid and tension <= SLACK_TENSION_FRACTION * p[P_M_P] * p[P_G]):
             _taut_rk4(y, s0, k1, fb, fc, w, p, c_p, h)
+            if floor and below_floor(y, p):
+                taut_to_free(y, p[P_L])
+                return _contacts(y, False, 0.0, 0.0, p, e, h)
             return 0.0, 0.0
         taut_to_free(y, p[P_L])
+    if not floor:
+        _free_rk4(y, fa, fb, fc, w, p, c_p, h)
+        return jerk(y, p, e, h)
+    ground = p[P_GROUND_Z]
+    rested = y[2] == ground and y[3] == 0.0 and y[4] == 0.0 and y[5] == 0.0
+    qx, qy = y[0], y[1]
     _free_rk4(y, fa, fb, fc, w, p, c_p, h)
-    return jerk(y, p, e, h)
+    return _contacts(y, rested, qx, qy, p, e, h)
+
+
+@kernel
+def _contacts(
+    y: Array, rested: bool, qx0: float, qy0: float, p: Record, e: float, h: float
+) -> tuple[float, float]:
+    """``core.kernels.floor.floor_contacts`` on the free masses ``y``, then the taut layout if it says so."""
+    j, loss, taut = floor_contacts(y, rested, qx0, qy0, p, e, h)
+    if taut:
+        q = free_coordinates(y)
+        for i in range(10):
+            y[i] = q[i]
+        y[X_MODE] = TAUT
+    return j, loss
 
 
 @kernel

@@ -43,6 +43,7 @@ from core.kernels.layout import (
     C_TRUE,
     CONTROLLER_ADAPTIVE,
     N_RECORD,
+    P_FLOOR,
     P_L,
     PLANT_ATTITUDE,
     R_LIMIT_FRACTION,
@@ -74,12 +75,14 @@ from core.kernels.layout import (
     S_T0,
     S_TARGET,
     S_WIND,
+    S_XH0,
+    S_XH0_ON,
     S_YAW,
 )
 from core.kernels.metrics import add_tick, finish, new_accumulators
 from core.kernels.plant_tick import plant_advance, plant_inputs
 from core.kernels.quat import level_attitude
-from core.kernels.slack import N_HYBRID, hybrid_coordinates, hybrid_kick
+from core.kernels.slack import N_HYBRID, TAUT, X_MODE, hybrid_coordinates, hybrid_kick
 from core.kernels.supervision import (
     GATE_ACCEPTED,
     MODE_DEGRADED,
@@ -173,6 +176,7 @@ def fly_supervised(
     )
     attitude = level_attitude(setup[S_YAW])
     rich, hybrid = setup[S_RICH] != 0.0, setup[S_HYBRID] != 0.0
+    floor = rich and plant[P_FLOOR] != 0.0
     wind_dt = 1.0 / WIND_RATE
     if rich:
         n_wind = int(setup[S_DURATION] / wind_dt) + 2
@@ -182,6 +186,10 @@ def fly_supervised(
     xh = np.zeros(N_HYBRID)
     for j in range(10):
         xh[j] = x[j]
+    if rich and setup[S_XH0_ON] != 0.0:  # a floor: the start of ``core.cable.floor_start``
+        for j in range(N_HYBRID):
+            xh[j] = setup[S_XH0 + j]
+        x = hybrid_coordinates(xh)
     active = False
     steps = 0
     t_plant = 0.0
@@ -233,6 +241,8 @@ def fly_supervised(
             sx, cx = math.sin(x[3]), math.cos(x[3])
             sy, cy = math.sin(x[4]), math.cos(x[4])
             p = (x[0] + length * sx * cy, x[1] + length * sy, x[2] - length * cx * cy)
+            if floor and xh[X_MODE] != TAUT:  # the payload where it is, not at l along the cable's direction
+                p = (xh[6], xh[7], xh[8])
             slot = (head + queued) % capacity
             queue[slot, F_ARRIVAL], queue[slot, F_T], queue[slot, F_SEQ] = now + latency, now, seq
             for k in range(3):

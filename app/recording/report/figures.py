@@ -75,7 +75,9 @@ def prepare(logs: Sequence[FlightLog]) -> list[Flight]:
     for i, log in enumerate(logs):
         t0 = require_settling_window(log)
         thresholds = log.metadata.get("thresholds")
-        m = compute_metrics(log.frame, t0=t0, thresholds=thresholds if isinstance(thresholds, dict) else None)
+        m = compute_metrics(
+            log.measured, t0=t0, thresholds=thresholds if isinstance(thresholds, dict) else None
+        )
         if "true_m_p" in log.frame:
             m["true_m_p"] = float(log.frame["true_m_p"].iloc[-1])
         flights.append(Flight(log, labels[i], COLORS[i % len(COLORS)], m, t0))
