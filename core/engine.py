@@ -31,10 +31,13 @@ from core.kernels import layout as lay
 from core.kernels import supervision as sv
 from core.kernels.flight import flight_ticks, fly, fly_batch
 from core.kernels.jit import thread_count
-from core.kernels.station_flight import fly_batch_supervised, fly_supervised
+from core.kernels.mission_tick import MO_ROWS, mission_out_width
+from core.kernels.station_batch import fly_batch_supervised
+from core.kernels.station_flight import fly_supervised
 from core.kernels.wind import N_WIND
 from core.loop import LoopConfig
 from core.metrics import AXES, THRESHOLDS
+from core.mission_record import mission_columns, mission_outcome, mission_record, mission_width
 from core.params import Gains, ParameterError
 from core.phases import PhaseConfig
 from core.plant_attitude import default_limits
@@ -113,7 +116,8 @@ class FlightSpec:
     ``station``: a flight under ``scenario.limits=vehicle`` without faults is flown as the station flies it
     too (its modes, failsafes and command limits on the true state: what ``fly``, sweeps and tune ask for);
     otherwise it is the engine's plain limited flight (the law under the tilt and thrust limits, no modes,
-    about 14 % faster)."""
+    about 14 % faster). A scenario with a mission (``scenario.mission``) is always flown as the station
+    flies it, through its phases (``scenario.limits=vehicle``)."""
 
     scenario: Scenario
     controller: str
@@ -178,7 +182,10 @@ class FlightArrays:
     A supervised flight (mocap faults): ``q``, ``dq`` are the station's estimate the controller used (what
     its log records), ``t`` counts from the first accepted mocap frame, ``modes`` is the mode of every tick
     and ``true_q``, ``true_dq`` the plant's true state (None for a plain flight, whose ``q`` is the truth);
-    ``sanitized_ticks`` how many ticks the station replaced a non-finite law force by the hold force."""
+    ``sanitized_ticks`` how many ticks the station replaced a non-finite law force by the hold force.
+    A mission: ``leg`` (N,) the leg flown at every tick (1-based, 0: none; None without a mission), and
+    ``mission`` its outcome (``core.mission_record``: the ``mission.*`` values without the prefix, and
+    ``legs``, each leg's metrics); the flight ends as ``fly_station``'s, at most ``duration`` s."""
 
     t: Array
     q: Array
@@ -197,6 +204,8 @@ class FlightArrays:
     true_q: Array | None = None
     true_dq: Array | None = None
     sanitized_ticks: int = 0
+    leg: NDArray[np.int64] | None = None
+    mission: dict[str, object] | None = None
 
 
 def controller_for(sc: Scenario, name: str) -> AdaptiveController | LQRController:
@@ -292,6 +301,10 @@ def supervision_record(
     (``FlightSpec.station``) asks for a vehicle flight on the true state (``V_TRUTH``)."""
     v = np.zeros(sv.N_SUPERVISION)
     faults = supervised(sc)
+    if sc.mission is not None:
+        if sc.limits != "vehicle":
+            raise ParameterError("a mission is flown by the station: it needs scenario.limits=vehicle")
+        station = True
     if not faults and not (station and sc.limits == "vehicle"):
         return v
     f, s, e, g = sc.faults, supervision.safety, supervision.estimator, supervision.gate
@@ -348,6 +361,8 @@ class FlightRecords:
     gains: Array
     lqr_gain: Array
     supervision: Array
+    mission: Array
+    n_legs: int = 0
 
 
 def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
@@ -358,6 +373,9 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
     gains = np.zeros((n, lay.N_GAINS))
     lqr_gain = np.zeros((n, lay.N_LQR_K))
     sup = np.zeros((n, sv.N_SUPERVISION))
+    width = max((mission_width(s.scenario.mission) for s in specs), default=0)
+    mission = np.zeros((n, width))
+    n_legs = max((len(s.scenario.mission.legs) for s in specs if s.scenario.mission is not None), default=0)
     lqr_flat: tuple[float, ...] | None = None
     for i, spec in enumerate(specs):
         sc = spec.scenario
@@ -367,11 +385,16 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
         plant[i] = lay.plant_record(sc.plant, sc.ground_z)
         gains[i] = lay.gain_record(sc.gains)
         sup[i] = supervision_record(sc, spec.supervision, sc.seed, spec.seed, spec.station)
+        if sc.mission is not None:
+            phases = spec.supervision.loop_config(sc).phases
+            assert phases is not None
+            m = mission_record(sc.mission, phases, sc.gains)
+            mission[i, : m.size] = m
         if spec.controller == "lqr":
             if lqr_flat is None:  # the same default K for every flight (linearised at the nominal payload)
                 lqr_flat = LQRController().k_flat
             lqr_gain[i] = lqr_flat
-    return FlightRecords(setup, plant, gains, lqr_gain, sup)
+    return FlightRecords(setup, plant, gains, lqr_gain, sup, mission, n_legs)
 
 
 def metric_bands() -> Array:
@@ -394,15 +417,22 @@ def run_batch(specs: Sequence[FlightSpec], threads: int | None = None) -> BatchS
         raise ParameterError(f"threads must be at least 1, got {threads}")
     rec = flight_records(specs)
     summary = np.zeros((len(specs), lay.N_SUMMARY))
+    width = mission_out_width(rec.n_legs) if rec.mission.shape[1] else 0
+    mission_out = np.zeros((len(specs), width))
     if len(specs):
         with thread_count(threads):
             if rec.supervision[:, sv.V_ON].any():
                 fly_batch_supervised(
-                    rec.setup, rec.plant, rec.gains, rec.lqr_gain, rec.supervision, metric_bands(), summary
-                )
+                    rec.setup, rec.plant, rec.gains, rec.lqr_gain, rec.supervision, metric_bands(), summary,
+                    rec.mission, mission_out,
+                )  # fmt: skip
             else:
                 fly_batch(rec.setup, rec.plant, rec.gains, rec.lqr_gain, metric_bands(), summary)
-    return BatchSummary(columns=_columns(summary))
+    columns = _columns(summary)
+    if width:  # missions: their outcome and every leg's metrics (``core.mission_record``)
+        flies = np.array([s.scenario.mission is not None for s in specs])
+        columns.update(mission_columns(mission_out, flies, rec.n_legs))
+    return BatchSummary(columns=columns)
 
 
 def summary_row(summary: BatchSummary, i: int) -> dict[str, float | bool | None]:
@@ -426,11 +456,16 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
     ticks = np.zeros((n, lay.N_RECORD))
     summary = np.zeros((1, lay.N_SUMMARY))
     on = rec.supervision[0, sv.V_ON] != 0.0
+    flies = sc.mission is not None
+    mission_out = np.zeros(mission_out_width(rec.n_legs) if flies else 0)
     if on:
         sup = rec.supervision[0]
         fly_supervised(
-            rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], sup, metric_bands(), summary[0], ticks
-        )
+            rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], sup, metric_bands(), summary[0], ticks,
+            rec.mission[0], mission_out,
+        )  # fmt: skip
+        if flies:  # the mission ended early: the ticks flown
+            ticks = ticks[: int(mission_out[MO_ROWS])]
     else:
         fly(rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], metric_bands(), summary[0], ticks)
     return FlightArrays(
@@ -453,4 +488,6 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
         sanitized_ticks=int(summary[0, lay.R_SANITIZED])
         if on and math.isfinite(summary[0, lay.R_SANITIZED])
         else 0,
+        leg=ticks[:, lay.C_LEG].astype(np.int64) if flies else None,
+        mission=mission_outcome(mission_out, rec.n_legs) if flies else None,
     )

@@ -39,13 +39,14 @@ from typing import Any
 from core.attitude import DEFAULT_TILT_MAX
 from core.command import CommandLimits, Quat, force_to_attitude_thrust, limit_force
 from core.controllers.base import Controller, ControlOutput, Measurement, Vec3
-from core.mission import Mission, leg_gains
+from core.mission import Leg, Mission, leg_gains
 from core.params import Gains
 from core.phases import (
     NAN3,
     Observation,
     PhaseConfig,
     PhaseState,
+    current_leg,
     initial_phase_state,
     payload_resting,
     phase_force,
@@ -141,7 +142,8 @@ class LoopInput:
     this tick;
     ``autopilot_ok``, the autopilot link is up (True without one; see ``core.safety`` for what a loss does);
     ``payload``, the payload's measured position (m, world; NaN when not tracked: the phases of a mission
-    read it); ``takeoff``, the operator's *Take off* this tick.
+    read it); ``takeoff``, the operator's *Take off* this tick; ``legs``, the operator's new legs (*Go to*,
+    *Step test*) and ``setdown``, *Set down and land* (``core.phases.phase_step``).
     """
 
     t: float
@@ -154,6 +156,8 @@ class LoopInput:
     land: bool = False
     payload: Vec3 = NAN3
     takeoff: bool = False
+    legs: tuple[Leg, ...] | None = None
+    setdown: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -275,10 +279,14 @@ def _supervised_step(
     if phases is not None and mission is not None and pcfg is not None:
         if law_mode and obs is not None:
             resumed = state.mode in ("hold", "land")
-            phases, cmd = phase_step(mission, pcfg, phases, obs, dt, takeoff=inp.takeoff, resumed=resumed)
+            phases, cmd = phase_step(
+                mission, pcfg, phases, obs, dt, takeoff=inp.takeoff, resumed=resumed, legs=inp.legs,
+                setdown=inp.setdown,
+            )  # fmt: skip
             phase_reason, leg, target = cmd.reason, cmd.leg, cmd.setpoint
             if cmd.leg_started:
-                gains = leg_gains(gains, mission.legs[cmd.leg - 1])
+                leg_now = current_leg(mission, phases)
+                gains = leg_gains(gains, leg_now) if leg_now is not None else gains
             if cmd.law != "law":  # the phase's own force: no law this tick
                 law_mode = False
                 mode = cmd.phase

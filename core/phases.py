@@ -34,7 +34,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from core.mission import Mission
+from core.mission import Leg, Mission
 
 Vec3 = tuple[float, float, float]
 
@@ -86,7 +86,9 @@ class PhaseState:
     is done (landed, or the last leg held without a set-down); ``force_z`` (N) the last commanded vertical
     force (the loop sets it after each tick: the set-down's thrust sign); ``vz_smooth`` (m/s) the vertical
     speed through a first-order low-pass of ``PhaseConfig.speed_tau_s`` (the land detector's: a mocap
-    estimate's speed jitters by a tenth of a m/s on a vehicle standing still)."""
+    estimate's speed jitters by a tenth of a m/s on a vehicle standing still); ``legs``: the legs in force
+    when the operator changed them (*Go to*, *Step test*; None: the mission's), ``setdown_point`` (x, y in
+    m) where the operator's *Set down and land* puts the payload (None: the mission's set-down point)."""
 
     phase: str
     since: float = 0.0
@@ -100,6 +102,8 @@ class PhaseState:
     done: bool = False
     force_z: float = math.nan
     vz_smooth: float = 0.0
+    legs: tuple[Leg, ...] | None = None
+    setdown_point: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,11 +201,16 @@ def phase_step(
     *,
     takeoff: bool = False,
     resumed: bool = False,
+    legs: tuple[Leg, ...] | None = None,
+    setdown: bool = False,
 ) -> tuple[PhaseState, PhaseCommand]:
     """One tick of the phases at ``obs.t`` (``dt`` s since the last): the new state and what to fly.
 
     ``takeoff``: the operator asked for the take-off this tick; ``resumed``: the loop flew a failsafe's hold
-    or land until this tick, so a moving setpoint starts again from where the vehicle is.
+    or land until this tick, so a moving setpoint starts again from where the vehicle is. While the legs fly
+    (``track``), ``legs`` (the operator's *Go to* or *Step test*) replace the legs not yet flown and start
+    now, the last one held until the next request; ``setdown`` (*Set down and land*) ends the legs: the
+    payload is set down below where the vehicle is (or at the mission's set-down point), then it lands.
     """
     t, pos = obs.t, obs.position
     if st.home is None:
@@ -271,18 +280,27 @@ def phase_step(
         return st, PhaseCommand("lift", "position", sp, v)
 
     if st.phase == "track":
-        if st.leg == 0 and not st.done:  # the first tick of a mission without a take-off
+        if st.leg == 0 and not st.done and _legs(mission, st):  # the first tick of a mission without a take-off
             return _start_leg(mission, st, t, 0, pos, "mission start")
-        if st.done:
+        if setdown:
+            point = mission.setdown.point if mission.setdown is not None else (pos[0], pos[1])
+            st = _enter(st, "setdown", t, pos, leg=0, setdown_point=point, done=False)
+            return st, PhaseCommand("setdown", "position", pos, reason="operator: set down and land")
+        if legs:
+            flown = _legs(mission, st)[: st.leg] if not st.done else _legs(mission, st)
+            held = Leg(legs[-1].target, math.inf)  # the last request's target, until the next one
+            st = dataclasses.replace(st, legs=(*flown, *legs, held), done=False)
+            return _start_leg(mission, st, t, len(flown), sp, "operator")
+        if st.done or st.leg == 0:  # past the legs, or none yet (an operator's): hold the setpoint
             return st, PhaseCommand("track", "law", sp, leg=0)
-        leg = mission.legs[st.leg - 1]
+        leg = _legs(mission, st)[st.leg - 1]
         target: Vec3 = leg.target
         if leg.speed_mps is not None:
             start = st.leg_from if st.leg_from is not None else pos
             travelled = leg.speed_mps * (t - st.leg_since)
             target, _, _ = _toward(start, leg.target, 1.0, travelled)
         if t - st.leg_since >= leg.hold_s - 1e-9:
-            if st.leg < len(mission.legs):
+            if st.leg < len(_legs(mission, st)):
                 return _start_leg(mission, st, t, st.leg, leg.target, f"leg {st.leg} held {leg.hold_s:g} s")
             if mission.setdown is not None:
                 st = _enter(st, "setdown", t, pos, leg=0)
@@ -292,7 +310,10 @@ def phase_step(
         return dataclasses.replace(st, setpoint=target), PhaseCommand("track", "law", target, leg=st.leg)
 
     if st.phase == "setdown":
-        point = mission.setdown.point if mission.setdown is not None else (pos[0], pos[1])
+        point = st.setdown_point or (
+            mission.setdown.point if mission.setdown is not None else (pos[0], pos[1])
+        )
+        st = dataclasses.replace(st, setdown_point=point)
         if st.step == 0:  # over the set-down point at the present height
             goal = (point[0], point[1], sp[2])
             sp, v, arrived = _toward(sp, goal, cfg.climb_mps, dt)
@@ -355,11 +376,22 @@ def phase_step(
     return st, PhaseCommand("landing", "position", sp, v, loaded=loaded)
 
 
+def _legs(mission: Mission, st: PhaseState) -> tuple[Leg, ...]:
+    """The legs in force: the operator's, or the mission's."""
+    return st.legs if st.legs is not None else mission.legs
+
+
+def current_leg(mission: Mission, st: PhaseState) -> Leg | None:
+    """The leg being flown (None outside the legs)."""
+    legs = _legs(mission, st)
+    return legs[st.leg - 1] if st.phase == "track" and 0 < st.leg <= len(legs) else None
+
+
 def _start_leg(
     mission: Mission, st: PhaseState, t: float, index: int, start: Vec3, why: str
 ) -> tuple[PhaseState, PhaseCommand]:
     """Begin leg ``index`` (0-based) at ``t`` from ``start`` (m): a step to its target, or a moving target."""
-    leg = mission.legs[index]
+    leg = _legs(mission, st)[index]
     target = leg.target if leg.speed_mps is None else start
     st = dataclasses.replace(
         st, phase="track", since=t if st.phase != "track" else st.since, step=0, leg=index + 1, leg_since=t,

@@ -18,9 +18,9 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import pandas as pd
 import pytest
 
+from app.recording.logfile import read_log
 from core.attitude import (
     quat_from_euler,
     quat_world_to_ned,
@@ -353,15 +353,18 @@ def test_fly_through_mavlink_converges(tmp_path: Path, capsys: pytest.CaptureFix
     assert "through MAVLink (px4)" in printed
     implied = float(printed.split("hover throttle implied by this flight: ")[1].split()[0])
     assert implied == pytest.approx(0.47, abs=0.01)
-    df = pd.read_parquet(tmp_path / "f" / "flight.parquet")
+    log = read_log(tmp_path / "f")
+    df = log.measured  # up to the flight's end; then the station's own landing (mavlink.on_end = station)
     tail = df[df["t"] > df["t"].iloc[-1] - 1.0]
     assert abs(tail["x"].mean() - 0.4) < 0.05 and abs(tail["y"].mean() + 0.4) < 0.05
     assert abs(tail["z"].mean() + 1.7) < 0.05
+    landing = log.frame[log.frame["t"] >= log.metadata["metrics_until"]]
+    assert set(landing["mode"]) == {"land"} and landing["z"].iloc[-1] < tail["z"].mean() - 0.1
     rate = len(emu.stats.attitude_targets) / (
         emu.stats.attitude_targets[-1][0] - emu.stats.attitude_targets[0][0]
     )
     assert rate >= 50.0
-    assert not emu.armed or emu.mode_name == "LAND"  # on_end = land
+    assert not emu.armed  # on_end = station: the station landed it, then disarmed it
 
 
 def test_through_mavproxy(tmp_path: Path) -> None:

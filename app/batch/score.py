@@ -8,7 +8,7 @@ adds ``5 s`` times its duration, as if every axis were unsettled for that share 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,3 +44,30 @@ def slack_penalty(columns: Mapping[str, ArrayLike], durations: ArrayLike) -> NDA
 def flight_score(columns: Mapping[str, ArrayLike], durations: ArrayLike) -> NDArray[np.float64]:
     """Per flight, in s: ``t_a_total`` plus ``slack_penalty`` (what ``tune`` minimises)."""
     return t_a_total(columns, durations) + slack_penalty(columns, durations)
+
+
+def mission_score(columns: Mapping[str, ArrayLike], holds: Sequence[float]) -> NDArray[np.float64]:
+    """Per flight of a mission with legs held ``holds`` (s), in s: the sum over its legs of the swing's
+    ``T_a`` (``gamma_x`` and ``gamma_y``, from the leg's start; unsettled: the leg's ``hold_s``), plus the
+    leg's ``hold_s`` for each of x, y, z that does not settle within the leg (a leg must reach its target:
+    a law too slow to swing the payload does not win), plus ``mission_penalty(holds)`` for a flight in
+    which a failsafe acted (the lift's, the set-down's or any other), that did not finish the mission or
+    is not ``ok``."""
+    ok = np.asarray(columns["ok"], dtype=bool)
+    total = np.zeros(ok.shape)
+    for k, hold in enumerate(holds, start=1):
+        for axis in AXES:
+            t_a = np.asarray(columns[f"leg{k}.T_a.{axis}"], dtype=float)
+            if axis.startswith("gamma"):
+                total += np.where(np.isfinite(t_a), t_a, hold)
+            else:
+                total += np.where(np.isfinite(t_a), 0.0, hold)
+    failed = np.nan_to_num(np.asarray(columns["mission.failsafes"], dtype=float), nan=1.0) > 0.0
+    done = np.asarray(columns["mission.done"], dtype=bool)
+    bad = failed | ~done | ~ok
+    return total + np.where(bad, mission_penalty(holds), 0.0)
+
+
+def mission_penalty(holds: Sequence[float]) -> float:
+    """What a failed mission flight adds (s): twice the worst score its legs can have."""
+    return 2.0 * len(AXES) * float(sum(holds))

@@ -17,8 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from app.config import with_mission
+from core.mission import Mission, describe_mission, mission_from_table
 from core.params import ParameterError
-from core.scenarios import apply_overrides, case
+from core.scenarios import Scenario, apply_overrides, case
 
 Value = float | str
 
@@ -127,9 +129,10 @@ def parse_random(text: str) -> RandomName:
 @dataclass(frozen=True, slots=True)
 class SweepSpec:
     """What a sweep flies: the base flight (case, controller, dotted overrides), the grid and the draws;
-    ``live``: the config file's ``[live]`` table, the station settings its flights with mocap faults fly."""
+    ``live``: the config file's ``[live]`` table, the station settings its flights with mocap faults fly;
+    ``mission``: a mission file's mission flown by every flight (None: the case's own, if it has one)."""
 
-    case: int
+    case: int | str
     controller: str
     base: dict[str, object]
     vary: tuple[Vary, ...] = ()
@@ -137,6 +140,7 @@ class SweepSpec:
     samples: int = 1
     seed: int = 0
     live: dict[str, object] = field(default_factory=dict)
+    mission: Mission | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -161,19 +165,47 @@ def check_spec(spec: SweepSpec) -> None:
         if name in seen:
             raise ParameterError(f"{name} is varied twice")
         seen.add(name)
-    base = case(spec.case)
     for v in spec.vary:
         for value in v.values:  # every value of a grid must be admissible (one flight each)
             try:
-                apply_overrides(base, {**spec.base, v.name: value})
+                scenario_of(spec, {v.name: value})
             except ParameterError as exc:
                 raise ParameterError(f"--vary {v.name}={value}: {exc}") from None
     for r in spec.random:  # the name must exist; each draw is checked when its flight is built
         probe = r.a if r.kind == "N" else 0.5 * (r.a + r.b)
         try:
-            apply_overrides(base, {**spec.base, r.name: probe})
+            scenario_of(spec, {r.name: probe})
         except ParameterError as exc:
             raise ParameterError(f"--random {r.name}: {exc}") from None
+
+
+def scenario_of(spec: SweepSpec, values: dict[str, Value]) -> Scenario:
+    """The scenario of a flight with the varied ``values``: the case with the base overrides and ``values``
+    applied, flying ``spec.mission`` if there is one (``app.config.with_mission``: started on the floor
+    under its hover point; the flight's duration as set, else the mission's longest)."""
+    sc = apply_overrides(case(spec.case), {**spec.base, **values})
+    if spec.mission is None:
+        return sc
+    duration = spec.base.get("scenario.duration", values.get("scenario.duration"))
+    return with_mission(sc, spec.mission, None if duration is None else float(duration))  # type: ignore[arg-type]
+
+
+def mission_json(mission: Mission | None) -> dict[str, object] | None:
+    """A mission as ``sweep.json`` records it (``core.mission.describe_mission``)."""
+    return None if mission is None else describe_mission(mission)
+
+
+def mission_from_json(obj: dict[str, object] | None) -> Mission | None:
+    """The mission ``mission_json`` recorded."""
+    if obj is None:
+        return None
+    legs = [{k: v for k, v in leg.items() if v is not None} for leg in obj["legs"]]  # type: ignore[attr-defined]
+    table: dict[str, object] = {"name": obj["name"], "leg": legs}
+    if obj.get("takeoff") is not None:
+        table["takeoff"] = obj["takeoff"]
+    if obj.get("setdown") is not None:
+        table["setdown"] = obj["setdown"]
+    return mission_from_table(table)
 
 
 def flight_seed(seed: int, flight: int) -> int:

@@ -23,18 +23,37 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from app.batch.engines import Engine, run_all
-from app.batch.spec import RandomName, SweepSpec, Vary, check_spec, flight_seed, flight_values
+from app.batch.spec import (
+    RandomName,
+    SweepSpec,
+    Vary,
+    check_spec,
+    flight_seed,
+    flight_values,
+    mission_from_json,
+    mission_json,
+    scenario_of,
+)
 from app.errors import ConfigError
-from app.station.settings import LiveSettings
+from app.station.settings import LiveSettings, check_mission
 from core.engine import SUMMARY_COLUMNS, FlightSpec
+from core.mission_record import mission_column_names
 from core.params import as_dict
-from core.scenarios import Scenario, apply_overrides, case
+from core.scenarios import Scenario
 
 TABLE = "sweep.parquet"
 SPEC_FILE = "sweep.json"
 REPORT = "sweep.html"
-#: The metric columns of the table: the engine's, with ``ok`` last.
+#: The metric columns of the table: the engine's, with ``ok`` last (then, for missions, the engine's
+#: ``mission.*`` and ``leg<k>.*`` columns of ``core.mission_record``).
 METRIC_COLUMNS: tuple[str, ...] = (*(c for c in SUMMARY_COLUMNS if c != "ok"), "ok")
+
+
+def metric_columns(specs: Sequence[FlightSpec]) -> tuple[str, ...]:
+    """The metric columns of a sweep of ``specs``: ``METRIC_COLUMNS``, and the mission's when one flies."""
+    n_legs = max((len(s.scenario.mission.legs) for s in specs if s.scenario.mission is not None), default=0)
+    missions = any(s.scenario.mission is not None for s in specs)
+    return METRIC_COLUMNS + (mission_column_names(n_legs) if missions else ())
 
 
 def versions(engine_name: str) -> dict[str, str]:
@@ -58,13 +77,14 @@ def flight_specs(spec: SweepSpec) -> tuple[dict[str, list[Any]], list[FlightSpec
     """
     check_spec(spec)
     values = flight_values(spec)
-    base = case(spec.case)
     names = list(values)
-    sup = LiveSettings.from_table(spec.live).supervision()
+    settings = LiveSettings.from_table(spec.live)
+    sup = settings.supervision()
     specs: list[FlightSpec] = []
     for i in range(spec.n_flights):
-        overrides = {**spec.base, **{name: values[name][i] for name in names}}
-        sc = apply_overrides(base, overrides)
+        sc = scenario_of(spec, {name: values[name][i] for name in names})
+        if sc.mission is not None:
+            check_mission(sc, settings)
         specs.append(
             FlightSpec(
                 scenario=sc,
@@ -78,7 +98,7 @@ def flight_specs(spec: SweepSpec) -> tuple[dict[str, list[Any]], list[FlightSpec
 
 
 def base_scenario(spec: SweepSpec) -> Scenario:
-    return apply_overrides(case(spec.case), dict(spec.base))
+    return scenario_of(spec, {})
 
 
 def spec_json(spec: SweepSpec, engine: dict[str, Any]) -> dict[str, Any]:
@@ -97,6 +117,7 @@ def spec_json(spec: SweepSpec, engine: dict[str, Any]) -> dict[str, Any]:
         "samples": spec.samples,
         "seed": spec.seed,
         "live": dict(spec.live),
+        "mission": mission_json(spec.mission if spec.mission is not None else sc.mission),
         "flights": spec.n_flights,
         "engine": engine,
         "versions": versions(str(engine.get("name"))),
@@ -106,7 +127,7 @@ def spec_json(spec: SweepSpec, engine: dict[str, Any]) -> dict[str, Any]:
 def spec_from_json(obj: Mapping[str, Any]) -> SweepSpec:
     """The ``SweepSpec`` a ``sweep.json`` describes."""
     return SweepSpec(
-        case=int(obj["case"]),
+        case=obj["case"] if isinstance(obj["case"], str) else int(obj["case"]),
         controller=str(obj["controller"]),
         base=dict(obj["base_overrides"]),
         vary=tuple(Vary(v["name"], tuple(v["values"])) for v in obj["vary"]),
@@ -114,6 +135,7 @@ def spec_from_json(obj: Mapping[str, Any]) -> SweepSpec:
         samples=int(obj["samples"]),
         seed=int(obj["seed"]),
         live=dict(obj.get("live") or {}),
+        mission=mission_from_json(obj.get("mission")),
     )
 
 
@@ -125,7 +147,10 @@ def _column(name: str, values: np.ndarray) -> pa.Array:
 
 
 def sweep_table(
-    flights: np.ndarray, values: Mapping[str, Sequence[Any]], metrics: Mapping[str, np.ndarray]
+    flights: np.ndarray,
+    values: Mapping[str, Sequence[Any]],
+    metrics: Mapping[str, np.ndarray],
+    columns: Sequence[str] = METRIC_COLUMNS,
 ) -> pa.Table:
     """The table of the finished flights ``flights`` (indices into ``values`` and ``metrics`` rows)."""
     cols: dict[str, pa.Array] = {"flight": pa.array(flights, type=pa.int64())}
@@ -134,7 +159,7 @@ def sweep_table(
         cols[name] = pa.array(
             picked, type=pa.string() if picked and isinstance(picked[0], str) else pa.float64()
         )
-    for name in METRIC_COLUMNS:
+    for name in columns:
         cols[name] = _column(name, metrics[name][flights])
     return pa.table(cols)
 
@@ -161,7 +186,8 @@ def run_sweep(
     """
     values, specs = flight_specs(spec)
     n = len(specs)
-    metrics = {c: np.full(n, False) if c == "ok" else np.full(n, np.nan) for c in METRIC_COLUMNS}
+    columns = metric_columns(specs)
+    metrics = {c: np.full(n, False) if c in ("ok", "mission.done") else np.full(n, np.nan) for c in columns}
     finished = np.zeros(n, dtype=bool)
     info = spec_json(spec, engine.describe())
     out.mkdir(parents=True, exist_ok=True)
@@ -170,14 +196,14 @@ def run_sweep(
     try:
         for indices, summary in run_all(engine, specs, on_progress):
             idx = np.asarray(indices)
-            for c in METRIC_COLUMNS:
+            for c in columns:
                 metrics[c][idx] = np.asarray(summary.columns[c])
             finished[idx] = True
     except KeyboardInterrupt as exc:
         interrupted = exc
     elapsed = time.monotonic() - started
     done = np.flatnonzero(finished)
-    table = sweep_table(done, values, metrics)
+    table = sweep_table(done, values, metrics, columns)
     simulated = float(sum(specs[i].scenario.duration for i in done))
     info.update(
         {
@@ -227,8 +253,7 @@ def row_flight(folder: Path, row: int) -> tuple[FlightSpec, dict[str, Any], Live
         )
     index = flights.index(row)
     record = {name: table.column(name)[index].as_py() for name in table.column_names}
-    overrides = {**spec.base, **{name: record[name] for name in spec.names}}
-    sc = apply_overrides(case(spec.case), overrides)
+    sc = scenario_of(spec, {name: record[name] for name in spec.names})
     settings = LiveSettings.from_table(spec.live)
     return (
         FlightSpec(sc, spec.controller, flight_seed(spec.seed, row), settings.supervision(), station=True),

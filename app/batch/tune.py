@@ -24,9 +24,10 @@ from typing import Any
 import numpy as np
 
 from app.batch.engines import Engine, run_all
-from app.batch.score import flight_score
+from app.batch.score import flight_score, mission_penalty, mission_score
 from core.conditions import evaluate
 from core.engine import SUMMARY_COLUMNS, FlightSpec, Supervision
+from core.mission_record import mission_column_names
 from core.params import Gains, ParameterError, as_dict, field_meta, with_values
 from core.scenarios import Scenario
 
@@ -125,6 +126,9 @@ class TuneSetup:
     seed: int = 0
     #: The station settings of flights with mocap faults (the config's ``[live]``).
     supervision: Supervision = Supervision()
+    #: Flights of a mission: its legs' ``hold_s`` (s); scored by ``app.batch.score.mission_score`` (the
+    #: swing's ``T_a`` of every leg, failsafes and unfinished missions penalised). None: cases.
+    mission_holds: tuple[float, ...] | None = None
 
 
 @dataclass
@@ -195,14 +199,20 @@ def evaluate_generation(
     ]
     n = len(setup.flights)
     durations = np.array([sc.duration for sc in setup.flights])
-    columns = {c: np.empty(len(specs), dtype=bool if c == "ok" else float) for c in SUMMARY_COLUMNS}
+    holds = setup.mission_holds
+    names = SUMMARY_COLUMNS + (mission_column_names(len(holds)) if holds is not None else ())
+    columns = {c: np.empty(len(specs), dtype=bool if c in ("ok", "mission.done") else float) for c in names}
     for indices, summary in run_all(engine, specs, chunk=len(specs) if engine.name == "local" else None):
-        for c in SUMMARY_COLUMNS:
+        for c in names:
             columns[c][np.asarray(indices)] = summary.columns[c]
-    scores = (
-        flight_score(columns, np.tile(durations, len(fly))).reshape(len(fly), n) if fly else np.empty((0, n))
-    )
-    penalty = 5.0 * float(durations.max()) * 2.0  # worse than any flown candidate
+    if not fly:
+        scores = np.empty((0, n))
+    elif holds is not None:
+        scores = mission_score(columns, holds).reshape(len(fly), n)
+    else:
+        scores = flight_score(columns, np.tile(durations, len(fly))).reshape(len(fly), n)
+    # worse than any flown candidate
+    penalty = 5.0 * float(durations.max()) * 2.0 if holds is None else 2.0 * mission_penalty(holds)
     out: list[tuple[float, float, float, bool | None]] = []
     row = 0
     for ok in passes:

@@ -35,7 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--listen", metavar="ENDPOINT", action="append", default=[], help="zenoh endpoint to listen on"
     )
     p.add_argument(
-        "--case", type=int, default=1, help="paper case 1-4: plant, start state, disturbance (default 1)"
+        "--case",
+        default="1",
+        help="paper case 1-4, slack or floor: plant, start state, disturbance, floor (default 1)",
     )
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--rate", type=float, default=240.0, help="mocap rate in Hz (default 240)")

@@ -10,7 +10,7 @@ from pathlib import Path
 from app.batch.engines import ENGINES, make_engine
 from app.batch.progress import Progress
 from app.batch.spec import SweepSpec, parse_random, parse_vary
-from app.config import load_config, overrides_from
+from app.config import load_config, load_mission, overrides_from
 from app.flight import CONTROLLERS
 from app.station.settings import live_table
 from core.params import ParameterError
@@ -20,7 +20,13 @@ HELP = "fly a grid or Monte Carlo of flights through the compiled engine into on
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--case", type=int, default=1, help="paper case 1-4 (default 1)")
+    p.add_argument("--case", default="1", help="paper case 1-4, slack or floor (default 1)")
+    p.add_argument(
+        "--mission",
+        default=None,
+        metavar="FILE",
+        help="every flight flies the legs (and take-off, set-down) of a mission file (TOML)",
+    )
     p.add_argument("--controller", default="adaptive", help="adaptive or lqr (default adaptive)")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="K=V")
     p.add_argument("--duration", type=float, default=None, help="flight length in s (default: the case's)")
@@ -70,7 +76,7 @@ def sweep_spec_from_args(args: argparse.Namespace) -> SweepSpec:
     if args.duration is not None:
         base["scenario.duration"] = args.duration
     return SweepSpec(
-        case=args.case,
+        case=int(args.case) if args.case.strip().isdigit() else args.case.strip(),
         controller=args.controller,
         base=base,
         vary=tuple(parse_vary(t) for t in args.vary),
@@ -78,6 +84,7 @@ def sweep_spec_from_args(args: argparse.Namespace) -> SweepSpec:
         samples=args.samples,
         seed=args.seed,
         live=live_table(config),
+        mission=load_mission(Path(args.mission)) if args.mission is not None else None,
     )
 
 

@@ -25,6 +25,17 @@ LINE_INTERVAL = 5.0
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cases", default="1,2,3,4", help="cases to fly, comma-separated (default 1,2,3,4)")
+    p.add_argument(
+        "--case",
+        default=None,
+        help="tune on one case's mission instead (floor: floor to floor; with --mission any case)",
+    )
+    p.add_argument(
+        "--mission",
+        default=None,
+        metavar="FILE",
+        help="tune on a mission file (TOML): the swing T_a of every leg, failsafes penalised",
+    )
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="K=V")
     p.add_argument(
         "--duration",
@@ -104,6 +115,8 @@ class GenerationLines:
 
 def run(args: argparse.Namespace) -> int:
     _check(args)
+    if args.case is not None or args.mission is not None:
+        return run_mission(args)
     import numpy as np
 
     from app.batch.engines import make_engine
@@ -208,6 +221,115 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"  {mark} case {r['case']} {r['reference']:<14} {r['axis']:<8} tuned {r['tuned']:7.3f} s  target {r['target']:7.3f} s"
         )
+    print(f"gains: {out / 'tuned.toml'}")
+    print(f"trials: {out / 'trials.parquet'}")
+    print(f"report: {out / 'tune.html'}")
+    return 130 if result.interrupted else 0
+
+
+def run_mission(args: argparse.Namespace) -> int:
+    """``tune`` on a mission (``app.batch.tune_mission``): the same search, scored on its legs' swing."""
+    import numpy as np
+
+    from app.batch.engines import make_engine
+    from app.batch.score import mission_penalty
+    from app.batch.tune import (
+        TuneSetup,
+        best_gains,
+        gains_toml,
+        parse_objective,
+        sampled_plants,
+        search_box,
+        tune,
+    )
+    from app.batch.tune_mission import beats_on_every_leg, mission_lines, mission_outcome, mission_report
+    from app.batch.tune_report import write_trials, write_tune_report
+    from app.config import load_mission, with_mission
+    from app.station.settings import check_mission, live_settings_from_config
+    from core.mission import describe_mission
+    from core.scenarios import apply_overrides, case
+
+    if args.require_conditions:
+        raise ParameterError("--require-conditions does not apply to a mission (its legs start in flight)")
+    config = load_config(args.config, args.assignments)
+    overrides = {**TUNE_DEFAULTS, **overrides_from(config, args.assignments)}
+    if args.duration is not None:
+        overrides["scenario.duration"] = args.duration
+    sc = apply_overrides(case(args.case if args.case is not None else "floor"), overrides)
+    if args.mission is not None:
+        sc = with_mission(sc, load_mission(Path(args.mission)), args.duration)
+    if sc.mission is None:
+        raise ParameterError(f"case {args.case} has no mission: give one with --mission FILE")
+    settings = live_settings_from_config(config)
+    check_mission(sc, settings)
+    rng = np.random.default_rng(np.random.SeedSequence([args.seed, 0x91A]))
+    flights = tuple(sampled_plants(sc, args.samples, rng))
+    names = tuple(s.strip() for s in args.gains.split(",") if s.strip())
+    holds = tuple(leg.hold_s for leg in sc.mission.legs)
+    setup = TuneSetup(
+        flights=flights,
+        base_gains=sc.gains,
+        names=names,
+        box=search_box(names, flights),
+        objective=parse_objective(args.objective),
+        seed=args.seed,
+        supervision=settings.supervision(),
+        mission_holds=holds,
+    )
+    out = Path(args.out) if args.out else Path("tunes") / dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    out.mkdir(parents=True, exist_ok=True)
+    engine = make_engine(args.engine, args.scheduler)
+    try:
+        lines = GenerationLines(args.trials)
+        result = tune(setup, engine, args.sampler, args.trials, args.time_limit, args.popsize, lines)
+        if sys.stderr.isatty():
+            sys.stderr.write("\n")
+        tuned = best_gains(setup, result)
+        engine_info = engine.describe()
+    finally:
+        engine.close()
+    results = {
+        name: mission_outcome(sc, g, setup.supervision) for name, g in (("paper", sc.gains), ("tuned", tuned))
+    }
+    info: dict[str, Any] = {
+        "case": args.case,
+        "mission": describe_mission(sc.mission),
+        "samples": args.samples,
+        "objective": args.objective,
+        "score": "sum over legs of T_a.gamma_x + T_a.gamma_y (app.batch.score.mission_score)",
+        "failure_penalty_s": mission_penalty(holds),
+        "sampler": args.sampler,
+        "seed": args.seed,
+        "overrides": dict(overrides),
+        "gains_searched": list(names),
+        "box": {n: list(b) for n, b in setup.box.items()},
+        "engine": engine_info,
+        "trials": len(result.trials),
+        "wall_s": round(result.wall_s, 2),
+        "flights": result.flights_flown,
+        "interrupted": result.interrupted,
+        "best_objective": result.best.objective if result.best else None,
+        "mission_legs": results,
+        "beats_paper_every_leg": beats_on_every_leg(results["paper"], results["tuned"]),
+    }
+    stamp = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+    comment = [
+        f"swingfree tune, {stamp}: mission {sc.mission.name}, objective {args.objective} of the legs' swing T_a, "
+        f"{args.samples} plants, {len(result.trials)} candidates ({args.sampler}), seed {args.seed}.",
+        f"Best objective {info['best_objective']} s. Load with: swingfree fly --config THIS_FILE",
+    ]
+    (out / "tuned.toml").write_text(gains_toml(tuned, comment))
+    write_trials(out / "trials.parquet", result, names)
+    (out / "tune.json").write_text(json.dumps(info, indent=2, default=float) + "\n")
+    write_tune_report(out / "tune.html", mission_report(info, names))
+    best = info["best_objective"]
+    print(
+        f"{len(result.trials)} candidates in {result.wall_s:.1f} s ({result.flights_flown} flights); best objective "
+        f"{best if best is None else format(best, '.3f')} s"
+        + (" (interrupted)" if result.interrupted else "")
+    )
+    print("\n".join(mission_lines(results)))
+    print(f"tuned beats the paper's gains on every leg: {info['beats_paper_every_leg']}")
     print(f"gains: {out / 'tuned.toml'}")
     print(f"trials: {out / 'trials.parquet'}")
     print(f"report: {out / 'tune.html'}")

@@ -58,6 +58,29 @@ def tick_input(
     )
 
 
+def offer_events(
+    offer: Offer, counters: dict[str, int], drops: DropCounter, now: float
+) -> list[tuple[str, dict[str, object], str]]:
+    """Count one offered sample in ``counters`` (accepted, rejected by reason in ``drops``, the gate's notes)
+    and return the events to record with their log lines: a rejection at most once a second per reason, a
+    note each time (a payload jump only the first time)."""
+    if offer.reason is not None:
+        counters["mocap_rejected"] += 1
+        n, report = drops.add(offer.reason, now)
+        if not report:
+            return []
+        more = f" [{n} in the last second]" if n > 1 else ""
+        details: dict[str, object] = {"reason": offer.reason, "count": n, "example": offer.detail[:120]}
+        return [("mocap_rejected", details, f"mocap dropped ({offer.reason}): {offer.detail}{more}")]
+    counters["mocap_accepted"] += 1
+    events: list[tuple[str, dict[str, object], str]] = []
+    for note in offer.notes:
+        counters[note] = counters.get(note, 0) + 1
+        if note != "payload_jump" or counters[note] == 1:
+            events.append(("mocap_" + note, {"seq": offer.seq}, f"mocap: {note} at seq {offer.seq}"))
+    return events
+
+
 class DropCounter:
     """Counts drops by reason; the first of each reason is reported at once, the rest at most once a second."""
 

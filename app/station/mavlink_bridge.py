@@ -239,8 +239,8 @@ class MavlinkBridge:
         st = self.link.status()
         if action == "none" or not st.connected or not (self.mailbox.gate.is_set() or st.armed):
             return  # never flew: nothing to end
-        log.info("flight over: asking the autopilot to %s", action)
-        if action == "disarm":
+        log.info("flight over: asking the autopilot to %s", "disarm" if action == "station" else action)
+        if action in ("disarm", "station"):  # station: it has landed the vehicle itself
             self.link.disarm()
         else:
             self.link.set_mode(action)

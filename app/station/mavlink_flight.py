@@ -143,6 +143,8 @@ def run_fly_mavlink(args: argparse.Namespace) -> int:
         "hover_estimate": hover,
     }
     meta["live"] = {"settings": live.describe(), "counters": flight.loop.snapshot_counters()}
+    if flight.loop.ended_at is not None and sc.mission is None:  # the station's own landing follows
+        meta["metrics_until"] = flight.loop.ended_at
     t_end = rec.t_last if math.isfinite(rec.t_last) else 0.0
     metrics = write_flight(
         folder, FlightResult(recorder=rec, metadata=meta), args.controller, report=not args.no_report

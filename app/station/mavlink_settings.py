@@ -17,7 +17,9 @@ from typing import Any
 from app.errors import ConfigError
 from app.station.settings import LiveSettings, live_settings_from_config
 
-ON_END = ("land", "hold", "disarm", "none")
+#: ``station``: the station's own landing (a mission's set-down and landing), then disarm; the others are
+#: asked of the autopilot when the flight ends.
+ON_END = ("station", "land", "hold", "disarm", "none")
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,8 +28,9 @@ class MavlinkSettings:
 
     ``autopilot``: ``auto`` (from the heartbeat), ``px4`` or ``ardupilot``; ``signing_key``: key file, signing
     on when given; ``arm``: the ground station switches to OFFBOARD/GUIDED_NOGPS and arms by itself (else it
-    waits for the pilot to); ``on_end``: what to ask of the autopilot when the flight ends (``land``,
-    ``hold``, ``disarm``, ``none``); ``wait_s``: how long to wait for the heartbeat and for armed+offboard;
+    waits for the pilot to); ``on_end``: how the flight ends (``station``, the default: the station lands
+    the vehicle itself, a mission with its set-down and landing, then disarms it; or what to ask of the
+    autopilot: ``land``, ``hold``, ``disarm``, ``none``); ``wait_s``: how long to wait for the heartbeat and for armed+offboard;
     ``thrust_model``: ``linear`` or ``quadratic`` normalisation around the hover thrust;
     ``command_rate_hz`` / ``min_rate_hz``: the most and the fewest ``SET_ATTITUDE_TARGET`` per s;
     ``mocap_rate_hz``: the most mocap messages forwarded per s; ``forward_mocap``: forward zenoh mocap.
@@ -38,7 +41,7 @@ class MavlinkSettings:
     source_system: int = 255
     target_system: int | None = None
     arm: bool = False
-    on_end: str = "land"
+    on_end: str = "station"
     wait_s: float = 30.0
     thrust_model: str = "linear"
     command_rate_hz: float = 100.0
@@ -126,10 +129,13 @@ def settings_from(config: Mapping[str, Any], overrides: Mapping[str, str]) -> Ma
 
 
 def live_settings_for_mavlink(config: Mapping[str, Any], settings: MavlinkSettings) -> LiveSettings:
-    """``[live]`` settings with the watchdog fast enough for ``min_rate_hz`` and a 35 deg default tilt."""
+    """``[live]`` settings with the watchdog fast enough for ``min_rate_hz``, a 35 deg default tilt, and
+    ``[live] on_end`` from ``mavlink.on_end`` (``station``: the station lands; else the autopilot does)."""
     live = live_settings_from_config(config)
     table = config.get("live", {})
     changes: dict[str, Any] = {"watchdog_s": min(live.watchdog_s, 1.0 / settings.min_rate_hz)}
     if "max_tilt_deg" not in table:
         changes["max_tilt_rad"] = math.radians(35.0)
+    if "on_end" not in table:  # the autopilot ends the flight unless the station lands it itself
+        changes["on_end"] = "land" if settings.on_end == "station" else "none"
     return dataclasses.replace(live, **changes)

@@ -9,6 +9,7 @@ from concurrent.futures import Future
 from app.recording.recorder import FlightRecorder
 from app.station.mailbox import Mailbox
 from app.station.ticks import RecorderFactory
+from core.mission import Leg
 from core.scenarios import Scenario
 
 Vec3 = tuple[float, float, float]
@@ -35,6 +36,16 @@ class StationRequests:
     def takeoff(self) -> None:
         """Operator take-off: a mission that starts on the floor leaves ``ground`` now."""
         self.mailbox.put_local(("takeoff", None))
+
+    def setdown(self) -> None:
+        """Operator *Set down and land*: the legs end; the payload is set down (at the mission's point, or
+        below the vehicle), the vehicle moves off it and lands."""
+        self.mailbox.put_local(("setdown", None))
+
+    def fly_legs(self, legs: tuple[Leg, ...]) -> None:
+        """Operator legs (*Go to*, *Step test*: ``app.station.operator_legs``) from now, in place of the legs
+        not yet flown; checked in the loop (refused with a ``legs_refused`` event and a log line)."""
+        self.mailbox.put_local(("legs", tuple(legs)))
 
     def set_gains(self, changes: Mapping[str, object]) -> None:
         """Change some gains (validated by ``core.params.with_values`` in the loop, like ``gains/set``)."""

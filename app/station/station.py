@@ -24,8 +24,9 @@ from typing import Any
 
 from app.flight import make_controller
 from app.recording.recorder import FlightRecorder
-from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed
+from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed, offer_events
 from app.station.mailbox import Item, Mailbox
+from app.station.operator_legs import accept_legs
 from app.station.requests import StationRequests
 from app.station.settings import LiveSettings
 from app.station.steady import SteadyTicks
@@ -34,10 +35,10 @@ from app.station.ticks import (
     NoMocapError,
     RecorderFactory,
     StationTick,
-    barrier_warnings,
     cable_length_line,
     command_of,
     counter_snapshot,
+    first_sample_lines,
     flight_end,
     mission_events,
     next_deadline,
@@ -47,7 +48,8 @@ from app.station.ticks import (
 )
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
-from core.loop import LoopConfig, LoopState, initial_loop_state, loop_step
+from core.loop import LoopState, initial_loop_state, loop_step
+from core.mission import Leg
 from core.params import ParameterError, with_values
 from core.phases import NAN3
 from core.safety import Transition, failsafe_details
@@ -114,9 +116,8 @@ class Station(StationRequests):
         self._publish_state = publish_state
         self._clock = clock
         self._controller = make_controller(controller_name, sc)
-        self._loop: LoopState = initial_loop_state(
-            self._controller, sc.gains, sc.target, config=self._loop_config(sc)
-        )
+        config = self.settings.loop_config(sc) if supervised else None
+        self._loop: LoopState = initial_loop_state(self._controller, sc.gains, sc.target, config=config)
         warm_kernels(self._controller, self._loop)
         self.feed: Feed = feed if feed is not None else MocapFeed(sc.plant.l, settings)
         self._truth = truth
@@ -126,10 +127,8 @@ class Station(StationRequests):
         self._last_tick = -math.inf
         self._last_state = -math.inf
         self._cmd_seq = 0
-        self._kill = False
-        self._confirm = False
-        self._land = False
-        self._takeoff = False
+        self._kill = self._confirm = self._land = self._takeoff = self._setdown = False
+        self._legs: tuple[Leg, ...] | None = None
         self._swing_exempt = False
         #: Flight time (s) at which the flight's end began (``[live] on_end``: its landing then); None before.
         self.ended_at: float | None = None
@@ -149,10 +148,6 @@ class Station(StationRequests):
         """The mission has ended (landed on the floor, or its last leg held without a set-down)."""
         phases = self._loop.phases
         return phases is not None and phases.done
-
-    def _loop_config(self, sc: Scenario) -> LoopConfig | None:
-        """The supervision of ``sc``; None for an unsupervised station (the law alone)."""
-        return self.settings.loop_config(sc) if self.supervised else None
 
     @property
     def loop_state(self) -> LoopState:
@@ -248,8 +243,10 @@ class Station(StationRequests):
             self._operator(action, "zenoh", now)
         else:
             request, value = payload
-            if request in ("kill", "confirm", "land", "takeoff"):
+            if request in ("kill", "confirm", "land", "takeoff", "setdown"):
                 self._operator(request, "local", now)
+            elif request == "legs":
+                self._operator_legs(value, now)
             elif request == "gains":
                 self._apply_gains(value, "local")
             elif request == "begin":
@@ -275,7 +272,7 @@ class Station(StationRequests):
             return
         try:
             controller = make_controller(controller_name, sc)
-            config = self._loop_config(sc)
+            config = self.settings.loop_config(sc) if self.supervised else None
         except ParameterError as exc:
             done.set_result(str(exc))
             return
@@ -293,12 +290,27 @@ class Station(StationRequests):
             self._kill = True
         elif action == "land":
             self._land = True
-        elif action == "takeoff":
-            self._takeoff = True
+        elif action == "legs":
+            pass  # set by _operator_legs
+        elif action in ("takeoff", "setdown"):
+            self._takeoff, self._setdown = (
+                self._takeoff or action == "takeoff",
+                self._setdown or action == "setdown",
+            )
         else:
             self._confirm = True
         if not self._stepping:
             self._tick(now, None)
+
+    def _operator_legs(self, legs: tuple[Leg, ...], now: float) -> None:
+        """The operator's legs, checked (``app.station.operator_legs``), flown from the next tick."""
+        self._loop, why = accept_legs(legs, self._loop, self.scenario, self.settings.loop_config)
+        if why is not None:
+            log.warning("operator legs refused: %s", why)
+            self._event("legs_refused", {"reason": why})
+            return
+        self._legs = legs
+        self._operator("legs", "local", now)
 
     def _apply_gains(self, changes: Mapping[str, object], source: str) -> None:
         try:
@@ -339,22 +351,11 @@ class Station(StationRequests):
             offer = feed.offer_sample(arrival, payload)
         else:
             offer = feed.offer(arrival, payload) if isinstance(payload, bytes) else Offer("source")
+        for kind, details, line in offer_events(offer, self.counters, self._drops, now):
+            log.warning(line)
+            self._event(kind, details)
         if offer.reason is not None:
-            self.counters["mocap_rejected"] += 1
-            n, report = self._drops.add(offer.reason, now)
-            if report:
-                more = f" [{n} in the last second]" if n > 1 else ""
-                log.warning("mocap dropped (%s): %s%s", offer.reason, offer.detail, more)
-                self._event(
-                    "mocap_rejected", {"reason": offer.reason, "count": n, "example": offer.detail[:120]}
-                )
             return
-        self.counters["mocap_accepted"] += 1
-        for note in offer.notes:
-            self.counters[note] = self.counters.get(note, 0) + 1
-            if note != "payload_jump" or self.counters[note] == 1:
-                log.warning("mocap: %s at seq %s", note, offer.seq)
-                self._event("mocap_" + note, {"seq": offer.seq})
         if offer.cable_changed:
             self._cable_warning()
         self._accepted(arrival)
@@ -406,12 +407,8 @@ class Station(StationRequests):
         if meas is None:
             return
         self.first_sample = meas
-        target = self._loop.target
-        where = "first mocap: quadrotor at (%.3f, %.3f, %.3f) m; target (%.3f, %.3f, %.3f) m"
-        log.info(where, *meas.q[:3], *target)
-        if self.scenario.barrier == "error" and self.scenario.mission is None:  # legs: validate_mission
-            for line in barrier_warnings(meas, target, self._loop.gains):
-                log.warning(line)
+        for level, line in first_sample_lines(meas, self._loop.target, self._loop.gains, self.scenario):
+            log.log(level, line)
 
     def _tick(self, now: float, mocap_seq: int | None) -> None:
         t_start = time.perf_counter()
@@ -423,15 +420,18 @@ class Station(StationRequests):
         else:  # the paper's model in simulated time: every tick, the first too, is one control period
             dt = 1.0 / self.scenario.control_rate
         done = None
-        actions = self._kill or self._confirm or self._land or self._takeoff
+        actions = self._kill or self._confirm or self._land or self._takeoff or self._setdown or self._legs
         if self._loop is self.steady.loop and link_ok and not actions:
             seqs, publish = (mocap_seq, self._cmd_seq), self._publish_cmd
             done = self.steady.tick(self.feed, self._controller, self._loop, (now, t_loop, dt), seqs, publish)
         if done is None:
             inp = self.feed.loop_input(now, t_loop, self._kill, self._confirm, link_ok)
-            if self._land or self._takeoff:
-                inp = dataclasses.replace(inp, land=self._land, takeoff=self._takeoff)
-            self._kill = self._confirm = self._land = self._takeoff = False
+            if self._land or self._takeoff or self._setdown or self._legs:
+                inp = dataclasses.replace(
+                    inp, land=self._land, takeoff=self._takeoff, setdown=self._setdown, legs=self._legs
+                )
+            self._kill = self._confirm = self._land = self._takeoff = self._setdown = False
+            self._legs = None
             mode_before = self._loop.mode
             out, self._loop = loop_step(self._controller, self._loop, inp, dt)
             if out.phase_reason or out.swing_exempt != self._swing_exempt:

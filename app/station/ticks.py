@@ -3,6 +3,7 @@ watchdog deadline. Pure functions of the tick's values (no loop state)."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -17,6 +18,7 @@ from core.kernels.steady_tick import N_OUT
 from core.loop import LoopInput, LoopOutput, LoopState, loop_step
 from core.params import Gains, as_dict
 from core.safety import SafetyState
+from core.scenarios import Scenario
 from transports.codec import Command
 
 Vec3 = tuple[float, float, float]
@@ -257,3 +259,20 @@ def flight_end(
     if ended_at is None:
         return False, t, True
     return loop.landed or loop.mode == "kill" or t - ended_at >= END_LAND_S, ended_at, False
+
+
+def first_sample_lines(meas: Measurement, target: Vec3, gains: Gains, sc: Scenario) -> list[tuple[int, str]]:
+    """The log lines (level, text) of a station's first mocap sample: where the vehicle is and the target,
+    and, for one step to the target under the error barrier, a start outside the barrier (a mission's legs
+    were checked by ``core.mission.validate_mission``)."""
+    q = meas.q
+    lines = [
+        (
+            logging.INFO,
+            f"first mocap: quadrotor at ({q[0]:.3f}, {q[1]:.3f}, {q[2]:.3f}) m; "
+            f"target ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) m",
+        )
+    ]
+    if sc.barrier == "error" and sc.mission is None:
+        lines += [(logging.WARNING, line) for line in barrier_warnings(meas, target, gains)]
+    return lines

@@ -164,4 +164,5 @@ C_TENSION = 23  # N, the cable tension the model needs (negative: a rigid cable 
 C_SLACK = 24  # 1.0 when the cable is slack (hybrid) or would be (rigid: tension below zero)
 C_MODE = 25  # the station's mode (``core.kernels.supervision.MODE_*``; a plain flight leaves 0)
 C_TRUE = 26  # 10: the true state (q, dq) of a supervised flight, whose C_Q, C_DQ are the estimate
-N_RECORD = 36
+C_LEG = 36  # the leg of a mission flown (1-based; 0: none, and a flight without a mission)
+N_RECORD = 37

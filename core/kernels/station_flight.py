@@ -24,15 +24,16 @@ import math
 
 import numpy as np
 
-from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, flight_ticks, fly, plant_values
+from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, flight_ticks, plant_values
 from core.kernels.integrate import substeps
-from core.kernels.jit import kernel, parallel_kernel, prange
+from core.kernels.jit import inline_kernel, kernel
 from core.kernels.laws import adaptive_step, lqr_force
 from core.kernels.layout import (
     C_AT_LIMIT,
     C_DQ,
     C_EST,
     C_FORCE,
+    C_LEG,
     C_MODE,
     C_Q,
     C_SLACK,
@@ -42,7 +43,6 @@ from core.kernels.layout import (
     C_TILT,
     C_TRUE,
     CONTROLLER_ADAPTIVE,
-    N_RECORD,
     P_FLOOR,
     P_L,
     PLANT_ATTITUDE,
@@ -80,6 +80,20 @@ from core.kernels.layout import (
     S_YAW,
 )
 from core.kernels.metrics import add_tick, finish, new_accumulators
+from core.kernels.mission import M_LEGS, M_N_LEGS, PS_DONE, PS_FORCE_Z, PS_PHASE, initial_phase_state
+from core.kernels.mission_tick import (
+    MO_DONE,
+    MO_DONE_T,
+    MO_PHASE,
+    MO_ROWS,
+    close_run,
+    count_failsafe,
+    exempt_swing,
+    leg_tick,
+    mission_out_start,
+    mission_tick,
+    new_run,
+)
 from core.kernels.plant_tick import plant_advance, plant_inputs
 from core.kernels.quat import level_attitude
 from core.kernels.slack import N_HYBRID, TAUT, X_MODE, hybrid_coordinates, hybrid_kick
@@ -104,7 +118,6 @@ from core.kernels.supervision import (
     V_MAX_AHEAD,
     V_NOISE,
     V_NOISE_SEED,
-    V_ON,
     V_PLOSS_D,
     V_PLOSS_ON,
     V_PLOSS_T,
@@ -127,6 +140,20 @@ from core.kernels.supervision import (
 from core.kernels.wind import N_WIND, wind_series
 from core.metrics import TAIL_SECONDS
 
+
+@inline_kernel
+def _payload_at(
+    x: tuple[float, ...], xh: np.ndarray, length: float, floor: bool
+) -> tuple[float, float, float]:
+    """The payload's true position (m, world): at ``length`` along the cable; over a floor with the cable
+    slack where the free payload is (``app.station.sim_port.SimPlantPort.payload_truth``)."""
+    if floor and xh[X_MODE] != TAUT:
+        return xh[6], xh[7], xh[8]
+    sx, cx = math.sin(x[3]), math.cos(x[3])
+    sy, cy = math.sin(x[4]), math.cos(x[4])
+    return x[0] + length * sx * cy, x[1] + length * sy, x[2] - length * cx * cy
+
+
 # A queued frame: arrival (s), sender time (s), seq, quadrotor x, y, z, payload x, y, z (m), payload valid.
 F_ARRIVAL, F_T, F_SEQ, F_QUAD, F_PAYLOAD, F_PAYLOAD_VALID = 0, 1, 2, 3, 6, 9
 N_FRAME = 10
@@ -142,10 +169,18 @@ def fly_supervised(
     bands: np.ndarray,
     summary: np.ndarray,
     record: np.ndarray,
+    mission: np.ndarray,
+    mission_out: np.ndarray,
 ) -> None:
     """Fly one supervised flight (the module docstring) of ``setup`` (``S_*``) on ``plant`` (``P_*``) with
     ``gains`` (``G_*``) or ``lqr_gain``, supervised as the record ``sup`` (``V_*``) says; write its summary
-    (``R_*``) into ``summary`` and, if ``record`` has rows, every recorded tick (``C_*``)."""
+    (``R_*``) into ``summary`` and, if ``record`` has rows, every recorded tick (``C_*``).
+
+    With a mission (``mission``, ``core.kernels.mission.M_*``; an empty or leg-less record: none) the
+    flight goes through its phases as ``core.loop`` does (``core.kernels.mission_tick``), writes the
+    mission's output (``MO_*``) into ``mission_out`` and ends as ``fly_station`` does: at the duration, or
+    ``control_rate`` ticks after the mission is done. The payload the phases measure: its true position
+    (``V_TRUTH``), else that of the last accepted frame."""
     dt = 1.0 / setup[S_CONTROL_RATE]
     physics_dt = 1.0 / setup[S_PHYSICS_RATE]
     n_ticks = flight_ticks(setup[S_DURATION], setup[S_CONTROL_RATE])
@@ -161,6 +196,16 @@ def fly_supervised(
     length = plant[P_L]
     pl = plant_values(plant)  # values the compiler can keep out of the tick (``core.kernels.flight.fly``)
     nan = math.nan
+    flies_mission = mission.shape[0] > M_LEGS and mission[M_N_LEGS] > 0.0
+    law_gains = gains.copy()
+    ps = initial_phase_state(mission) if flies_mission else np.zeros(1)
+    run, leg_acc = new_run()
+    if flies_mission:
+        mission_out_start(mission_out)
+    p_meas = (nan, nan, nan)
+    done_at = -1
+    t_last = 0.0
+    out_mode = MODE_IDLE
     # The plant, on its stand until the first command that is not idle.
     x = (
         setup[S_Q0],
@@ -238,11 +283,7 @@ def fly_supervised(
         elif not (active and in_window(sup[V_LOSS_ON], sup[V_LOSS_T], sup[V_LOSS_D], t_plant)):
             seq += 1
             lost = active and in_window(sup[V_PLOSS_ON], sup[V_PLOSS_T], sup[V_PLOSS_D], t_plant)
-            sx, cx = math.sin(x[3]), math.cos(x[3])
-            sy, cy = math.sin(x[4]), math.cos(x[4])
-            p = (x[0] + length * sx * cy, x[1] + length * sy, x[2] - length * cx * cy)
-            if floor and xh[X_MODE] != TAUT:  # the payload where it is, not at l along the cable's direction
-                p = (xh[6], xh[7], xh[8])
+            p = _payload_at(x, xh, length, floor)
             slot = (head + queued) % capacity
             queue[slot, F_ARRIVAL], queue[slot, F_T], queue[slot, F_SEQ] = now + latency, now, seq
             for k in range(3):
@@ -273,6 +314,7 @@ def fly_supervised(
                 estimator_restart(est_state, reanchored)
             swing_taken = estimator_update(est_state, sup, f_t, quad, pay, valid, length)
             last_quad = arrival
+            p_meas = pay if valid else (nan, nan, nan)
             if swing_taken:
                 last_payload = arrival
             if not started:  # the first accepted frame: the flight's t = 0
@@ -281,6 +323,8 @@ def fly_supervised(
         # 2. The station ticks.
         if truth:
             q, dq = (x[0], x[1], x[2], x[3], x[4]), (x[5], x[6], x[7], x[8], x[9])
+            if flies_mission:
+                p_meas = _payload_at(x, xh, length, floor)
         else:
             _seen, q, dq = measurement(
                 est_state, now - last_quad if last_quad > -math.inf else 0.0, sup[V_MAX_AHEAD]
@@ -293,18 +337,29 @@ def fly_supervised(
             if not (math.isfinite(q[k]) and math.isfinite(dq[k])):
                 estimate_ok = False
         seen_q = q if estimate_ok else (0.0, 0.0, 0.0, 0.0, 0.0)
-        mode = safety_step(sf, sup, now - 0.0, mocap_age, payload_age, seen_q, estimate_ok)
+        exempt = flies_mission and exempt_swing(mission, q, p_meas, estimate_ok)
+        safety_before = sf[SF_MODE]
+        mode = safety_step(sf, sup, now - 0.0, mocap_age, payload_age, seen_q, estimate_ok, exempt)
         shown = est if adaptive else (nan, nan, nan, nan)
         weight = hover_weight(sup, shown[0])
         raw = (0.0, 0.0, 0.0)
-        if mode in (MODE_TRACK, MODE_DEGRADED):
+        law = mode in (MODE_TRACK, MODE_DEGRADED)
+        before, out_mode, leg = out_mode, mode, 0
+        if flies_mission:
+            count_failsafe(mission_out, mode, safety_before, ps[PS_PHASE])
+            out_mode, law, raw, moved, new_target, leg = mission_tick(
+                mission, ps, law_gains, mode, before, now - 0.0, q, dq, p_meas, tick_dt, estimate_ok
+            )
+            if moved:
+                target = new_target
+        if law:
             law_q, law_dq = q, dq
             if mode == MODE_DEGRADED:
                 law_q, law_dq = (q[0], q[1], q[2], 0.0, 0.0), (dq[0], dq[1], dq[2], 0.0, 0.0)
             step_dt = tick_dt if math.isfinite(tick_dt) and tick_dt > 0.0 else 0.0
             if adaptive:
                 raw, new_est = adaptive_step(
-                    est, law_q, law_dq, target, gains, m_q, g, literal, in_z, step_dt
+                    est, law_q, law_dq, target, law_gains, m_q, g, literal, in_z, step_dt
                 )
             else:
                 raw, new_est = lqr_force(law_q, law_dq, target, lqr_gain, weight_lqr), est
@@ -313,12 +368,14 @@ def fly_supervised(
             else:
                 raw = (0.0, 0.0, weight)
                 sanitized += 1
-        if mode in (MODE_HOLD, MODE_LAND):
+        if out_mode in (MODE_HOLD, MODE_LAND):
             known = estimate_ok and mocap_age <= sup[V_STALE_HOLD]
             raw = hold_or_land_force(sf, sup, mode, q, dq, known, weight, tick_dt)
         else:
             sf[SF_HOLD_ON], sf[SF_LANDED] = 0.0, 0.0
         force, limited = command_limit(sup, raw[0], raw[1], raw[2])
+        if flies_mission:
+            ps[PS_FORCE_Z] = force[2]
         # What the plant makes of it (the record's tension; the advance below, if the plant flies).
         applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack = plant_inputs(
             force, t_plant, setup, pl, x, xh, attitude, series, wind_dt, rich, hybrid, lag
@@ -330,6 +387,9 @@ def fly_supervised(
                 t_end = (start + n_ticks) * dt - flight_t0
                 tail_start = t_end - TAIL_SECONDS
             t = now - flight_t0
+            t_last = t
+            if flies_mission:
+                leg_tick(run, leg_acc, mission_out, leg, t, q, target, bands, DEG)
             at_limit = limited or saturated
             fz = force[2]
             f_norm = math.sqrt(force[0] * force[0] + force[1] * force[1] + fz * fz)
@@ -345,7 +405,8 @@ def fly_supervised(
             for v in x:
                 if not math.isfinite(v):
                     ok = False
-            max_swing = max(max_swing, max(abs(x[3]), abs(x[4])) * DEG)
+            if not exempt:  # a payload resting on the floor does not swing
+                max_swing = max(max_swing, max(abs(x[3]), abs(x[4])) * DEG)
             max_tilt = max(max_tilt, tilt if lag else cmd_tilt)
             if math.isfinite(shown[0]):
                 mp_final = shown[0]
@@ -370,40 +431,30 @@ def fly_supervised(
                 record[rows, C_AT_LIMIT] = 1.0 if at_limit else 0.0
                 record[rows, C_TENSION] = tension
                 record[rows, C_SLACK] = 1.0 if slack else 0.0
-                record[rows, C_MODE] = mode
+                record[rows, C_MODE] = out_mode
+                record[rows, C_LEG] = leg
                 for j in range(10):
                     record[rows, C_TRUE + j] = x[j]
             rows += 1
             if i - start >= n_ticks:
                 break
+            if flies_mission and ps[PS_DONE] != 0.0:  # a second more on the record, then stop
+                if done_at < 0:
+                    done_at = i
+                    mission_out[MO_DONE], mission_out[MO_DONE_T] = 1.0, t
+                if i - done_at >= round(setup[S_CONTROL_RATE]):
+                    break
         elif now > sup[V_WAIT_FOR_MOCAP] + latency:
             ok = False  # never measured anything: no flight
             break
         # 3. The plant flies the command for one control period.
-        if mode != MODE_IDLE:
+        if out_mode != MODE_IDLE:
             active = True
         if active:
             x, xh, attitude = plant_advance(
-                x,
-                xh,
-                attitude,
-                applied,
-                q_sp,
-                thrust,
-                trig,
-                a1,
-                t_plant,
-                setup,
-                pl,
-                series,
-                wind_dt,
-                rich,
-                hybrid,
-                lag,
-                dt,
-                physics_dt,
-                n_sub,
-            )
+                x, xh, attitude, applied, q_sp, thrust, trig, a1, t_plant, setup, pl, series, wind_dt, rich,
+                hybrid, lag, dt, physics_dt, n_sub,
+            )  # fmt: skip
             steps += 1
             t_plant = steps * dt  # counted, not summed: the disturbance falls on its tick exactly
             if not kicked and t_plant >= setup[S_DIST_T] - 1e-12:
@@ -411,20 +462,14 @@ def fly_supervised(
                     hybrid_kick(xh, setup[S_DIST_DGX], setup[S_DIST_DGY])
                     x = hybrid_coordinates(xh)
                 else:
-                    x = (
-                        x[0],
-                        x[1],
-                        x[2],
-                        x[3],
-                        x[4],
-                        x[5],
-                        x[6],
-                        x[7],
-                        x[8] + setup[S_DIST_DGX],
-                        x[9] + setup[S_DIST_DGY],
-                    )
+                    dgx, dgy = x[8] + setup[S_DIST_DGX], x[9] + setup[S_DIST_DGY]
+                    x = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], dgx, dgy)
                 kicked = True
         i += 1
+    if flies_mission:
+        close_run(run, leg_acc, mission_out)
+        mission_out[MO_ROWS], mission_out[MO_PHASE] = rows, ps[PS_PHASE]
+        t_end = t_last if started else t_end  # the last tick's: the mission may end early
     if not started:
         for k in range(summary.shape[0]):
             summary[k] = nan
@@ -437,24 +482,3 @@ def fly_supervised(
         summary[R_SLACK_FRACTION] = slack_ticks / rows
     summary[R_OK] = 1.0 if ok and started and max_swing < SWING_LIMIT_DEG else 0.0
     summary[R_SANITIZED] = sanitized
-
-
-@parallel_kernel
-def fly_batch_supervised(
-    setup: np.ndarray,
-    plant: np.ndarray,
-    gains: np.ndarray,
-    lqr_gain: np.ndarray,
-    sup: np.ndarray,
-    bands: np.ndarray,
-    summary: np.ndarray,
-) -> None:
-    """Every row over the cores (``prange``): ``fly_supervised`` where the supervision record is on, the plain
-    ``core.kernels.flight.fly`` elsewhere. Rows are independent (the noise is counter-based, the wind seeded
-    per flight), so a flight's result does not depend on its batch or the thread count."""
-    nothing = np.empty((0, N_RECORD))
-    for j in prange(setup.shape[0]):
-        if sup[j, V_ON] != 0.0:
-            fly_supervised(setup[j], plant[j], gains[j], lqr_gain[j], sup[j], bands, summary[j], nothing)
-        else:
-            fly(setup[j], plant[j], gains[j], lqr_gain[j], bands, summary[j], nothing)

@@ -85,9 +85,12 @@ V_GEO_MAX = 32  # 3 entries, m
 ) = range(35, 53)
 N_SUPERVISION = 53
 
-# Modes (``core.log_schema.MODES`` without kill, which needs an operator).
+# Modes (``core.log_schema.MODES`` without kill, which needs an operator), then a mission's phases.
 MODE_IDLE, MODE_TRACK, MODE_DEGRADED, MODE_HOLD, MODE_LAND = 0.0, 1.0, 2.0, 3.0, 4.0
-MODE_NAMES: tuple[str, ...] = ("idle", "track", "degraded", "hold", "land")
+MODE_GROUND, MODE_TAKEOFF, MODE_LIFT, MODE_SETDOWN, MODE_OFFSET, MODE_LANDING = 5.0, 6.0, 7.0, 8.0, 9.0, 10.0
+MODE_NAMES: tuple[str, ...] = (
+    "idle", "track", "degraded", "hold", "land", "ground", "takeoff", "lift", "setdown", "offset", "landing",
+)  # fmt: skip
 
 # The gate's state (``core.estimation.GateState``); the ``*_ON`` flags stand for "not None".
 (
@@ -388,10 +391,12 @@ def _outside(q: Vec5, v: np.ndarray) -> bool:
 
 @kernel
 def safety_step(
-    sf: np.ndarray, v: np.ndarray, t: float, mocap_age: float, payload_age: float, q: Vec5, ok: bool
-) -> float:
+    sf: np.ndarray, v: np.ndarray, t: float, mocap_age: float, payload_age: float, q: Vec5, ok: bool,
+    exempt: bool,
+) -> float:  # fmt: skip
     """``core.safety.safety_step`` (no operator, the link up) in place on ``sf``; returns the new mode.
-    ``q`` is the estimate (its position and swing are zeros when ``ok``, the estimate finite, is False)."""
+    ``q`` is the estimate (its position and swing are zeros when ``ok``, the estimate finite, is False);
+    ``exempt``: the swing limit is not judged (``SafetyInputs.swing_exempt``: the payload rests)."""
     mode = sf[SF_MODE]
     v_on, v_since, violating = sf[SF_VIOLATION_ON], sf[SF_VIOLATION_SINCE], sf[SF_VIOLATING]
     # The demanded mode (``demanded_mode``).
@@ -403,7 +408,7 @@ def safety_step(
         want = MODE_HOLD
     else:
         limit = v[V_SWING_CLEAR] if violating != 0.0 else v[V_SWING_LIMIT]
-        swing = max(abs(q[3]), abs(q[4]))
+        swing = 0.0 if exempt else max(abs(q[3]), abs(q[4]))
         if not swing <= limit or _outside(q, v):
             since = v_since if v_on != 0.0 else t
             v_on, v_since, violating = 1.0, since, 1.0

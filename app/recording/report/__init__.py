@@ -39,6 +39,7 @@ from app.recording.report.tables import (
     SCENARIO_KEYS,
     events_table,
     kv_table,
+    legs_section,
     metrics_table,
     param_value,
     scenario_unit,
@@ -104,6 +105,7 @@ def render_report(logs: Sequence[FlightLog]) -> str:
     parts.append("<h2>Metrics (paper Table 1)</h2>")
     parts.append(metrics_table(flights, "steady"))
     parts.append(metrics_table(flights, "tail"))
+    parts.append(legs_section(flights))
     mass_rows = []
     for f in flights:
         mp = f.metrics.get("mp_hat_final")

@@ -6,6 +6,7 @@ import base64
 import dataclasses
 import html
 import io
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -163,8 +164,34 @@ def slack_intervals(f: Flight) -> list[tuple[float, float]]:
     return [(float(t[a]), float(t[b - 1])) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
+#: The phases of a mission shaded in the time figures (the legs, ``track``, are not).
+PHASE_COLORS = {
+    "ground": "#7f7f7f", "takeoff": "#1f77b4", "lift": "#17becf", "setdown": "#9467bd", "offset": "#bcbd22",
+    "landing": "#8c564b",
+}  # fmt: skip
+
+
+def phase_intervals(f: Flight) -> list[tuple[str, float, float]]:
+    """The ``(phase, start, end)`` runs (s) of a mission's phases other than the legs (none without them)."""
+    modes = f.log.frame["mode"].to_numpy()
+    t = f.col("t")
+    edges = np.concatenate(([0], np.flatnonzero(modes[1:] != modes[:-1]) + 1, [modes.size]))
+    return [
+        (str(modes[a]), float(t[a]), float(t[b - 1]))
+        for a, b in itertools.pairwise(edges)
+        if str(modes[a]) in PHASE_COLORS
+    ]
+
+
 def _mark_events(ax: Axes, flights: Sequence[Flight], label_them: bool) -> None:
     for f in flights:
+        for name, a, b in phase_intervals(f):
+            ax.axvspan(a, max(b, a + 1e-3), color=PHASE_COLORS[name], alpha=0.12, linewidth=0)
+            if label_them:
+                ax.annotate(
+                    name, xy=(a, 0.5), xycoords=("data", "axes fraction"), xytext=(2, 0),
+                    textcoords="offset points", fontsize=7, color=PHASE_COLORS[name], rotation=90, va="center",
+                )  # fmt: skip
         for k, (a, b) in enumerate(slack_intervals(f)[:MAX_EVENT_LINES]):
             ax.axvspan(a, max(b, a + 1e-3), color="#d62728", alpha=0.15, linewidth=0, label=None)
             if label_them and k == 0:

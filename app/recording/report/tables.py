@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 
 from app.recording.report.figures import AXIS_LABELS, Flight, plant_params
 from core.log_schema import GAIN_COLUMNS
-from core.metrics import AXES
-from core.params import GAIN_NAMES, Gains, field_meta
+from core.metrics import AXES, leg_metrics
+from core.params import GAIN_NAMES, Gains, as_dict, field_meta
 
 Array = NDArray[np.float64]
 
@@ -276,3 +276,35 @@ def verdict_section(flights: Sequence[Flight]) -> str:
         )
     parts.append(f"<p class='note'>{html.escape(SUFFICIENT_NOT_NECESSARY)}</p>")
     return "".join(parts)
+
+
+def legs_section(flights: Sequence[Flight]) -> str:
+    """A mission's legs: one table per flight and leg, each a step response counted from the leg's start
+    (``core.metrics.leg_metrics``), with its target and the gains it flew where they differ from the start's."""
+    parts: list[str] = []
+    for f in flights:
+        legs = leg_metrics(f.log.frame, f.metrics.get("thresholds"))
+        if not legs:
+            continue
+        start = as_dict(_gains_in_force(f))
+        head = "".join(f"<th>{AXIS_LABELS[a]}</th>" for a in AXES)
+        for leg in legs:
+            changed = {k: v for k, v in leg["gains"].items() if start.get(k) != v}
+            gains = ", ".join(f"{k} = {v:g}" for k, v in changed.items()) or "the flight's"
+            target = ", ".join(f"{v:g}" for v in leg["target"])
+            rows = []
+            for key, label in METRIC_ROWS[:3]:
+                cells = "".join(f"<td>{_fmt(leg['axes'][a][key])}</td>" for a in AXES)
+                rows.append(f"<tr><th>{label}</th>{cells}</tr>")
+            parts.append(
+                f"<h3>{html.escape(f.label)}: leg {leg['leg']}, t = {leg['t_start']:.2f} to {leg['t_end']:.2f} s</h3>"
+                f'<table class="metrics"><caption>Target ({target}) m; gains: {html.escape(gains)}. Counted from '
+                f"the leg's start.</caption><thead><tr><th></th>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+            )
+    if not parts:
+        return ""
+    intro = (
+        "<h2>Legs</h2><p>Each leg of the mission is a step response of its own: T<sub>a</sub>, σ<sub>d</sub> and "
+        "M<sub>r</sub> from the leg's start against its target. The figures shade the phases around the legs.</p>"
+    )
+    return intro + "".join(parts)
