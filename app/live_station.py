@@ -36,12 +36,14 @@ from app.flight import CONTROLLERS, FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
 from app.station.live_view import LiveFacts, live_snapshot, mocap_preview
 from app.station.mailbox import GatedMailbox
-from app.station.settings import LiveSettings
+from app.station.session_requests import StationLegRequests, mission_fields, operator_takeoff
+from app.station.settings import LiveSettings, check_mission
 from app.station.station import Station, StationTick
 from app.station.views import (
     FlightSummary,
     FlightWriter,
     FolderChooser,
+    LegWatch,
     PlotSamples,
     Sample,
     Snapshot,
@@ -50,6 +52,7 @@ from app.station.views import (
 )
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
+from core.mission import Mission
 from core.params import Gains, ParameterError, as_dict, check_value
 from core.scenarios import Scenario
 
@@ -70,7 +73,7 @@ class AutopilotHooks:
     kill: Callable[[], Any]
 
 
-class LiveStation:
+class LiveStation(StationLegRequests):
     """``web.ports.Operator`` over a running ``Station`` (see the module docstring).
 
     ``mailbox`` is the loop's gated mailbox; ``open_gate`` says whether Start opens it (zenoh) or someone
@@ -110,6 +113,10 @@ class LiveStation:
         self._writer = concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="flight-writer"
         )
+        self._leg_pool = concurrent.futures.ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="leg-metrics"
+        )
+        self._legs = LegWatch(self._leg_pool)  # the flight's legs (replaced at each Start)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: str | None = None
@@ -169,6 +176,7 @@ class LiveStation:
         if self._close_link is not None:
             self._close_link()
         self._writer.shutdown(wait=True)
+        self._leg_pool.shutdown(wait=True)
 
     # ------------------------------------------------------------------------------- loop callback
 
@@ -189,6 +197,7 @@ class LiveStation:
             return
         self._recorded += 1
         self._t_shown = tick.t
+        self._legs.add(tick.t, tick.meas.q, tick.target, tick.output.leg, tick.gains)
         if tick.t >= self._next_sample:
             self._next_sample = tick.t + 1.0 / SAMPLE_RATE
             self._sample(tick)
@@ -224,7 +233,7 @@ class LiveStation:
             return
         latest = self.loop.latest
         gains = latest.gains if latest is not None else self._scenario.gains
-        sc = dataclasses.replace(scenario, gains=gains)
+        sc = operator_takeoff(dataclasses.replace(scenario, gains=gains))
 
         def done(fut: Future[str | None]) -> None:
             why = fut.result()
@@ -257,6 +266,7 @@ class LiveStation:
             self._start_gains = gains
         self._recorded = 0
         self._next_sample = -math.inf
+        self._legs = LegWatch(self._leg_pool)
         self.loop.begin_flight(self._recorder_factory(number, sc, controller, folder))
         if self._open_gate:
             self.mailbox.gate.set()
@@ -306,6 +316,7 @@ class LiveStation:
         with self._lock:
             self._flying = self._ending = False
             self._ever_flown = True
+        self._legs.finish()
         if rec is None or len(rec) == 0:
             if rec is not None:
                 rec.abort()
@@ -414,6 +425,18 @@ class LiveStation:
         self.loop.land()
         self._notify("LAND: descending under position control (Confirm to resume)")
 
+    def load_mission(self, mission: Mission) -> None:
+        """Fly ``mission`` from the next Start (the vehicle starts where it is)."""
+        with self._lock:
+            sc = self._scenario
+        try:
+            sc = dataclasses.replace(sc, mission=mission, name=mission.name)
+            check_mission(sc, self.settings)
+        except ParameterError as exc:
+            self._notify(f"refused: {exc}")
+            return
+        self.prepare(sc, self._controller)
+
     def inject_fault(self, kind: str, value: float) -> None:
         self._notify("refused: faults are injected into the simulated plant only")
 
@@ -453,4 +476,10 @@ class LiveStation:
                 t_shown=self._t_shown, autopilot=autopilot,
             )  # fmt: skip
         tracked = tick is not None and math.isfinite(tick.mocap_age)
-        return live_snapshot(tick, facts, None if tracked else mocap_preview(self.mailbox.latest))
+        preview = mocap_preview(self.mailbox.latest)
+        snap = live_snapshot(tick, facts, None if tracked else preview)
+        ground_z = facts.scenario.ground_z if facts.scenario.ground_z is not None else self.settings.ground_z
+        fields = mission_fields(self.loop.loop_state, facts.scenario, ground_z, self._legs, self._t_shown)
+        if preview is not None and all(map(math.isfinite, preview[1])):  # the payload where mocap sees it
+            fields["payload"] = tuple(float(v) for v in preview[1])
+        return dataclasses.replace(snap, **fields)

@@ -21,7 +21,7 @@ from typing import Any
 
 import viser
 
-from app.config import load_config, overrides_from
+from app.config import load_config, load_mission, overrides_from, with_mission
 from app.flight import CONTROLLERS
 from app.lab.ros2_in import mocap_source_from_args
 from app.live_station import AutopilotHooks, LiveStation
@@ -30,7 +30,7 @@ from app.recording.library_port import FlightLibrary
 from app.recording.writing import write_flight
 from app.station.mailbox import GatedMailbox
 from app.station.session_requests import SPEEDS
-from app.station.settings import LiveSettings, live_settings_from_config
+from app.station.settings import LiveSettings, check_mission, live_settings_from_config
 from app.station.sim_session import Session
 from app.station.station import StationTick
 from app.station.zenoh_port import open_live
@@ -203,9 +203,17 @@ def start_live_station(
 
 
 def scenario_from(args: argparse.Namespace, config: dict[str, Any], assignments: list[str]) -> Scenario:
-    """``--case`` with the config file's and ``--set``'s overrides."""
+    """``--case`` with the config file's and ``--set``'s overrides, flying ``--mission FILE`` if given (a
+    mission is flown by the station's phases: it needs ``scenario.limits=vehicle``)."""
     sc = apply_overrides(case(args.case), overrides_from(config, assignments))
+    mission_file = getattr(args, "mission", None)
+    if mission_file is not None:
+        sc = with_mission(sc, load_mission(Path(mission_file)), None)
     validate(sc)
+    if sc.mission is not None:
+        if sc.limits != "vehicle":
+            raise ParameterError("a mission flies through the station: it needs scenario.limits=vehicle")
+        check_mission(sc, live_settings_from_config(config))
     return sc
 
 

@@ -268,16 +268,20 @@ def cable_plant(sc: Scenario, flight_seed: int = 0) -> CablePlant:
         raise ParameterError(
             "cable_plant builds the point plant: use attitude_cable_plant for plant_model=attitude"
         )
-    series = wind_series(scenario_wind(sc), wind_seed(sc.seed, flight_seed), sc.duration)
-    return CablePlant(
-        sc.plant,
-        cable=cable_model(sc),
-        wind=series,
-        physics_dt=1.0 / sc.physics_rate,
-        thrust_cut=sc.thrust_cut,
-        ground_z=sc.ground_z,
-        payload_start=sc.payload_start,
-    )
+    return CablePlant(sc.plant, **cable_plant_fields(sc, flight_seed))
+
+
+def cable_plant_fields(sc: Scenario, flight_seed: int = 0) -> dict[str, Any]:
+    """The fields of a ``CablePlant`` (or a subclass) that ``sc`` sets: the cable, the wind of ``flight_seed``
+    mixed with ``scenario.seed``, the physics step, the thrust cut, the floor."""
+    return {
+        "cable": cable_model(sc),
+        "wind": wind_series(scenario_wind(sc), wind_seed(sc.seed, flight_seed), sc.duration),
+        "physics_dt": 1.0 / sc.physics_rate,
+        "thrust_cut": sc.thrust_cut,
+        "ground_z": sc.ground_z,
+        "payload_start": sc.payload_start,
+    }
 
 
 def cable_reading(plant: Plant[Any], state: Any, force: Vec3) -> tuple[float, bool]:

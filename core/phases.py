@@ -2,8 +2,9 @@
 
 Phases (each is a ``mode`` in the log and the ``state`` message), in order:
 
-* ``ground``: on the floor, zero thrust; a take-off starts at the mission's ``takeoff.at_s`` (flight time,
-  s) or on the operator's *Take off*.
+* ``ground``: on the floor, zero thrust; a take-off starts ``takeoff.at_s`` s after the phases' first tick
+  (the first measurement the loop flies on: a MAVLink vehicle's after it is armed) or on the operator's
+  *Take off*.
 * ``takeoff``: the setpoint climbs at most ``climb_mps`` to ``clearance_fraction l`` above the payload's
   measured position (the cable stays slack: ``sqrt((0.7 l)^2 + (0.5 l)^2) < l``), then moves over the payload.
   The swing terms are off (the position law of ``phase_force``, without swing damping while the payload rests).
@@ -172,6 +173,15 @@ def _toward(sp: Vec3, goal: Vec3, speed: float, dt: float) -> tuple[Vec3, Vec3, 
     return (sp[0] + k * dx, sp[1] + k * dy, sp[2] + k * dz), (v * dx, v * dy, v * dz), False
 
 
+def _to_height(
+    st: PhaseState, sp: Vec3, pos: Vec3, z: float, speed: float, dt: float, tol: float
+) -> tuple[PhaseState, Vec3, Vec3]:
+    """The setpoint moved vertically toward height ``z`` (m) at ``speed`` (m/s); the next step (1) once it is
+    there and the vehicle within ``tol`` (m) of it. Returns the state, the setpoint and its velocity."""
+    sp, v, arrived = _toward(sp, (sp[0], sp[1], z), speed, dt)
+    return dataclasses.replace(st, setpoint=sp, step=1 if arrived and abs(pos[2] - z) < tol else 0), sp, v
+
+
 def _near(a: Vec3, b: Vec3, tol: float) -> bool:
     return math.dist(a, b) <= tol
 
@@ -213,8 +223,8 @@ def phase_step(
     payload is set down below where the vehicle is (or at the mission's set-down point), then it lands.
     """
     t, pos = obs.t, obs.position
-    if st.home is None:
-        st = dataclasses.replace(st, home=pos)
+    if st.home is None:  # the first tick: a take-off's at_s counts from here (a live vehicle's first sample)
+        st = dataclasses.replace(st, home=pos, since=t)
     if st.phase == "landing":  # the land detector's smoothed vertical speed
         w = min(1.0, dt / cfg.speed_tau_s) if dt > 0.0 else 0.0
         st = dataclasses.replace(st, vz_smooth=st.vz_smooth + w * (obs.velocity[2] - st.vz_smooth))
@@ -230,7 +240,11 @@ def phase_step(
     floor = cfg.ground_z
 
     if st.phase == "ground":
-        wants = mission.takeoff is not None and not st.done and (takeoff or t >= mission.takeoff.at_s - 1e-9)
+        wants = (
+            mission.takeoff is not None
+            and not st.done
+            and (takeoff or t - st.since >= mission.takeoff.at_s - 1e-9)
+        )
         if wants:
             st = _enter(st, "takeoff", t, pos)
             return st, PhaseCommand("takeoff", "position", pos, loaded=False, reason="take-off")
@@ -241,11 +255,7 @@ def phase_step(
             return st, PhaseCommand("takeoff", "position", sp, loaded=loaded)
         z_c = obs.payload[2] + cfg.clearance_fraction * l
         if st.step == 0:
-            goal = (sp[0], sp[1], z_c)
-            sp, v, arrived = _toward(sp, goal, cfg.climb_mps, dt)
-            st = dataclasses.replace(
-                st, setpoint=sp, step=1 if arrived and abs(pos[2] - z_c) < cfg.arrive_m else 0
-            )
+            st, sp, v = _to_height(st, sp, pos, z_c, cfg.climb_mps, dt, cfg.arrive_m)
             return st, PhaseCommand("takeoff", "position", sp, v, loaded=loaded)
         goal = (obs.payload[0], obs.payload[1], z_c)
         sp, v, arrived = _toward(sp, goal, cfg.climb_mps, dt)
@@ -280,7 +290,9 @@ def phase_step(
         return st, PhaseCommand("lift", "position", sp, v)
 
     if st.phase == "track":
-        if st.leg == 0 and not st.done and _legs(mission, st):  # the first tick of a mission without a take-off
+        if (
+            st.leg == 0 and not st.done and _legs(mission, st)
+        ):  # the first tick of a mission without a take-off
             return _start_leg(mission, st, t, 0, pos, "mission start")
         if setdown:
             point = mission.setdown.point if mission.setdown is not None else (pos[0], pos[1])
@@ -338,11 +350,7 @@ def phase_step(
         ref = obs.payload if payload_known else (sp[0], sp[1], floor)
         z_off = floor + cfg.offset_fraction * l
         if st.step == 0:
-            goal = (sp[0], sp[1], z_off)
-            sp, v, arrived = _toward(sp, goal, cfg.descend_mps, dt)
-            st = dataclasses.replace(
-                st, setpoint=sp, step=1 if arrived and abs(pos[2] - z_off) < cfg.arrive_m else 0
-            )
+            st, sp, v = _to_height(st, sp, pos, z_off, cfg.descend_mps, dt, cfg.arrive_m)
             return st, PhaseCommand("offset", "position", sp, v, loaded=loaded)
         home = st.home if st.home is not None else (ref[0] - 1.0, ref[1], floor)
         hx, hy = home[0] - ref[0], home[1] - ref[1]

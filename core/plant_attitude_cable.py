@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.attitude import AttitudeLimits, attitude_from_force
-from core.cable import CablePlant, CableState, cable_model, floor_start, scenario_wind, wind_seed
+from core.cable import CablePlant, CableState, cable_plant_fields, floor_start
 from core.frames import IDENTITY, Quat, level_attitude, thrust_axis
 from core.kernels import slack as ks
 from core.kernels.integrate import lag_force, lag_geodesic
@@ -25,7 +25,6 @@ from core.model import Vec5
 from core.params import ParameterError
 from core.plant_attitude import default_limits
 from core.scenarios import Scenario
-from core.wind import wind_series
 
 Vec3 = tuple[float, float, float]
 
@@ -70,13 +69,20 @@ class AttitudeCablePlant(CablePlant):
 
     def advance(self, state: CableState, force: Vec3, duration: float) -> AttitudeCableState:
         """Over ``duration`` s with the setpoint of the world force ``force`` (N) held."""
-        n = max(1, math.ceil(duration / self.physics_dt - 1e-9))
         q_sp, thrust = self._setpoint(state, force)
+        return self.advance_setpoint(state, q_sp, thrust, duration)
+
+    def advance_setpoint(
+        self, state: CableState, q_sp: Quat, thrust: float, duration: float
+    ) -> AttitudeCableState:
+        """Over ``duration`` s with the attitude setpoint ``q_sp`` (body FLU to world) and the thrust ``thrust``
+        (N, clipped to ``[0, limits.thrust_max]``) held: what an autopilot's attitude loop is given."""
+        n = max(1, math.ceil(duration / self.physics_dt - 1e-9))
         x, q_end, t_cmd, impulse, loss, jerks = ks.hybrid_lag_advance(
             np.array(state.x),
             _attitude(state),
-            q_sp,
-            thrust,
+            (float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3])),
+            float(thrust),
             self.tau,
             self.limits.thrust_max,
             self._series(),
@@ -118,15 +124,9 @@ def attitude_cable_plant(
 ) -> AttitudeCablePlant:
     """The richer plant of ``sc`` behind its attitude lag ``sc.attitude_tau`` (``core.cable.cable_plant`` for
     the attitude-lag plant); ``limits``: the setpoint limits (default ``default_limits(sc.plant)``)."""
-    series = wind_series(scenario_wind(sc), wind_seed(sc.seed, flight_seed), sc.duration)
     return AttitudeCablePlant(
         sc.plant,
-        cable=cable_model(sc),
-        wind=series,
-        physics_dt=1.0 / sc.physics_rate,
-        thrust_cut=sc.thrust_cut,
-        ground_z=sc.ground_z,
-        payload_start=sc.payload_start,
+        **cable_plant_fields(sc, flight_seed),
         tau=sc.attitude_tau,
         limits=limits if limits is not None else default_limits(sc.plant),
     )

@@ -105,6 +105,9 @@ def main() -> None:
                 f"{tmp}/sweep-faults",
             ]
         )
+        # A mission (floor to floor) in the supervised batch: the phases' kernels (core.kernels.mission).
+        floor = ["sweep", "--case", "floor", "--duration", "3", "--vary", "gains.k_px=1:2:2", "--no-report"]
+        run([*floor, "--out", f"{tmp}/sweep-floor"])
         run(
             ["fly", "--from-sweep", f"{tmp}/sweep-faults", "--row", "0", "--out", f"{tmp}/row", "--no-report"]
         )

@@ -28,6 +28,7 @@ Run stand-alone: ``python tests/mavlink_emulator.py --url udpout:127.0.0.1:14550
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import sys
@@ -54,10 +55,14 @@ from core.attitude import (
     quat_world_to_ned,
     vector_world_to_ned,
 )
+from core.cable import CablePlant
 from core.model import payload_position, payload_velocity
 from core.params import PlantParams
-from core.plant_attitude import AttitudeLagPlant, AttitudeState, default_limits
-from core.scenarios import case
+from core.plant_attitude import AttitudeLagPlant, default_limits
+from core.plant_attitude_cable import attitude_cable_plant
+from core.scenarios import Scenario, case
+
+Vec3 = tuple[float, float, float]
 
 mav: Any = mavutil.mavlink
 PAYLOAD_COMPONENT = 25
@@ -107,17 +112,24 @@ class AutopilotEmulator:
         armed: bool = False,
         mode: str | None = None,
         timesync: bool = True,
+        floor: Scenario | None = None,
     ) -> None:
         if autopilot not in ("px4", "ardupilot"):
             raise ValueError("autopilot must be px4 or ardupilot")
-        sc = case(1)
+        sc = floor if floor is not None else case(1)
         self.params = params or sc.plant
         self.autopilot = autopilot
-        self.plant = AttitudeLagPlant(params=self.params, tau=tau, limits=default_limits(self.params))
+        # ``floor``: a scenario with a floor (``--case floor``): the attitude-lag plant over the hybrid cable,
+        # the vehicle on its legs and the payload lying beside it until the station lifts it.
+        self.plant: Any = (
+            attitude_cable_plant(dataclasses.replace(sc, attitude_tau=tau), default_limits(self.params))
+            if floor is not None
+            else AttitudeLagPlant(params=self.params, tau=tau, limits=default_limits(self.params))
+        )
         hover_weight = (self.params.m_q + self.params.m_p) * self.params.g
         self.thrust_model = ThrustModel(thrust_kind, hover_throttle, hover_weight)  # type: ignore[arg-type]
         start = q0 if q0 is not None else sc.q0
-        self.state: AttitudeState = self.plant.initial_state(tuple(start), (0.0,) * 5)  # type: ignore[arg-type]
+        self.state: Any = self.plant.initial_state(tuple(start), (0.0,) * 5)
         self.url = url
         self.signing_key = signing_key
         self.system_id = system_id
@@ -328,6 +340,16 @@ class AutopilotEmulator:
         self.state = self.plant.advance_setpoint(self.state, q_sp, thrust, dt)
         self.battery = max(13.0, self.battery - 2e-4 * dt * self.state.thrust)
 
+    def bodies(self) -> tuple[Vec3, Vec3, Vec3, Vec3]:
+        """The quadrotor's and the payload's true positions (m) and velocities (m/s), world frame."""
+        if isinstance(self.plant, CablePlant):
+            return self.plant.bodies(self.state)  # type: ignore[no-any-return]
+        pl = self.state.payload
+        quad_p, quad_v = (float(v) for v in pl.q[:3]), (float(v) for v in pl.dq[:3])
+        payload_p = tuple(float(v) for v in payload_position(pl.q, self.params))
+        payload_v = tuple(float(v) for v in payload_velocity(pl.q, pl.dq, self.params))
+        return tuple(quad_p), tuple(quad_v), payload_p, payload_v  # type: ignore[return-value]
+
     # ---------------------------------------------------------------------------------------- outputs
 
     def _heartbeat(self) -> None:
@@ -337,13 +359,13 @@ class AutopilotEmulator:
         self._comp1.heartbeat_send(mav.MAV_TYPE_QUADROTOR, ap, base, self.custom_mode, state)
 
     def _send_state(self, now: float) -> None:
-        pl = self.state.payload
+        quad_p, quad_v, payload_p, payload_v = self.bodies()
         ms = self._boot_ms(now)
-        x, y, z = vector_world_to_ned(pl.q[:3])
-        vx, vy, vz = vector_world_to_ned(pl.dq[:3])
+        x, y, z = vector_world_to_ned(quad_p)
+        vx, vy, vz = vector_world_to_ned(quad_v)
         self._comp1.local_position_ned_send(ms, x, y, z, vx, vy, vz)
-        p = vector_world_to_ned(tuple(payload_position(pl.q, self.params)))
-        v = vector_world_to_ned(tuple(payload_velocity(pl.q, pl.dq, self.params)))
+        p = vector_world_to_ned(payload_p)
+        v = vector_world_to_ned(payload_v)
         nan21 = [math.nan] * 21
         self._payload_mav.odometry_send(
             int((now - self._t0) * 1e6),

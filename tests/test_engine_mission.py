@@ -68,7 +68,7 @@ def assert_same_flight(sc: Scenario, controller: str = "adaptive") -> None:
     state = np.column_stack([cols[name] for name in STATE_COLUMNS])
     assert np.max(np.abs(np.hstack([a.q, a.dq]) - state)) <= 1e-9
     force = np.column_stack([cols[name] for name in FORCE_COLUMNS])
-    assert np.max(np.abs(a.force - force)) <= 1e-9
+    assert np.max(np.abs(a.force - force)) <= 1e-7  # N: the law amplifies the state's last bits
     assert np.max(np.abs(a.target - np.column_stack([cols[c] for c in ("x_d", "y_d", "z_d")]))) <= 1e-9
     # Every phase flown, floor to floor, and the mission done.
     assert {"ground", "takeoff", "lift", "track", "setdown", "offset", "landing"} <= set(modes)
@@ -109,7 +109,9 @@ def test_a_batch_of_missions_equals_its_single_flights_and_plain_rows_stay_plain
         FlightSpec(FLOOR, "adaptive", station=True),
         FlightSpec(short(FLOOR), "adaptive", seed=2, station=True),
         FlightSpec(short(FLOOR, **{"scenario.wind": "0.5,0,0"}), "adaptive", seed=3, station=True),
-        FlightSpec(apply_overrides(NAMED_CASES["slack"], {"scenario.duration": 5.0}), "adaptive", station=True),
+        FlightSpec(
+            apply_overrides(NAMED_CASES["slack"], {"scenario.duration": 5.0}), "adaptive", station=True
+        ),
     ]
     one, two = run_batch(specs, threads=1), run_batch(specs, threads=2)
     for name, col in one.columns.items():
@@ -141,7 +143,7 @@ def test_sweep_and_tune_fly_a_mission_file_through_the_cli(tmp_path: Path) -> No
     out = tmp_path / "sweep"
     r = run_cli(
         "sweep", "--case", "floor", "--mission", str(mission), "--vary", "gains.k_dgx=0.5,1.0",
-        "--out", str(out), "--no-report",
+        "--out", str(out), "--no-report", cwd=tmp_path,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     table = pq.read_table(out / "sweep.parquet").to_pydict()
@@ -151,7 +153,7 @@ def test_sweep_and_tune_fly_a_mission_file_through_the_cli(tmp_path: Path) -> No
     tune_out = tmp_path / "tune"
     r = run_cli(
         "tune", "--case", "floor", "--mission", str(mission), "--samples", "1", "--trials", "8",
-        "--popsize", "4", "--out", str(tune_out),
+        "--popsize", "4", "--out", str(tune_out), cwd=tmp_path,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     info = json.loads((tune_out / "tune.json").read_text())

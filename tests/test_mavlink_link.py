@@ -535,6 +535,8 @@ def test_link_loss_during_a_flight_holds_lands_and_recovers(tmp_path: Path) -> N
     assert {"track", "hold", "land"} <= modes
     links = [e for e in flight.bridge.events if e[1] == "autopilot_link"]
     assert [e[2]["ok"] for e in links] == [False, True]  # lost, then back
-    assert df["mode"].iloc[-1] == "track"
+    ended = flight.loop.ended_at  # then the station's own landing (mavlink.on_end = station)
+    assert ended is not None and df[df["t"] < ended]["mode"].iloc[-1] == "track"
+    assert set(df[df["t"] >= ended]["mode"]) == {"land"}
     tail = df[df["t"] > df["t"].iloc[-1] - 0.5]
     assert abs(tail["x"].mean() - 0.3) < 0.1 and abs(tail["y"].mean() + 0.3) < 0.1

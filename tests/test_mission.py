@@ -112,11 +112,13 @@ def test_the_ground_phase_waits_for_the_takeoff_time_or_the_operator() -> None:
     st = initial_phase_state(FLOOR_MISSION)
     assert st.phase == "ground"
     quad, payload = (-0.5, 1.5, FLOOR), (-0.5 + 0.7 * L, 1.5, FLOOR)
-    st, cmd = phase_step(FLOOR_MISSION, CFG, st, _obs(0.5, quad, payload), 0.001)
+    st, cmd = phase_step(FLOOR_MISSION, CFG, st, _obs(2.0, quad, payload), 0.001)  # the first tick
     assert (cmd.phase, cmd.law) == ("ground", "zero")
-    _, cmd2 = phase_step(FLOOR_MISSION, CFG, st, _obs(0.6, quad, payload), 0.001, takeoff=True)
+    st, cmd = phase_step(FLOOR_MISSION, CFG, st, _obs(2.5, quad, payload), 0.001)
+    assert (cmd.phase, cmd.law) == ("ground", "zero")  # at_s = 1 s counts from the first tick
+    _, cmd2 = phase_step(FLOOR_MISSION, CFG, st, _obs(2.6, quad, payload), 0.001, takeoff=True)
     assert cmd2.phase == "takeoff" and cmd2.reason
-    _, cmd3 = phase_step(FLOOR_MISSION, CFG, st, _obs(1.0, quad, payload), 0.001)
+    _, cmd3 = phase_step(FLOOR_MISSION, CFG, st, _obs(3.0, quad, payload), 0.001)
     assert cmd3.phase == "takeoff"
 
 

@@ -32,6 +32,7 @@ from web.conditions_view import ConditionsView
 from web.flight_panel import FlightPanel, StatusBar
 from web.library_panel import LibraryPanel
 from web.live_panel import LiveControls
+from web.mission_panel import MissionFile, MissionPanel, StepTestPanel
 from web.operator_gate import OperatorGate, OperatorLogin
 from web.plots import LivePlots
 from web.ports import Library, Operator
@@ -104,6 +105,7 @@ class Dashboard:
                 gate=self.gate,
             )
             self.live = LiveControls(server, operator, self.gate)
+            self.mission = MissionPanel(server, operator, self.gate, self._refused)
             self.autopilot = (
                 AutopilotPanel(
                     server,
@@ -126,6 +128,8 @@ class Dashboard:
             self.conditions = ConditionsView(server)
         with tabs.add_tab("Gains", viser.Icon.ADJUSTMENTS):
             self.gains = GainsPanel(server, operator, self._refused, self.conditions, self.gate)
+            self.mission_file = MissionFile(server, operator, self.gate, self._refused)
+            self.step_test = StepTestPanel(server, operator, self.gate)
         self.plant: PlantPanel | None = None
         if simulated:
             with tabs.add_tab("Plant", viser.Icon.SCALE):
@@ -211,6 +215,8 @@ class Dashboard:
                     self.plant.render(view)
                 if self.live is not None:
                     self.live.render(view)
+                self.mission.render(view)
+                self.step_test.render(view)
                 if self.autopilot is not None:
                     self.autopilot.update(view.autopilot)
                 self.review.render(view)

@@ -34,6 +34,7 @@ SCENARIOS: dict[str, int | str | None] = {
     "Case 3: initial swing 22.1, 13.5 deg": 3,
     "Case 4: kick at 19.5 s": 4,
     "Slack cable: thrust cut for 0.3 s": "slack",
+    "Floor to floor": "floor",
     CUSTOM: None,
 }
 #: How long (s) an operator's edit of a field wins over what the loop reports.
@@ -115,7 +116,7 @@ def status_html(v: SessionView, latch: SlackLatch | None = None) -> str:
     return (
         '<div class="sf-status" data-testid="status">'
         f"{pill}<b>{html.escape(v.scenario)}</b> &middot; {html.escape(v.controller)} &middot; "
-        f'<span class="k">mode</span> <span data-testid="mode">{html.escape(v.mode)}</span>{reason} &middot; '
+        f'<span class="k">mode</span> <span data-testid="mode">{html.escape(v.mode)}</span>{reason}{leg_html(v)} &middot; '
         f'<span class="k">{html.escape(v.source)}</span><br>'
         f'<span class="k">t</span> <span data-testid="t">{v.t:6.2f}</span> / {v.duration:g} s &nbsp; '
         f'<span class="k">control</span> <span data-testid="rate">{rate}</span><br>'
@@ -126,6 +127,16 @@ def status_html(v: SessionView, latch: SlackLatch | None = None) -> str:
         f' &nbsp; <span class="k">m&#770;<sub>p</sub></span> {num(v.mp_hat, 4)} kg'
         f"{cable_html(v, latch)}"
         "</div>"
+    )
+
+
+def leg_html(v: SessionView) -> str:
+    """The leg flown (``leg N of M``, with its time), when the flight flies legs."""
+    if v.leg <= 0:
+        return ""
+    return (
+        f' &middot; <span class="k">leg</span> <span data-testid="leg" data-leg="{v.leg}">{v.leg}</span>'
+        f" of {len(v.legs)} ({v.leg_elapsed:.1f} s)"
     )
 
 

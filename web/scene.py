@@ -37,6 +37,10 @@ CELL_COLOR = (60, 62, 70)
 SECTION_COLOR = (92, 96, 106)
 #: Side of the square ground, m.
 GROUND_SIZE = 12.0
+FLOOR_COLOR = (58, 52, 44)
+#: A cable shorter than this fraction of its length between its ends is drawn slack; its points.
+SLACK_FRACTION = 0.97
+SLACK_POINTS = 16
 
 #: Length of the trails, s of flight time; time between their points, s; their updates per wall second.
 TRAIL_SECONDS = 4.0
@@ -77,6 +81,29 @@ def box_edges(dims: Sequence[float]) -> np.ndarray:
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float) * h
     pairs = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
     return np.array([[corners[a], corners[b]] for a, b in pairs], dtype=np.float32)
+
+
+def cable_points(
+    quad: Sequence[float] | np.ndarray,
+    payload: Sequence[float] | np.ndarray,
+    length: float,
+    slack: bool,
+    floor: float | None = None,
+) -> np.ndarray:
+    """The cable as segments (n, 2, 3), m: one straight segment when taut; slack, a polyline hanging from its
+    ends (a parabola whose arc is about ``length``: sag ``sqrt(3 c (L - c) / 8)`` for the chord ``c``), never
+    below ``floor`` (m; the part that reaches it lies on it)."""
+    a, b = np.asarray(quad[:3], dtype=float), np.asarray(payload[:3], dtype=float)
+    chord = float(np.linalg.norm(b - a))
+    if not slack or not math.isfinite(length) or chord >= length:
+        return np.array([[a, b]], dtype=np.float32)
+    sag = math.sqrt(3.0 * max(chord, 1e-3) * (length - chord) / 8.0)
+    s = np.linspace(0.0, 1.0, SLACK_POINTS + 1)
+    pts = a[None, :] + s[:, None] * (b - a)[None, :]
+    pts[:, 2] -= 4.0 * sag * s * (1.0 - s)
+    if floor is not None:
+        pts[:, 2] = np.maximum(pts[:, 2], floor)
+    return trail_segments(pts)
 
 
 def trail_segments(points: np.ndarray) -> np.ndarray:
@@ -210,6 +237,13 @@ class SceneView:
             shadow_opacity=0.0,
             fade_distance=30.0,
         )
+        self.floor = scene.add_box(
+            "/floor", color=FLOOR_COLOR, dimensions=(GROUND_SIZE, GROUND_SIZE, 0.01), opacity=0.6,
+            cast_shadow=False, receive_shadow=False, visible=False,
+        )  # fmt: skip
+        self._floor_z: float | None = None
+        self._cable_l = math.nan
+        self._slack = False
         self.target = scene.add_icosphere("/target/point", radius=0.035, color=TARGET_COLOR, subdivisions=2)
         self.target_axes = scene.add_frame(
             "/target/axes", axes_length=0.18, axes_radius=0.006, origin_radius=0.0
@@ -240,7 +274,7 @@ class SceneView:
         )
         self.show_force = True
         self._nodes: tuple[viser.SceneNodeHandle, ...] = (
-            self.grid, self.target, self.target_axes, self.barrier_edges, self.start_marker, self.quad,
+            self.grid, self.floor, self.target, self.target_axes, self.barrier_edges, self.start_marker, self.quad,
             self.cable, self.payload, self.quad_trail_node, self.payload_trail_node, self.force_arrow,
         )  # fmt: skip
 
@@ -298,7 +332,9 @@ class SceneView:
             return
         self._layout = layout
         self._center = scene_center(start, target, cable)
-        self.grid.position = (float(self._center[0]), float(self._center[1]), ground_height(*layout))
+        ground = ground_height(*layout) if self._floor_z is None else self._floor_z
+        self.grid.position = (float(self._center[0]), float(self._center[1]), ground)
+        self.floor.position = (float(self._center[0]), float(self._center[1]), ground - 0.006)
         self.target.position = target
         self.target_axes.position = target
         self.barrier_edges.position = target
@@ -312,7 +348,10 @@ class SceneView:
 
     def render(self, view: SessionView, samples: Sequence[SampleView]) -> None:
         """Update every node from ``view`` and the new ``samples``; call inside ``server.atomic()``."""
-        self._layout_changed(view.start, view.target, view.plant.l if view.plant is not None else 1.0)
+        cable = view.plant.l if view.plant is not None else 1.0
+        self._set_floor(view.ground_z)
+        self._cable_l, self._slack = cable, view.cable_slack
+        self._layout_changed(view.start, view.target, cable)
         g = view.gains
         self._set_barrier((g.eps_x, g.eps_y, g.eps_z))
         if view.flight != self._flight:
@@ -339,12 +378,21 @@ class SceneView:
         self._flight = -1
         self.quad_trail.clear()
         self.payload_trail.clear()
+        self._cable_l, self._slack = pose.cable, False
         self._layout_changed(pose.start, pose.target, pose.cable)
         self._set_barrier(pose.eps)
         self._draw(pose.quad, pose.payload, pose.force, True, pose.m_p)
         if trails:
             self._render_trail(pose.quad_trail, self.quad_trail_node, QUAD_TRAIL)
             self._render_trail(pose.payload_trail, self.payload_trail_node, PAYLOAD_TRAIL)
+
+    def _set_floor(self, ground_z: float | None) -> None:
+        """The floor (m, world z; None: none, the ground grid drawn below the lowest hanging payload)."""
+        if ground_z == self._floor_z:
+            return
+        self._floor_z = ground_z
+        self._layout = None  # the grid moves with it
+        self.floor.visible = ground_z is not None
 
     def _set_barrier(self, eps: tuple[float, float, float]) -> None:
         if eps != self._eps:
@@ -361,7 +409,9 @@ class SceneView:
         self.quad.wxyz = thrust_attitude(force) if flying else (1.0, 0.0, 0.0, 0.0)
         if np.all(np.isfinite(payload)):
             self.payload.position = tuple(payload)
-            self.cable.points = np.array([[quad, payload]], dtype=np.float32)
+            chord = float(np.linalg.norm(payload - quad))
+            slack = self._slack or chord < SLACK_FRACTION * self._cable_l
+            self.cable.points = cable_points(quad, payload, self._cable_l, slack, self._floor_z)
             self.payload.visible = True
         else:
             self.payload.visible = False

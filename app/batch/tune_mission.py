@@ -38,7 +38,7 @@ def mission_outcome(sc: Scenario, gains: Gains, supervision: Supervision) -> dic
         FlightSpec(dataclasses.replace(sc, gains=gains), "adaptive", 0, supervision, station=True)
     )
     out = dict(flight.mission or {})
-    legs: list[dict[str, Any]] = list(out.get("legs_flown") or [])
+    legs: list[dict[str, Any]] = out.get("legs_flown") or []  # type: ignore[assignment]
     assert sc.mission is not None
     swing: dict[str, dict[str, float | None]] = {}
     total = 0.0

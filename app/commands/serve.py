@@ -20,7 +20,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--mocap", choices=("sim", "zenoh", "ros2"), default="sim", help="sim (default), zenoh or ros2"
     )
     add_ros2_arguments(p)
-    p.add_argument("--case", type=int, default=1, help="paper case 1-4: target, gains, plant (default 1)")
+    p.add_argument(
+        "--case",
+        default="1",
+        help="paper case 1-4, slack or floor (floor to floor): target, gains, plant (default 1)",
+    )
+    p.add_argument(
+        "--mission",
+        default=None,
+        metavar="FILE",
+        help="fly the legs (and take-off, set-down) of a mission file (TOML), through the station's phases",
+    )
     p.add_argument("--controller", default="adaptive", help="adaptive or lqr (default adaptive)")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument(

@@ -21,6 +21,8 @@ DEFAULT_GAINS = "k_px,k_py,k_pz,k_dx,k_dy,k_dz,k_dgx,k_dgy,alpha,kappa_x,kappa_y
 #: Overrides under every tuning flight unless the config or ``--set`` say otherwise.
 TUNE_DEFAULTS: dict[str, object] = {"scenario.limits": "vehicle"}
 LINE_INTERVAL = 5.0
+#: What a mission's tune keeps of ``--time-limit`` for the process's start-up and its final flights (s).
+MISSION_RESERVE_S = 15.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -228,7 +230,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_mission(args: argparse.Namespace) -> int:
-    """``tune`` on a mission (``app.batch.tune_mission``): the same search, scored on its legs' swing."""
+    """``tune`` on a mission (``app.batch.tune_mission``): the same search, scored on its legs' swing.
+    ``--time-limit`` bounds the whole command: the search stops ``MISSION_RESERVE_S`` s early for the
+    start-up before it and the paper's and the tuned flights and the files after it."""
+    began = time.monotonic()
     import numpy as np
 
     from app.batch.engines import make_engine
@@ -281,7 +286,10 @@ def run_mission(args: argparse.Namespace) -> int:
     engine = make_engine(args.engine, args.scheduler)
     try:
         lines = GenerationLines(args.trials)
-        result = tune(setup, engine, args.sampler, args.trials, args.time_limit, args.popsize, lines)
+        limit = args.time_limit
+        if limit is not None:
+            limit = max(1.0, limit - (time.monotonic() - began) - MISSION_RESERVE_S)
+        result = tune(setup, engine, args.sampler, args.trials, limit, args.popsize, lines)
         if sys.stderr.isatty():
             sys.stderr.write("\n")
         tuned = best_gains(setup, result)

@@ -29,7 +29,7 @@ from app.station.mavlink_settings import (
     settings_from,
     split_mavlink_assignments,
 )
-from app.station.settings import LiveSettings
+from app.station.settings import LiveSettings, check_mission
 from app.station.station import NoMocapError, Station
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
@@ -110,6 +110,7 @@ def run_fly_mavlink(args: argparse.Namespace) -> int:
     live = live_settings_for_mavlink(config, settings)
     sc = scenario_from_args(argparse.Namespace(**{**vars(args), "assignments": rest}))
     validate(sc)
+    check_mission(sc, live)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
     vehicle = args.vehicle or config.get("vehicle") or "quad1"
     zenoh = None

@@ -3,20 +3,33 @@ what the dashboard shows of it (loop thread only). Units: SI, world frame z up; 
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from app.config import with_mission
 from app.flight import flight_metadata
 from app.recording.recorder import FlightRecorder
-from app.station.session_requests import SAMPLE_RATE
-from app.station.settings import LiveSettings
+from app.station.operator_legs import check_operator_legs, go_to_legs, step_test_legs
+from app.station.session_requests import (
+    GO_TO_SPEED,
+    SAMPLE_RATE,
+    GoTo,
+    StepTest,
+    check_step,
+    mission_fields,
+    setdown_refusal,
+    takeoff_refusal,
+)
+from app.station.settings import LiveSettings, check_mission
 from app.station.sim_port import SimStation
-from app.station.views import PlotSamples
+from app.station.views import LegWatch, PlotSamples
 from core.controllers.base import Measurement
+from core.mission import Mission
 from core.model import payload_position
-from core.params import PlantParams
+from core.params import ParameterError, PlantParams
 from core.scenarios import Scenario
 
 Vec3 = tuple[float, float, float]
@@ -47,6 +60,9 @@ class Flight:
     true_m_p: float = math.nan
     force: Vec3 = (0.0, 0.0, 0.0)
     mp_hat: float = math.nan
+    legs: LegWatch | None = None
+    done_at: float | None = None  # flight time (s) at which the mission ended (landed); None before
+    payload: Vec3 = field(default=(math.nan, math.nan, math.nan))
 
     @property
     def t(self) -> float:
@@ -69,6 +85,12 @@ class Flight:
         self.truth, self.true_m_p = sim.port.truth()
         self.force = tick.output.force
         self.mp_hat = tick.estimates.m_p_hat
+        if self.scenario.ground_z is not None:  # on a floor the payload may lie slack: its true place
+            self.payload = tuple(float(v) for v in sim.port.payload_truth())  # type: ignore[assignment]
+        if self.legs is not None:
+            self.legs.add(self.t, tick.meas.q, tick.target, tick.output.leg, tick.gains)
+        if self.done_at is None and sim.station.mission_done:
+            self.done_at = self.t
         if self.tick % self.sample_every == 0:
             target = sim.station.loop_state.target
             samples.add(
@@ -84,10 +106,18 @@ class Flight:
         return True
 
 
-def new_flight(number: int, sc: Scenario, controller: str, settings: LiveSettings, folder: Path) -> Flight:
+def new_flight(
+    number: int,
+    sc: Scenario,
+    controller: str,
+    settings: LiveSettings,
+    folder: Path,
+    pool: concurrent.futures.Executor | None = None,
+) -> Flight:
     """Flight ``number`` of a session: ``sc`` (its gains and plant final) flown by ``controller`` into a
     crash-safe journal in ``folder``; supervised by ``settings`` under ``scenario.limits=vehicle`` (mocap and
-    estimator as live), the paper's model (the law alone, as ``app.flight.fly_sim``) under ``paper``."""
+    estimator as live), the paper's model (the law alone, as ``app.flight.fly_sim``) under ``paper``.
+    ``pool``: where the legs' metrics are computed as each leg ends (None: not computed)."""
     metadata = flight_metadata(sc, controller, "sim")
     metadata["session_flight"] = number
     recorder = FlightRecorder(with_truth=True, journal=folder, metadata=metadata)
@@ -106,6 +136,7 @@ def new_flight(number: int, sc: Scenario, controller: str, settings: LiveSetting
         dt=1.0 / sc.control_rate,
         n_ticks=math.floor(sc.duration * sc.control_rate + 1e-9),
         sample_every=max(1, round(sc.control_rate / SAMPLE_RATE)),
+        legs=LegWatch(pool) if pool is not None and supervised else None,
     )
 
 
@@ -129,6 +160,14 @@ def vehicle_fields(
             tension, slack = flight.sim.port.cable(force)
     else:
         meas, force, mp_hat, t = Measurement(sc.q0, sc.dq0), (0.0, 0.0, 0.0), math.nan, 0.0
+    payload = tuple(float(v) for v in payload_position(meas.q, plant))
+    if shown is not None and all(map(math.isfinite, shown.payload)):
+        payload = shown.payload
+    elif shown is None and sc.ground_z is not None and meas.q[2] - plant.l < sc.ground_z:
+        # On the stand: lying on the floor where the flight will find it (core.cable.floor_start's default:
+        # beside the quadrotor along +x, 0.7 l away).
+        x, y = sc.payload_start if sc.payload_start is not None else (meas.q[0] + 0.7 * plant.l, meas.q[1])
+        payload = (x, y, sc.ground_z)
     return {
         "mode": flight.sim.station.loop_state.mode if flight is not None else "idle",
         "reason": _reason(flight),
@@ -141,7 +180,7 @@ def vehicle_fields(
         "force": force,
         "target": sc.target,
         "start": (sc.q0[0], sc.q0[1], sc.q0[2]),
-        "payload": tuple(float(v) for v in payload_position(meas.q, plant)),
+        "payload": payload,
         "initial_error": sc.initial_error(),
         "plant": plant,
         "mp_hat": mp_hat,
@@ -149,4 +188,61 @@ def vehicle_fields(
         "recorded_ticks": len(flight.recorder) if flight is not None else 0,
         "cable_slack": slack,
         "cable_tension": tension,
+        **_mission_fields(shown, sc),
     }
+
+
+def _mission_fields(shown: Flight | None, sc: Scenario) -> dict[str, Any]:
+    """The ``Snapshot`` fields of the mission (``session_requests.mission_fields``) of the flight ``shown``,
+    or of the prepared ``sc`` on the ground."""
+    if shown is None:
+        return mission_fields(None, sc, sc.ground_z, None, 0.0)
+    sc = shown.scenario
+    return mission_fields(shown.sim.station.loop_state, sc, sc.ground_z, shown.legs, shown.t)
+
+
+def operator_request(flight: Flight | None, what: str, msg: GoTo | StepTest | None = None) -> str:
+    """Hand the operator's *Take off* (``what`` = ``takeoff``), *Set down and land* (``setdown``), *Go to* or
+    *Step test* (``legs``, ``msg``) to the station of ``flight`` (loop thread: the station is this thread's), or
+    raise ``ParameterError`` with why not; the notice for the operator."""
+    if flight is None or not flight.supervised:
+        raise ParameterError(f"{what} needs a supervised flight in the air (scenario.limits=vehicle)")
+    station = flight.sim.station
+    loop = station.loop_state
+    if what == "takeoff":
+        why = takeoff_refusal(loop)
+        if why is not None:
+            raise ParameterError(why)
+        station.takeoff()
+        return f"operator take off at t = {flight.t:.2f} s"
+    if what == "setdown":
+        why = setdown_refusal(loop)
+        if why is not None:
+            raise ParameterError(why)
+        station.setdown()
+        return f"operator set down and land at t = {flight.t:.2f} s"
+    if isinstance(msg, GoTo):
+        legs = go_to_legs(msg.target, GO_TO_SPEED)
+        said = "go to ({:.2f}, {:.2f}, {:.2f}) m".format(*msg.target)
+    elif isinstance(msg, StepTest):
+        why = check_step(msg.axis, msg.step_m, msg.hold_s)
+        if why is not None:
+            raise ParameterError(why)
+        legs = step_test_legs(loop.target, msg.axis, msg.step_m, msg.hold_s)
+        said = f"step test {msg.step_m:+g} m in {msg.axis}, held {msg.hold_s:g} s, and back"
+    else:
+        raise ParameterError(f"unknown operator request {what!r}")
+    why = check_operator_legs(legs, loop, flight.scenario, loop.target)
+    if why is not None:
+        raise ParameterError(why)
+    station.fly_legs(legs)
+    return f"{said} from t = {flight.t:.2f} s"
+
+
+def mission_scenario(sc: Scenario, mission: Mission, settings: LiveSettings) -> Scenario:
+    """``sc`` flying ``mission`` (``app.config.with_mission``), checked flyable under ``settings``."""
+    out = with_mission(sc, mission, None)
+    if out.limits != "vehicle":
+        raise ParameterError("a mission flies through the station: it needs scenario.limits=vehicle")
+    check_mission(out, settings)
+    return out

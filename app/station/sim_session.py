@@ -30,14 +30,16 @@ from pathlib import Path
 import numpy as np
 
 from app.flight import CONTROLLERS, FlightResult
-from app.station.session_flight import Flight, new_flight, vehicle_fields
+from app.station.session_flight import Flight, mission_scenario, new_flight, operator_request, vehicle_fields
 from app.station.session_requests import (
     KICK,
     MAX_DURATION,
     MAX_LAG,
     SNAPSHOT_RATE,
     SPEEDS,
+    GoTo,
     Inject,
+    LoadMission,
     Message,
     OperatorRequests,
     Prepare,
@@ -46,6 +48,8 @@ from app.station.session_requests import (
     SetPlant,
     SetSpeed,
     Simple,
+    StepTest,
+    operator_takeoff,
 )
 from app.station.settings import LiveSettings
 from app.station.views import (
@@ -103,6 +107,9 @@ class Session(OperatorRequests):
         self._writer = concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="flight-writer"
         )
+        self._leg_pool = concurrent.futures.ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="leg-metrics"
+        )
         # Loop-thread state below this line (written only by the loop thread once it runs).
         self._scenario = scenario
         self._plant: PlantParams = scenario.plant  # the plant the next flight flies (edited on the ground)
@@ -145,6 +152,7 @@ class Session(OperatorRequests):
         if self._thread is not None:
             self._thread.join(timeout)
         self._writer.shutdown(wait=True)
+        self._leg_pool.shutdown(wait=True)
 
     def __enter__(self) -> Session:
         return self.run_in_thread()
@@ -243,9 +251,10 @@ class Session(OperatorRequests):
                 return
         if not flight.step(self._samples):
             return
-        if flight.tick >= flight.n_ticks:
+        over = flight.done_at is not None and flight.t >= flight.done_at + 1.0  # landed: a second more
+        if flight.tick >= flight.n_ticks or over:
             self._stats.add(time.perf_counter() - t_start)
-            self._end_flight("complete")
+            self._end_flight("mission complete" if over else "complete")
             return
         flight.sim.actuate(flight.dt)
         flight.tick += 1
@@ -280,6 +289,10 @@ class Session(OperatorRequests):
                 self._notify(f"fault injected: {what}")
             elif isinstance(msg, Prepare):
                 self._prepare(msg.scenario, msg.controller)
+            elif isinstance(msg, GoTo | StepTest):
+                self._notify(operator_request(self._flight, "legs", msg))
+            elif isinstance(msg, LoadMission):
+                self._load_mission(msg)
             else:
                 self._saved(msg.summary)
         except ParameterError as exc:
@@ -307,6 +320,8 @@ class Session(OperatorRequests):
             station = flight.sim.station
             {"kill": station.kill, "confirm": station.confirm, "land": station.land}[what]()
             self._notify(f"operator {what} at t = {flight.t:.2f} s")
+        elif what in ("takeoff", "setdown"):
+            self._notify(operator_request(flight, what))
         elif what == "kick":
             if flight is None:
                 raise ParameterError("kick payload needs a flight in the air")
@@ -336,6 +351,12 @@ class Session(OperatorRequests):
         self._controller = controller
         self._ended = None
         self._phase = "ready"
+
+    def _load_mission(self, msg: LoadMission) -> None:
+        if self._flight is not None:
+            raise ParameterError("stop the flight before loading a mission")
+        self._prepare(mission_scenario(self._scenario, msg.mission, self._settings), self._controller)
+        self._notify(f"mission {msg.mission.name} loaded: {len(msg.mission.legs)} legs; Start to fly it")
 
     def _check_barrier(self, gains: Gains) -> None:
         """Refuse an overshoot bound that the vehicle is already outside of (eq 17 while flying)."""
@@ -391,11 +412,11 @@ class Session(OperatorRequests):
             )
 
     def _start(self) -> None:
-        sc = dataclasses.replace(self._scenario, gains=self._gains, plant=self._plant)
+        sc = operator_takeoff(dataclasses.replace(self._scenario, gains=self._gains, plant=self._plant))
         validate(sc)
         self._flight_count += 1
         folder = self._choose_folder(self._root, sc.name, self._controller)
-        flight = new_flight(self._flight_count, sc, self._controller, self._settings, folder)
+        flight = new_flight(self._flight_count, sc, self._controller, self._settings, folder, self._leg_pool)
         self._start_gains = sc.gains
         self._flight, self._ended, self._phase = flight, None, "flying"
         self._anchor = (self._clock(), 0.0)
@@ -407,6 +428,8 @@ class Session(OperatorRequests):
         self._flight = None
         self._ended = flight
         self._phase = "finished"
+        if flight.legs is not None:
+            flight.legs.finish()
         metadata = dict(flight.metadata)
         metadata["ended"] = why
         metadata["t_end"] = flight.t

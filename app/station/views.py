@@ -7,7 +7,9 @@ bounded deque for the ``Sample`` rows). Shared by the simulated session and the 
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import math
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,9 +19,9 @@ import numpy as np
 
 from app.flight import FlightResult
 from core.autopilot import AutopilotStatus
-from core.metrics import MetricsError
+from core.metrics import MetricsError, leg_metrics
 from core.model import Vec5, payload_position
-from core.params import Gains, PlantParams
+from core.params import Gains, PlantParams, as_dict
 
 Vec3 = tuple[float, float, float]
 
@@ -160,6 +162,12 @@ class Snapshot:
     autopilot: AutopilotStatus | None = None
     cable_slack: bool = False
     cable_tension: float = math.nan
+    ground_z: float | None = None
+    mission: str = ""
+    legs: tuple[Vec3, ...] = ()
+    leg: int = 0
+    leg_elapsed: float = 0.0
+    leg_results: tuple[dict[str, Any], ...] = ()
 
 
 #: Writes one finished flight into ``folder``; returns its metrics object. ``app.commands.fly.write_flight``.
@@ -226,3 +234,52 @@ class TickStats:
             marks.popleft()
         span = now - marks[0][0]
         return (self._n - marks[0][1]) / span if span > 0.05 else 0.0
+
+
+class LegWatch:
+    """The legs of one flight as they end: ``add`` (the loop's thread, every recorded tick) keeps the current
+    leg's rows; when the leg number changes (or ``finish``), that leg's rows go to ``pool``, which computes
+    its metrics (``core.metrics.leg_metrics``: a step response from the leg's start, against its target) off
+    the loop's thread. ``results`` (any thread): the finished legs' entries, oldest first; ``leg`` and
+    ``since`` (flight time, s) the leg being flown."""
+
+    def __init__(self, pool: concurrent.futures.Executor) -> None:
+        self._pool = pool
+        self._lock = threading.Lock()
+        self._results: tuple[dict[str, Any], ...] = ()
+        self.leg = 0
+        self.since = 0.0
+        self._rows: list[tuple[float, ...]] = []
+        self._gains: Gains | None = None
+
+    def add(self, t: float, q: Sequence[float], target: Sequence[float], leg: int, gains: Gains) -> None:
+        """One tick at flight time ``t`` (s): ``q`` (m, rad), ``target`` (m), the leg it flies, the gains."""
+        if leg != self.leg:
+            self.finish()
+            self.leg, self.since, self._gains = leg, t, gains
+        if leg > 0:
+            self._rows.append((t, q[0], q[1], q[2], q[3], q[4], target[0], target[1], target[2]))
+
+    def finish(self) -> None:
+        """The leg being flown ended (the flight did): its metrics are computed."""
+        rows, self._rows = self._rows, []
+        if self.leg > 0 and len(rows) >= 2 and self._gains is not None:
+            self._pool.submit(self._compute, self.leg, rows, self._gains)
+        self.leg = 0
+
+    def _compute(self, leg: int, rows: list[tuple[float, ...]], gains: Gains) -> None:
+        data = np.asarray(rows, dtype=float)
+        names = ("t", "x", "y", "z", "gamma_x", "gamma_y", "x_d", "y_d", "z_d")
+        columns: dict[str, Any] = {name: data[:, i] for i, name in enumerate(names)}
+        columns["leg"] = np.full(len(rows), leg, dtype=np.int64)
+        for name, value in as_dict(gains).items():
+            columns[f"gain_{name}"] = np.full(len(rows), float(value))
+        entries = leg_metrics(columns)
+        if not entries:
+            entries = [{"leg": leg, "t_start": rows[0][0], "t_end": rows[-1][0], "axes": {}}]
+        with self._lock:
+            self._results = (*self._results, *entries)
+
+    def results(self) -> tuple[dict[str, Any], ...]:
+        with self._lock:
+            return self._results

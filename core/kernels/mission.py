@@ -192,11 +192,12 @@ def phase_step(
 ) -> tuple[float, int, Vec3, Vec3, int, bool, bool]:  # fmt: skip
     """``core.phases.phase_step`` in place on ``ps`` at loop time ``t`` (s), the estimate ``q``, ``dq``, the
     payload's measured position ``payload`` (NaN: not tracked), the last vertical force ``force_z`` (N).
-    No operator in a compiled flight: the take-off is the mission's ``at_s``."""
+    No operator in a compiled flight: the take-off is the mission's ``at_s`` after the first tick, and
+    ``core.phases``' operator legs and set-down (``legs``, ``setdown``) never come."""
     pos = (q[0], q[1], q[2])
     vel = (dq[0], dq[1], dq[2])
-    if ps[PS_HOME_ON] == 0.0:
-        ps[PS_HOME_ON] = 1.0
+    if ps[PS_HOME_ON] == 0.0:  # the first tick: a take-off's at_s counts from here
+        ps[PS_HOME_ON], ps[PS_SINCE] = 1.0, t
         _set3(ps, PS_HOME, pos)
     phase = ps[PS_PHASE]
     if phase == MODE_LANDING:  # the land detector's smoothed vertical speed
@@ -217,7 +218,7 @@ def phase_step(
     climb, arrive = m[PC_CLIMB], m[PC_ARRIVE]
 
     if phase == MODE_GROUND:
-        wants = m[M_TAKEOFF_ON] != 0.0 and ps[PS_DONE] == 0.0 and t >= m[M_AT_S] - 1e-9
+        wants = m[M_TAKEOFF_ON] != 0.0 and ps[PS_DONE] == 0.0 and t - ps[PS_SINCE] >= m[M_AT_S] - 1e-9
         if wants:
             _enter(ps, MODE_TAKEOFF, t, pos)
             return MODE_TAKEOFF, LAW_POSITION, pos, _ZERO3, 0, False, False
