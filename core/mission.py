@@ -91,6 +91,21 @@ FLOOR_MISSION = Mission(
     setdown=Setdown(point=(1.0, 1.5)),
 )
 
+
+def floor_start_mission(
+    name: str, start: Vec3, target: Vec3, hold_s: float, stood: tuple[float, float]
+) -> Mission:
+    """The mission of a one-step flight (``start`` to ``target``, m, held ``hold_s`` s) whose vehicle is found
+    on the floor where it ``stood`` (x, y in m): take off, lift the payload, settle at ``start``, hold the
+    target, set the payload down where the vehicle stood, land beside it."""
+    return Mission(
+        name=f"{name} from the floor",
+        legs=(Leg(target=target, hold_s=hold_s),),
+        takeoff=Takeoff(hover=start, at_s=1.0),
+        setdown=Setdown(point=stood),
+    )
+
+
 _TOP_KEYS = ("leg", "takeoff", "setdown", "name")
 _LEG_KEYS = ("target", "hold_s", "gains", "controller", "speed_mps")
 

@@ -14,7 +14,7 @@ import pytest
 from test_zenoh_live import endpoint, free_port, spawn, wait_for
 
 from app.recording.logfile import read_log
-from transports.codec import decode_cmd, decode_mocap
+from transports.codec import decode_mocap
 from transports.zenoh_link import open_session
 
 pytestmark = pytest.mark.network
@@ -51,15 +51,11 @@ def test_a_live_floor_mission_takes_off_flies_its_legs_sets_down_and_lands(tmp_p
         tmp_path / "sim.log",
     )
     last: dict[str, object] = {}
-    cmds: list[str] = []
     session = open_session(connect=[endpoint(port)])
     subs = [
         session.declare_subscriber(
-            "swingfree/floorquad/mocap", lambda s: last.update(mocap=bytes(s.payload))
-        ),
-        session.declare_subscriber(
-            "swingfree/floorquad/cmd", lambda s: cmds.append(decode_cmd(bytes(s.payload)).mode)
-        ),
+            "swingfree/floorquad/mocap", lambda s: last.update(mocap=s.payload.to_bytes())
+        )
     ]
     fly = None
     try:
@@ -89,8 +85,10 @@ def test_a_live_floor_mission_takes_off_flies_its_legs_sets_down_and_lands(tmp_p
     assert sorted(set(df["leg"].tolist())) == [0, 1, 2]
     phases = [e["details"]["reason"] for e in meta["events"] if e["kind"] == "phase"]
     assert any(r.startswith("lift-off") for r in phases) and any(r.startswith("touchdown") for r in phases)
-    # the station commanded until the vehicle was on the ground, and ground is zero thrust
-    assert cmds and cmds[-1] == "ground"
+    # the station commanded until the vehicle was on the ground: its last ticks are ground, zero force
+    assert (df["mode"].iloc[-100:] == "ground").all() and (
+        df[["f_x", "f_y", "f_z"]].iloc[-100:] == 0.0
+    ).all().all()
     sample = decode_mocap(last["mocap"])  # type: ignore[arg-type]
     quad, payload = sample.quad_p, sample.payload_p
     assert quad[2] == pytest.approx(-3.2, abs=0.01) and payload[2] == pytest.approx(-3.2, abs=0.01)

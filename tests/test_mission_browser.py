@@ -10,6 +10,7 @@ The dashboard's own speed control flies it as fast as the machine allows; nothin
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import secrets
@@ -22,6 +23,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from test_dashboard_browser import choose, open_page, wait_snapshot
+from test_operator_browser import open_page as open_viewer
 from test_operator_browser import sign_in
 
 from app.serve import GroundStation, start_ground_station
@@ -39,7 +41,11 @@ WAIT_S = 120.0
 def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[GroundStation]:
     gate = OperatorGate(required=True, token=TOKEN)
     gs = start_ground_station(
-        host="127.0.0.1", port=0, flights=tmp_path_factory.mktemp("flights"), scenario=case("floor"), gate=gate
+        host="127.0.0.1",
+        port=0,
+        flights=tmp_path_factory.mktemp("flights"),
+        scenario=case("floor"),
+        gate=gate,
     )
     yield gs
     gs.close()
@@ -54,7 +60,9 @@ def page(browser: Any, station: GroundStation) -> Iterator[Any]:
 
 def hold(page: Any, station: GroundStation, label: str, until: Any) -> Any:
     """Hold the button ``label`` down until the loop's snapshot satisfies ``until``; release; the snapshot."""
-    box = page.get_by_role("button", name=label).bounding_box()
+    button = page.get_by_role("button", name=label)
+    button.scroll_into_view_if_needed()
+    box = button.bounding_box()
     page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     page.mouse.down()
     try:
@@ -72,52 +80,63 @@ def message(page: Any, said: str) -> str:
     return page.locator("[data-testid=message]").inner_text()
 
 
-def test_a_viewer_is_refused_the_mission_controls(page: Any, station: GroundStation) -> None:
-    gate = station.dashboard.gate
-    before, seq = gate.refused, station.session.snapshot().message_seq
-    page.get_by_role("button", name="Start").click()  # a viewer's Start: refused too
-    box = page.get_by_role("button", name="Take off (hold 1.5 s)").bounding_box()
-    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-    page.mouse.down()
-    page.wait_for_timeout(300)
-    page.mouse.up()
-    page.get_by_role("tab", name="Gains").click()
-    page.get_by_role("button", name="Run step test").click()
-    page.get_by_role("button", name="Load mission file").click()
-    page.get_by_role("tab", name="Flight").click()
-    wait_snapshot(station, lambda v: gate.refused >= before + 4, 30.0)
-    snap = station.session.snapshot()
-    assert snap.phase == "ready" and snap.message_seq == seq  # nothing reached the loop
-
-
-def test_the_operator_takes_off_by_holding_the_button(page: Any, station: GroundStation) -> None:
+def test_the_operator_starts_on_the_floor(page: Any, station: GroundStation) -> None:
     sign_in(page, TOKEN)
-    page.wait_for_function("() => document.querySelector('[data-testid=operator-state]').dataset.operator === 'yes'")
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=operator-state]').dataset.operator === 'yes'"
+    )
     choose(page, "Sim speed", "2x")
     wait_snapshot(station, lambda v: v.speed == "2x")
     page.get_by_role("button", name="Start").click()
-    wait_snapshot(station, lambda v: v.phase == "flying" and v.mode == "ground", WAIT_S)
-    # On the floor: the payload lies on it, beside the vehicle, and the cable is drawn slack (sagging).
-    floor = page.evaluate("() => window.__viserMutable.nodeRefFromName['/floor'].visible")
-    assert floor
+    snap = wait_snapshot(station, lambda v: v.phase == "flying" and v.mode == "ground", WAIT_S)
+    # On the floor (drawn at ground_z), the payload lying on it beside the vehicle: the cable drawn slack.
+    assert snap.ground_z == -3.2 and snap.payload[2] == pytest.approx(-3.2, abs=0.05)
+    page.wait_for_function("() => window.__viserMutable.nodeRefFromName['/floor'].visible", timeout=60_000)
+
+
+def test_a_viewer_is_refused_the_mission_controls(browser: Any, station: GroundStation) -> None:
+    gate = station.dashboard.gate
+    before = gate.refused
+    viewer, _ = open_viewer(browser, station)
+    try:
+        hold(viewer, station, "Take off (hold 1.5 s)", lambda v: gate.refused > before)
+        viewer.get_by_role("button", name="Go", exact=True).click()
+        viewer.get_by_role("button", name="Pick in scene").click()
+        viewer.get_by_role("tab", name="Gains").click()
+        viewer.get_by_role("button", name="Run step test").click()
+        viewer.get_by_role("button", name="Load mission file").click()
+        wait_snapshot(station, lambda v: gate.refused >= before + 5, 30.0)
+    finally:
+        viewer.close()
+    snap = station.session.snapshot()
+    assert snap.mode == "ground" and snap.leg == 0  # nothing reached the loop
+    assert "operator" not in snap.message
+
+
+def test_the_operator_takes_off_by_holding_the_button(page: Any, station: GroundStation) -> None:
+    page.get_by_role("tab", name="Gains").click()  # the step test's fields, ready before the legs start
+    for label, value in (("Step (m)", "0.3"), ("Hold (s)", "8")):
+        box = page.get_by_label(label)
+        box.fill(value)
+        box.evaluate("e => e.blur()")
+    page.get_by_role("tab", name="Flight").click()
     hold(page, station, "Take off (hold 1.5 s)", lambda v: v.mode in ("takeoff", "lift"))
     message(page, "operator take off")
-    choose(page, "Sim speed", "as fast as possible")
-    snap = wait_snapshot(station, lambda v: v.mode == "track" and v.leg >= 1, WAIT_S)
-    assert snap.speed == "as fast as possible"
+    wait_snapshot(station, lambda v: v.mode == "track" and v.leg >= 1, WAIT_S)
     page.wait_for_function("() => document.querySelector('[data-testid=leg]') !== null", timeout=60_000)
 
 
 def test_a_step_test_shows_each_leg_beside_its_gains(page: Any, station: GroundStation) -> None:
     page.get_by_role("tab", name="Gains").click()
-    for label, value in (("Step (m)", "0.3"), ("Hold (s)", "8")):
-        box = page.get_by_label(label)
-        box.fill(value)
-        box.evaluate("e => e.blur()")
-    page.get_by_role("button", name="Run step test").click()
+    leg_before = station.session.snapshot().leg
+    page.get_by_role("button", name="Run step test").click()  # during the mission's first leg (20 s)
     text = message(page, "step test +0.3 m in x")
     assert "held 8 s" in text
-    first = int(re.search(r"leg (\d+)", page.locator("[data-testid=mission]").inner_text()).group(1))  # type: ignore[union-attr]
+    first = wait_snapshot(station, lambda v: v.leg > leg_before, WAIT_S).leg  # the step's first half
+    page.get_by_role("tab", name="Flight").click()
+    choose(page, "Sim speed", "as fast as possible")  # the legs now end only on the operator's request
+    assert wait_snapshot(station, lambda v: v.speed == "as fast as possible")
+    page.get_by_role("tab", name="Gains").click()
     # The two halves end; each one's metrics are computed off the loop thread and shown.
     wait_snapshot(station, lambda v: len({r["leg"] for r in v.leg_results} & {first, first + 1}) == 2, WAIT_S)
     rows = page.locator("[data-testid=leg-result]")
@@ -152,7 +171,9 @@ def test_go_to_a_point_clicked_in_the_scene(page: Any, station: GroundStation) -
 def test_set_down_and_land_and_the_log_has_it_all(page: Any, station: GroundStation) -> None:
     hold(page, station, "Set down and land (hold 1.5 s)", lambda v: v.mode == "setdown")
     message(page, "operator set down and land")
-    snap = wait_snapshot(station, lambda v: v.phase == "finished" and v.saving == 0 and v.last is not None, 300.0)
+    snap = wait_snapshot(
+        station, lambda v: v.phase == "finished" and v.saving == 0 and v.last is not None, 300.0
+    )
     folder: Path = snap.last.folder
     df = pd.read_parquet(folder / "flight.parquet")
     meta = json.loads(pq.read_schema(folder / "flight.parquet").metadata[b"swingfree"])
@@ -166,8 +187,12 @@ def test_set_down_and_land_and_the_log_has_it_all(page: Any, station: GroundStat
     legs = {r["leg"]: r for r in leg_metrics({c: df[c].to_numpy() for c in df.columns})}
     for leg in station.step_legs:  # type: ignore[attr-defined]
         assert legs[leg]["axes"]["x"]["T_a"] == pytest.approx(station.step_ta[leg], abs=0.05)  # type: ignore[attr-defined]
-    assert legs[station.step_legs[0]]["target"][0] == pytest.approx(legs[station.step_legs[1]]["target"][0] + 0.3)  # type: ignore[attr-defined]
+    assert legs[station.step_legs[0]]["target"][0] == pytest.approx(
+        legs[station.step_legs[1]]["target"][0] + 0.3
+    )  # type: ignore[attr-defined]
     # Go to: the target moved to the clicked point and was held there until the set-down.
     x, y, z = station.go_to  # type: ignore[attr-defined]
     before_setdown = df[df["mode"] == "track"].iloc[-1]
-    assert (before_setdown["x_d"], before_setdown["y_d"], before_setdown["z_d"]) == pytest.approx((x, y, z), abs=0.01)
+    assert (before_setdown["x_d"], before_setdown["y_d"], before_setdown["z_d"]) == pytest.approx(
+        (x, y, z), abs=0.01
+    )

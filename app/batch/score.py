@@ -47,10 +47,10 @@ def flight_score(columns: Mapping[str, ArrayLike], durations: ArrayLike) -> NDAr
 
 
 def mission_score(columns: Mapping[str, ArrayLike], holds: Sequence[float]) -> NDArray[np.float64]:
-    """Per flight of a mission with legs held ``holds`` (s), in s: the sum over its legs of the swing's
-    ``T_a`` (``gamma_x`` and ``gamma_y``, from the leg's start; unsettled: the leg's ``hold_s``), plus the
-    leg's ``hold_s`` for each of x, y, z that does not settle within the leg (a leg must reach its target:
-    a law too slow to swing the payload does not win), plus ``mission_penalty(holds)`` for a flight in
+    """Per flight of a mission with legs held ``holds`` (s), in s: the sum over its legs of every axis's
+    ``T_a`` (x, y, z, ``gamma_x``, ``gamma_y``, from the leg's start; unsettled: the leg's ``hold_s``): the
+    position's too, so that a law too slow to swing the payload does not win; plus
+    ``mission_penalty(holds)`` for a flight in
     which a failsafe acted (the lift's, the set-down's or any other), that did not finish the mission or
     is not ``ok``."""
     ok = np.asarray(columns["ok"], dtype=bool)
@@ -58,10 +58,7 @@ def mission_score(columns: Mapping[str, ArrayLike], holds: Sequence[float]) -> N
     for k, hold in enumerate(holds, start=1):
         for axis in AXES:
             t_a = np.asarray(columns[f"leg{k}.T_a.{axis}"], dtype=float)
-            if axis.startswith("gamma"):
-                total += np.where(np.isfinite(t_a), t_a, hold)
-            else:
-                total += np.where(np.isfinite(t_a), 0.0, hold)
+            total += np.where(np.isfinite(t_a), t_a, hold)
     failed = np.nan_to_num(np.asarray(columns["mission.failsafes"], dtype=float), nan=1.0) > 0.0
     done = np.asarray(columns["mission.done"], dtype=bool)
     bad = failed | ~done | ~ok

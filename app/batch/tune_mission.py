@@ -3,9 +3,9 @@ leg fastest, floor to floor.
 
 The flights: the mission's scenario on ``samples`` plants (``app.batch.tune.sampled_plants``: the configured
 one first), each flown by the compiled station through the mission's phases. A flight's score is
-``app.batch.score.mission_score``: the SUM over the legs of the swing's ``T_a`` (``gamma_x`` plus
-``gamma_y``, counted from the leg's start; unsettled: the leg's ``hold_s``), a leg's ``hold_s`` for each
-position axis that does not settle within it, and a penalty (twice the worst leg score) for a flight in
+``app.batch.score.mission_score``: the SUM over the legs of every axis's ``T_a`` (x, y, z, ``gamma_x``,
+``gamma_y``, counted from the leg's start; unsettled: the leg's ``hold_s``), and a penalty (twice the worst
+leg score) for a flight in
 which a failsafe acted (the lift, the set-down or anywhere else), that did not finish the mission or is not
 ``ok``. The candidate's objective aggregates its flights' scores (``--objective``).
 

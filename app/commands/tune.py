@@ -304,7 +304,7 @@ def run_mission(args: argparse.Namespace) -> int:
         "mission": describe_mission(sc.mission),
         "samples": args.samples,
         "objective": args.objective,
-        "score": "sum over legs of T_a.gamma_x + T_a.gamma_y (app.batch.score.mission_score)",
+        "score": "sum over legs of T_a of x, y, z, gamma_x, gamma_y (app.batch.score.mission_score)",
         "failure_penalty_s": mission_penalty(holds),
         "sampler": args.sampler,
         "seed": args.seed,
@@ -322,7 +322,7 @@ def run_mission(args: argparse.Namespace) -> int:
     }
     stamp = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
     comment = [
-        f"swingfree tune, {stamp}: mission {sc.mission.name}, objective {args.objective} of the legs' swing T_a, "
+        f"swingfree tune, {stamp}: mission {sc.mission.name}, objective {args.objective} of the legs' T_a (x, y, z and the swing), "
         f"{args.samples} plants, {len(result.trials)} candidates ({args.sampler}), seed {args.seed}.",
         f"Best objective {info['best_objective']} s. Load with: swingfree fly --config THIS_FILE",
     ]

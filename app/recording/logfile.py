@@ -31,7 +31,7 @@ class FlightLog:
         flight ended with the station's own landing (``[live] on_end = land``), else every tick."""
         until = self.metadata.get("metrics_until")
         if isinstance(until, int | float) and not isinstance(until, bool) and until == until:
-            return self.frame[self.frame["t"] < until]
+            return self.frame.loc[self.frame["t"] < until]
         return self.frame
 
 

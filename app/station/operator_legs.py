@@ -10,12 +10,15 @@ in s, speeds in m/s.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Callable
 
+from core.controllers.base import Measurement
 from core.loop import LoopConfig, LoopState
-from core.mission import Leg, Mission, leg_gains
-from core.phases import PhaseState
+from core.mission import Leg, Mission, floor_start_mission, leg_gains, validate_mission
+from core.params import ParameterError
+from core.phases import PhaseState, initial_phase_state
 from core.scenarios import Scenario
 
 Vec3 = tuple[float, float, float]
@@ -78,3 +81,34 @@ def accept_legs(
     config = loop_config(dataclasses.replace(sc, mission=Mission("operator", ())))
     phases = PhaseState(phase="track", setpoint=loop.target)  # no leg yet: the target held until this one
     return dataclasses.replace(loop, config=config, phases=phases), None
+
+
+def from_the_floor(
+    loop: LoopState, sc: Scenario, first: Measurement, loop_config: Callable[[Scenario], LoopConfig]
+) -> tuple[LoopState, list[tuple[int, str]]]:
+    """A vehicle found on the floor (within 10 cm of ``ground_z``) at its first sample, asked for one step to
+    the target without a mission: the loop given one that takes off, lifts the payload, settles at the start
+    (``sc.q0``, or above it at the target's height when ``q0`` is on the floor), holds the target for
+    ``sc.duration``, sets the payload down where the vehicle stood and lands (``floor_start_mission``). A
+    mission that cannot be flown leaves the vehicle on the floor (``ground``, zero thrust) with an error.
+    Returns the loop and the log lines (empty when unchanged)."""
+    cfg = loop.config
+    if cfg is None or loop.phases is not None or sc.mission is not None or first.q[2] > cfg.ground_z + 0.1:
+        return loop, []
+    q0, q, target = sc.q0, first.q, sc.target
+    high = q0[2] - sc.plant.l >= cfg.ground_z + 0.2
+    hover = (q0[0], q0[1], q0[2] if high else target[2])
+    mission = floor_start_mission(sc.name, hover, target, sc.duration, (q[0], q[1]))
+    config = loop_config(dataclasses.replace(sc, mission=mission, ground_z=cfg.ground_z))
+    try:
+        fence = (cfg.safety.geofence_min, cfg.safety.geofence_max)
+        validate_mission(mission, loop.gains, sc.barrier, cfg.ground_z, sc.plant.l, fence, (q[0], q[1], q[2]))
+    except ParameterError as exc:
+        stay = dataclasses.replace(config, mission=Mission("on the floor", ()))
+        grounded = dataclasses.replace(loop, config=stay, phases=PhaseState(phase="ground", done=True))
+        return grounded, [(logging.ERROR, f"the vehicle is on the floor and stays there: {exc}")]
+    flying = dataclasses.replace(loop, config=config, phases=initial_phase_state(mission))
+    where = f"({q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f}) m"
+    return flying, [
+        (logging.WARNING, f"the vehicle is on the floor at {where}: taking off to the start first")
+    ]

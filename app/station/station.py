@@ -26,7 +26,7 @@ from app.flight import make_controller
 from app.recording.recorder import FlightRecorder
 from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed, offer_events
 from app.station.mailbox import Item, Mailbox
-from app.station.operator_legs import accept_legs
+from app.station.operator_legs import accept_legs, from_the_floor
 from app.station.requests import StationRequests
 from app.station.settings import LiveSettings
 from app.station.steady import SteadyTicks
@@ -124,8 +124,7 @@ class Station(StationRequests):
         self._cable = cable  # the simulated plant's (tension N, slack) under a force, for the record
         self._origin = clock()
         self._flight_t0: float | None = None  # loop time of t = 0 of the flight being recorded
-        self._last_tick = -math.inf
-        self._last_state = -math.inf
+        self._last_tick = self._last_state = -math.inf
         self._cmd_seq = 0
         self._kill = self._confirm = self._land = self._takeoff = self._setdown = False
         self._legs: tuple[Leg, ...] | None = None
@@ -199,10 +198,11 @@ class Station(StationRequests):
                     raise NoMocapError(f"no valid mocap arrived within {wait_for_mocap:g} s")
             elif self._flight_t0 is not None:  # the flight's end: [live] on_end, a mission's landing
                 with self._owner:
-                    t, on_end = now - self._origin - self._flight_t0, self.settings.on_end
-                    over, self.ended_at, land = flight_end(t, duration, self._loop, on_end, self.ended_at)
-                    if land:  # the station lands the vehicle itself
-                        self._operator("land", "station: flight over", now)
+                    t_loop, on_end = now - self._origin, self.settings.on_end
+                    t, loop = t_loop - self._flight_t0, self._loop
+                    over, self.ended_at, act = flight_end(t, t_loop, duration, loop, on_end, self.ended_at)
+                    if act is not None:  # the station sets down and lands the vehicle itself
+                        self._operator(act, "station: flight over", now)
                 if over:
                     return
             with self._owner:
@@ -407,7 +407,10 @@ class Station(StationRequests):
         if meas is None:
             return
         self.first_sample = meas
-        for level, line in first_sample_lines(meas, self._loop.target, self._loop.gains, self.scenario):
+        self._loop, lines = from_the_floor(self._loop, self.scenario, meas, self.settings.loop_config)
+        for level, line in lines or first_sample_lines(
+            meas, self._loop.target, self._loop.gains, self.scenario
+        ):
             log.log(level, line)
 
     def _tick(self, now: float, mocap_seq: int | None) -> None:

@@ -239,26 +239,28 @@ END_LAND_S = 60.0
 
 
 def flight_end(
-    t: float, duration: float | None, loop: LoopState, on_end: str, ended_at: float | None
-) -> tuple[bool, float | None, bool]:
-    """Whether a station's ``run`` ends at flight time ``t`` (s): ``(over, ended_at, start_landing)``.
+    t: float, t_loop: float, duration: float | None, loop: LoopState, on_end: str, ended_at: float | None
+) -> tuple[bool, float | None, str | None]:
+    """Whether a station's ``run`` ends at flight time ``t`` (s; loop time ``t_loop``, the phases' clock):
+    ``(over, ended_at, action)``.
 
     A mission back on the ground ends a second later. Once ``duration`` s have passed (or a mission's last
     leg was held), ``on_end`` (``[live] on_end``) decides: ``none`` ends at once, ``hold`` never (the last
     target is held until the operator stops the station), ``land`` (the default) starts the station's own
-    closed-loop land and ends once it has touched down (or ``END_LAND_S`` later). ``ended_at``: the flight
-    time the end began (None before), carried by the caller from one call to the next."""
+    landing (``action``: ``setdown`` while a mission's legs fly, the set-down and landing of its phases;
+    else ``land``, the closed-loop land) and ends once it has touched down (or ``END_LAND_S`` later).
+    ``ended_at``: the flight time the end began (None before), carried by the caller between calls."""
     phases = loop.phases
     if phases is not None and phases.done and phases.phase == "ground":
-        since = t if ended_at is None else ended_at
-        return t - since >= 1.0, since, False
+        return t_loop - phases.since >= 1.0, t if ended_at is None else ended_at, None
     if not ((duration is not None and t >= duration) or (phases is not None and phases.done)):
-        return False, ended_at, False
+        return False, ended_at, None
     if on_end != "land":
-        return on_end == "none", ended_at, False
+        return on_end == "none", ended_at, None
     if ended_at is None:
-        return False, t, True
-    return loop.landed or loop.mode == "kill" or t - ended_at >= END_LAND_S, ended_at, False
+        legs = phases is not None and phases.phase == "track" and loop.mode in ("track", "degraded")
+        return False, t, "setdown" if legs else "land"
+    return loop.landed or loop.mode == "kill" or t - ended_at >= END_LAND_S, ended_at, None
 
 
 def first_sample_lines(meas: Measurement, target: Vec3, gains: Gains, sc: Scenario) -> list[tuple[int, str]]:
