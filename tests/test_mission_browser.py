@@ -40,11 +40,12 @@ WAIT_S = 120.0
 @pytest.fixture(scope="module")
 def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[GroundStation]:
     gate = OperatorGate(required=True, token=TOKEN)
+    sc = dataclasses.replace(case("floor"), duration=900.0)  # the flight ends with the mission, not before
     gs = start_ground_station(
         host="127.0.0.1",
         port=0,
         flights=tmp_path_factory.mktemp("flights"),
-        scenario=case("floor"),
+        scenario=sc,
         gate=gate,
     )
     yield gs
@@ -67,6 +68,9 @@ def hold(page: Any, station: GroundStation, label: str, until: Any) -> Any:
     page.mouse.down()
     try:
         return wait_snapshot(station, until, WAIT_S)
+    except AssertionError as exc:
+        v = station.session.snapshot()
+        raise AssertionError(f"{label}: mode {v.mode}, message {v.message!r}, box {box}") from exc
     finally:
         page.mouse.up()
 
@@ -170,7 +174,13 @@ def test_go_to_a_point_clicked_in_the_scene(page: Any, station: GroundStation) -
 
 def test_set_down_and_land_and_the_log_has_it_all(page: Any, station: GroundStation) -> None:
     hold(page, station, "Set down and land (hold 1.5 s)", lambda v: v.mode == "setdown")
-    message(page, "operator set down and land")
+    # On the page: the status's mode reaches the set-down (as fast as possible, the flight may be past it
+    # already, and its end's messages may have replaced the request's by the time the page is read).
+    page.wait_for_function(
+        "() => { const m = document.querySelector('[data-testid=mode]');"
+        " return m && ['setdown', 'offset', 'landing', 'ground'].includes(m.textContent.trim()); }",
+        timeout=60_000,
+    )
     snap = wait_snapshot(
         station, lambda v: v.phase == "finished" and v.saving == 0 and v.last is not None, 300.0
     )
@@ -178,7 +188,8 @@ def test_set_down_and_land_and_the_log_has_it_all(page: Any, station: GroundStat
     df = pd.read_parquet(folder / "flight.parquet")
     meta = json.loads(pq.read_schema(folder / "flight.parquet").metadata[b"swingfree"])
     assert meta["ended"] == "mission complete"
-    modes = list(dict.fromkeys(df["mode"]))
+    mode = df["mode"].to_numpy()
+    modes = [m for i, m in enumerate(mode) if i == 0 or m != mode[i - 1]]
     assert modes == ["ground", "takeoff", "lift", "track", "setdown", "offset", "landing", "ground"], modes
     ops = [e["details"]["action"] for e in meta["events"] if e["kind"] == "operator"]
     assert ops == ["takeoff", "legs", "legs", "setdown"], ops

@@ -78,7 +78,8 @@ def test_set_down_and_land_from_a_leg_of_the_floor_mission() -> None:
     sc = case("floor")
     rec, sim = _fly(sc, 45.0, {20.0: lambda s: s.setdown()})
     df = rec.frame()
-    runs = [m for i, m in enumerate(df["mode"]) if i == 0 or m != df["mode"].iloc[i - 1]]
+    modes = list(df["mode"])
+    runs = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
     assert runs == ["ground", "takeoff", "lift", "track", "setdown", "offset", "landing", "ground"]
     assert df[df["t"] > 20.01]["leg"].max() == 0  # the legs ended at the request
     assert sim.station.mission_done
@@ -92,7 +93,8 @@ def test_a_one_step_flight_found_on_the_floor_takes_off_to_its_start_first() -> 
     """The issue's report: case 1 with the vehicle on the floor went ``idle -> hold (swing 88 deg) -> land``."""
     sc = apply_overrides(case(1), {"scenario.ground_z": -3.2, "scenario.z0": -3.2})
     rec, sim = _fly(sc, 16.0, {})
-    runs = [m for i, m in enumerate(rec.frame()["mode"]) if i == 0 or m != rec.frame()["mode"].iloc[i - 1]]
+    modes = list(rec.frame()["mode"])
+    runs = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
     assert runs == ["ground", "takeoff", "lift", "track"]
     assert not any(e["kind"] == "failsafe" and e["details"]["from"] != "idle" for e in rec.events)
     q = sim.port.truth()[0].q

@@ -14,6 +14,7 @@ import logging
 import math
 from collections.abc import Callable
 
+from app.station.settings import LiveSettings
 from core.controllers.base import Measurement
 from core.loop import LoopConfig, LoopState
 from core.mission import Leg, Mission, floor_start_mission, leg_gains, validate_mission
@@ -84,22 +85,29 @@ def accept_legs(
 
 
 def from_the_floor(
-    loop: LoopState, sc: Scenario, first: Measurement, loop_config: Callable[[Scenario], LoopConfig]
+    loop: LoopState,
+    sc: Scenario,
+    first: Measurement,
+    settings: LiveSettings,
 ) -> tuple[LoopState, list[tuple[int, str]]]:
-    """A vehicle found on the floor (within 10 cm of ``ground_z``) at its first sample, asked for one step to
+    """A vehicle found on the floor (within 10 cm of ``ground_z``, a floor the scenario or ``[live] ground_z``
+    gives: ``settings.floor_known``) at its first sample, asked for one step to
     the target without a mission: the loop given one that takes off, lifts the payload, settles at the start
     (``sc.q0``, or above it at the target's height when ``q0`` is on the floor), holds the target for
     ``sc.duration``, sets the payload down where the vehicle stood and lands (``floor_start_mission``). A
     mission that cannot be flown leaves the vehicle on the floor (``ground``, zero thrust) with an error.
     Returns the loop and the log lines (empty when unchanged)."""
     cfg = loop.config
-    if cfg is None or loop.phases is not None or sc.mission is not None or first.q[2] > cfg.ground_z + 0.1:
+    known = settings.floor_known or sc.ground_z is not None  # a floor the user gave, not the land's default
+    if cfg is None or loop.phases is not None or sc.mission is not None or not known:
+        return loop, []
+    if abs(first.q[2] - cfg.ground_z) > 0.1:
         return loop, []
     q0, q, target = sc.q0, first.q, sc.target
     high = q0[2] - sc.plant.l >= cfg.ground_z + 0.2
     hover = (q0[0], q0[1], q0[2] if high else target[2])
     mission = floor_start_mission(sc.name, hover, target, sc.duration, (q[0], q[1]))
-    config = loop_config(dataclasses.replace(sc, mission=mission, ground_z=cfg.ground_z))
+    config = settings.loop_config(dataclasses.replace(sc, mission=mission, ground_z=cfg.ground_z))
     try:
         fence = (cfg.safety.geofence_min, cfg.safety.geofence_max)
         validate_mission(mission, loop.gains, sc.barrier, cfg.ground_z, sc.plant.l, fence, (q[0], q[1], q[2]))

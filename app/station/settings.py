@@ -53,6 +53,7 @@ class LiveSettings:
     climb_mps: float = 0.5
     lift_swing_rad: float = math.radians(5.0)
     on_end: str = "land"
+    floor_known: bool = False
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     gate: GateConfig = field(default_factory=GateConfig)
@@ -92,6 +93,7 @@ class LiveSettings:
                 top[key] = value
             elif key == "ground_z":
                 top[key] = _finite(key, value)
+                top["floor_known"] = True
             elif key == "land_speed":
                 v = _positive(key, value)
                 if v > 2.0:

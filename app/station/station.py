@@ -407,7 +407,7 @@ class Station(StationRequests):
         if meas is None:
             return
         self.first_sample = meas
-        self._loop, lines = from_the_floor(self._loop, self.scenario, meas, self.settings.loop_config)
+        self._loop, lines = from_the_floor(self._loop, self.scenario, meas, self.settings)
         for level, line in lines or first_sample_lines(
             meas, self._loop.target, self._loop.gains, self.scenario
         ):
