@@ -125,7 +125,6 @@ def run(args: argparse.Namespace) -> int:
     from app.batch.tune import (
         TuneSetup,
         best_gains,
-        gains_toml,
         parse_objective,
         sampled_plants,
         search_box,
@@ -135,8 +134,6 @@ def run(args: argparse.Namespace) -> int:
         evaluate_cases,
         render_tune_report,
         target_rows,
-        write_trials,
-        write_tune_report,
     )
     from app.station.settings import live_settings_from_config
     from core.scenarios import apply_overrides, case
@@ -208,10 +205,9 @@ def run(args: argparse.Namespace) -> int:
         f"limits {info['limits']}, {len(result.trials)} candidates ({args.sampler}), seed {args.seed}.",
         f"Best objective {info['best_objective']} s. Load with: swingfree fly --config THIS_FILE",
     ]
-    (out / "tuned.toml").write_text(gains_toml(tuned, comment))
-    write_trials(out / "trials.parquet", result, names)
-    (out / "tune.json").write_text(json.dumps(info, indent=2, default=float) + "\n")
-    write_tune_report(out / "tune.html", render_tune_report(setup, result, cases, results, info))
+    write_outputs(
+        out, tuned, comment, result, names, info, render_tune_report(setup, result, cases, results, info)
+    )
     met = [r for r in info["targets"] if r["met"]]
     print(
         f"{len(result.trials)} candidates in {result.wall_s:.1f} s ({result.flights_flown} flights); best objective "
@@ -241,14 +237,12 @@ def run_mission(args: argparse.Namespace) -> int:
     from app.batch.tune import (
         TuneSetup,
         best_gains,
-        gains_toml,
         parse_objective,
         sampled_plants,
         search_box,
         tune,
     )
     from app.batch.tune_mission import beats_on_every_leg, mission_lines, mission_outcome, mission_report
-    from app.batch.tune_report import write_trials, write_tune_report
     from app.config import load_mission, with_mission
     from app.station.settings import check_mission, live_settings_from_config
     from core.mission import describe_mission
@@ -326,10 +320,7 @@ def run_mission(args: argparse.Namespace) -> int:
         f"{args.samples} plants, {len(result.trials)} candidates ({args.sampler}), seed {args.seed}.",
         f"Best objective {info['best_objective']} s. Load with: swingfree fly --config THIS_FILE",
     ]
-    (out / "tuned.toml").write_text(gains_toml(tuned, comment))
-    write_trials(out / "trials.parquet", result, names)
-    (out / "tune.json").write_text(json.dumps(info, indent=2, default=float) + "\n")
-    write_tune_report(out / "tune.html", mission_report(info, names))
+    write_outputs(out, tuned, comment, result, names, info, mission_report(info, names))
     best = info["best_objective"]
     print(
         f"{len(result.trials)} candidates in {result.wall_s:.1f} s ({result.flights_flown} flights); best objective "
@@ -342,3 +333,17 @@ def run_mission(args: argparse.Namespace) -> int:
     print(f"trials: {out / 'trials.parquet'}")
     print(f"report: {out / 'tune.html'}")
     return 130 if result.interrupted else 0
+
+
+def write_outputs(
+    out: Path, tuned: Any, comment: list[str], result: Any, names: Any, info: dict[str, Any], report: str
+) -> None:
+    """A tune's files in ``out``: ``tuned.toml`` (the gains, ``comment`` on top), ``trials.parquet``,
+    ``tune.json`` (``info``) and ``tune.html`` (``report``)."""
+    from app.batch.tune import gains_toml
+    from app.batch.tune_report import write_trials, write_tune_report
+
+    (out / "tuned.toml").write_text(gains_toml(tuned, comment))
+    write_trials(out / "trials.parquet", result, names)
+    (out / "tune.json").write_text(json.dumps(info, indent=2, default=float) + "\n")
+    write_tune_report(out / "tune.html", report)
