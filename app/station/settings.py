@@ -94,15 +94,10 @@ class LiveSettings:
             elif key == "ground_z":
                 top[key] = _finite(key, value)
                 top["floor_known"] = True
-            elif key == "land_speed":
+            elif key in ("land_speed", "climb_mps"):  # m/s
                 v = _positive(key, value)
                 if v > 2.0:
-                    raise ConfigError("[live] land_speed must be at most 2 m/s")
-                top[key] = v
-            elif key == "climb_mps":
-                v = _positive(key, value)
-                if v > 2.0:
-                    raise ConfigError("[live] climb_mps must be at most 2 m/s")
+                    raise ConfigError(f"[live] {key} must be at most 2 m/s")
                 top[key] = v
             elif key == "lift_swing_deg":
                 v = _positive(key, value)
