@@ -173,14 +173,9 @@ def test_go_to_a_point_clicked_in_the_scene(page: Any, station: GroundStation) -
 
 
 def test_set_down_and_land_and_the_log_has_it_all(page: Any, station: GroundStation) -> None:
+    # Held on the page until the loop flies the set-down (as fast as possible the rest of the flight may be
+    # over before the page is read again: what followed is judged on the log below).
     hold(page, station, "Set down and land (hold 1.5 s)", lambda v: v.mode == "setdown")
-    # On the page: the status's mode reaches the set-down (as fast as possible, the flight may be past it
-    # already, and its end's messages may have replaced the request's by the time the page is read).
-    page.wait_for_function(
-        "() => { const m = document.querySelector('[data-testid=mode]');"
-        " return m && ['setdown', 'offset', 'landing', 'ground'].includes(m.textContent.trim()); }",
-        timeout=60_000,
-    )
     snap = wait_snapshot(
         station, lambda v: v.phase == "finished" and v.saving == 0 and v.last is not None, 300.0
     )
