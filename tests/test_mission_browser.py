@@ -63,8 +63,8 @@ def hold(page: Any, station: GroundStation, label: str, until: Any) -> Any:
     """Hold the button ``label`` down until the loop's snapshot satisfies ``until``; release; the snapshot."""
     button = page.get_by_role("button", name=label)
     button.scroll_into_view_if_needed()
+    button.hover()  # waits until the button is stable where the pointer is (panels re-render under load)
     box = button.bounding_box()
-    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     page.mouse.down()
     try:
         return wait_snapshot(station, until, WAIT_S)
