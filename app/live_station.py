@@ -36,6 +36,7 @@ from app.flight import CONTROLLERS, FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
 from app.station.live_view import LiveFacts, live_snapshot, mocap_preview
 from app.station.mailbox import GatedMailbox
+from app.station.session_gains import LiveGainRequests, Suggester, SuggestRunner
 from app.station.session_requests import StationLegRequests, mission_fields, operator_takeoff
 from app.station.settings import LiveSettings, check_mission
 from app.station.station import Station, StationTick
@@ -73,7 +74,7 @@ class AutopilotHooks:
     kill: Callable[[], Any]
 
 
-class LiveStation(StationLegRequests):
+class LiveStation(StationLegRequests, LiveGainRequests):
     """``web.ports.Operator`` over a running ``Station`` (see the module docstring).
 
     ``mailbox`` is the loop's gated mailbox; ``open_gate`` says whether Start opens it (zenoh) or someone
@@ -96,8 +97,10 @@ class LiveStation(StationLegRequests):
         metadata: Mapping[str, Any] | None = None,
         autopilot: AutopilotHooks | None = None,
         close_link: Callable[[], None] | None = None,
+        suggest: Suggester | None = None,
     ) -> None:
         self.loop = loop
+        self.suggester, self._suggest = SuggestRunner(), suggest
         self.mailbox = mailbox
         self.settings = settings
         self.source = source
@@ -367,7 +370,7 @@ class LiveStation(StationLegRequests):
         except ParameterError as exc:
             self._notify(f"refused: {exc}")
             return
-        self.loop.set_gains(dict(changes))
+        self.loop.set_gains(dict(changes), source)
         if source != "dashboard":
             self._notify(f"gains: {source}")
 
@@ -482,4 +485,8 @@ class LiveStation(StationLegRequests):
         fields = mission_fields(self.loop.loop_state, facts.scenario, ground_z, self._legs, self._t_shown)
         if preview is not None and all(map(math.isfinite, preview[1])):  # the payload where mocap sees it
             fields["payload"] = tuple(float(v) for v in preview[1])
-        return dataclasses.replace(snap, **fields)
+        return dataclasses.replace(snap, **fields, **self.gain_fields())
+
+    def _last_folder(self) -> Path | None:
+        with self._lock:
+            return self._last.folder if self._last is not None else None

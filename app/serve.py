@@ -34,6 +34,7 @@ from app.station.settings import LiveSettings, check_mission, live_settings_from
 from app.station.sim_session import Session
 from app.station.station import StationTick
 from app.station.zenoh_port import open_live
+from core.gain_sets import Suggestion
 from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, validate
 from web.dashboard import Dashboard
@@ -60,6 +61,19 @@ class GroundStation:
         self.server.stop()
 
 
+def suggest_gains(flights: list[Path], out: Path, progress: Callable[[float, str], None]) -> Suggestion:
+    """*Suggest gains* of the dashboard: ``swingfree suggest`` (``app.batch.suggest``) on ``flights`` into
+    ``out`` with a 60 s time limit, as a ``core.gain_sets.Suggestion``."""
+    from app.batch.suggest import suggest
+
+    result = suggest(flights, out, time_limit_s=60.0, progress=progress)
+    predicted = {k: dict(v) for k, v in result.predicted.items() if v is not None}
+    return Suggestion(
+        "done", 1.0, result.message, dict(result.gains) if result.proposed and result.gains else None,
+        predicted, str(out),
+    )  # fmt: skip
+
+
 def is_loopback(host: str) -> bool:
     """True if ``host`` only accepts connections from this machine."""
     if host == "localhost":
@@ -82,7 +96,15 @@ def start_ground_station(
     """Start the loop on the simulated plant and the dashboard on ``host:port`` (0: any free port); ``gate``:
     who may fly (default: every browser); ``settings``: the supervision (``[live]``) of its flights."""
     sc = scenario if scenario is not None else case(1)
-    session = Session(flights, write_flight, flight_folder, scenario=sc, speed=speed, settings=settings)
+    session = Session(
+        flights,
+        write_flight,
+        flight_folder,
+        scenario=sc,
+        speed=speed,
+        settings=settings,
+        suggest=suggest_gains,
+    )
     server = viser.ViserServer(host=host, port=port, label="swingfree", verbose=False)
     try:
         dashboard = Dashboard(
@@ -150,6 +172,7 @@ def start_live_station(
         station = LiveStation(
             live.loop, mailbox, settings=settings, source="zenoh", open_gate=True, flights_root=flights,
             write_flight=write_flight, choose_folder=flight_folder, metadata=meta, close_link=live.close,
+            suggest=suggest_gains,
         )  # fmt: skip
         notes = [f"live over zenoh: waiting for mocap on swingfree/{vehicle}/mocap"]
     else:
@@ -177,6 +200,7 @@ def start_live_station(
             ml.loop, ml.mailbox, settings=settings, source="mavlink", open_gate=False, flights_root=flights,
             write_flight=write_flight, choose_folder=flight_folder, metadata=meta, close_link=close_link,
             autopilot=AutopilotHooks(status=ml.status, arm=ml.arm, disarm=ml.disarm, kill=ml.kill),
+            suggest=suggest_gains,
         )  # fmt: skip
         st = ml.status()
         where = f"zenoh mocap (swingfree/{vehicle}/mocap)" if mocap_zenoh else "the autopilot (MAVLink alone)"

@@ -117,13 +117,16 @@ class FlightSpec:
     too (its modes, failsafes and command limits on the true state: what ``fly``, sweeps and tune ask for);
     otherwise it is the engine's plain limited flight (the law under the tilt and thrust limits, no modes,
     about 14 % faster). A scenario with a mission (``scenario.mission``) is always flown as the station
-    flies it, through its phases (``scenario.limits=vehicle``)."""
+    flies it, through its phases (``scenario.limits=vehicle``). ``estimates``: the adaptive law's estimates
+    at ``t = 0`` (``m_p_hat`` kg, ``c_x_hat, c_y_hat, c_z_hat`` N s/m) for a flight that continues a live one
+    from its state (``core.gain_guard``); None: zeros, the paper's start."""
 
     scenario: Scenario
     controller: str
     seed: int = 0
     supervision: Supervision = Supervision()
     station: bool = False
+    estimates: tuple[float, float, float, float] | None = None
 
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
@@ -382,6 +385,8 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
         validate(sc)
         setup[i] = setup_record(sc, spec.controller)
         setup[i, lay.S_SEED] = wind_seed(sc.seed, spec.seed)
+        if spec.estimates is not None:
+            setup[i, lay.S_EST0 : lay.S_EST0 + 4] = spec.estimates
         plant[i] = lay.plant_record(sc.plant, sc.ground_z)
         gains[i] = lay.gain_record(sc.gains)
         sup[i] = supervision_record(sc, spec.supervision, sc.seed, spec.seed, spec.station)

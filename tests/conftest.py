@@ -27,6 +27,8 @@ REALTIME_MODULES = {
     "test_cable_status",
     "test_dashboard_browser",
     "test_fault_buttons_browser",
+    "test_gain_guard_browser",
+    "test_gain_guard_live",
     "test_floor_live",
     "test_floor_mavlink",
     "test_mavlink_link",

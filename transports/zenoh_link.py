@@ -67,6 +67,10 @@ class Keys:
         return f"{self.prefix}/gains/set"
 
     @property
+    def gains_result(self) -> str:
+        return f"{self.prefix}/gains/result"
+
+    @property
     def operator(self) -> str:
         return f"{self.prefix}/operator"
 
@@ -203,6 +207,7 @@ class GroundLink(_Link):
         self._gains_reply = gains_reply
         self._cmd = self._publisher(self.keys.cmd)
         self._state = self._publisher(self.keys.state)
+        self._gains_result = self._publisher(self.keys.gains_result)
         self._subscribe(self.keys.mocap, on_mocap, clock)
         self._subscribe(self.keys.gains_set, on_gains_set, clock)
         self._subscribe(self.keys.operator, on_operator, clock)
@@ -219,6 +224,10 @@ class GroundLink(_Link):
 
     def publish_state(self, payload: bytes) -> None:
         self._state.put(payload)
+
+    def publish_gains_result(self, payload: bytes) -> None:
+        """What became of a gain change (``gains/result``, docs/interfaces.md section 4)."""
+        self._gains_result.put(payload)
 
 
 class VehicleLink(_Link):

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from core.autopilot import AutopilotStatus
+from core.gain_sets import GainDecision, GainHistory, GainPreview, GainSets, Suggestion
 from core.mission import Mission
 from core.model import Vec5
 from core.params import Gains, PlantParams
@@ -128,6 +129,30 @@ class SessionView(Protocol):
     def leg_elapsed(self) -> float: ...
     @property
     def leg_results(self) -> Sequence[Mapping[str, Any]]: ...
+    @property
+    def gain_preview(self) -> GainPreview | None:
+        """The latest preview the operator asked for (``Operator.preview_gains``), None before any."""
+        ...
+
+    @property
+    def gain_decision(self) -> GainDecision | None:
+        """The last gain change and what became of it (applied, refused, reverted, confirmed)."""
+        ...
+
+    @property
+    def gain_sets(self) -> GainSets:
+        """The named gain sets (paper, tuned, loaded files, last good, A, B)."""
+        ...
+
+    @property
+    def gain_history(self) -> GainHistory:
+        """The gains in force over time, each with the legs flown under it and their metrics."""
+        ...
+
+    @property
+    def suggestion(self) -> Suggestion | None:
+        """The last *Suggest gains* run (progress, then its result), None before any."""
+        ...
 
 
 class SampleView(Protocol):
@@ -180,7 +205,31 @@ class Operator(Protocol):
     def stop_flight(self) -> None: ...
     def reset(self) -> None: ...
     def kick(self) -> None: ...
-    def set_gains(self, changes: Mapping[str, float], source: str = "dashboard") -> None: ...
+    def set_gains(self, changes: Mapping[str, float], source: str = "dashboard") -> None:
+        """Ask for a change; the guard predicts it off the loop's thread and applies or refuses it
+        (``SessionView.gain_decision``)."""
+        ...
+
+    def preview_gains(self, changes: Mapping[str, float]) -> None:
+        """Predict a change without applying it (``SessionView.gain_preview``; the latest request wins)."""
+        ...
+
+    def apply_gain_set(self, name: str) -> None:
+        """Switch to the named set (``SessionView.gain_sets``) through the guard."""
+        ...
+
+    def store_gain_set(self, name: str) -> None:
+        """Store the gains in force as set ``A`` or ``B``."""
+        ...
+
+    def suggest_gains(self) -> None:
+        """Start *Suggest gains* in the background on the last recorded flight (``SessionView.suggestion``)."""
+        ...
+
+    def apply_suggested(self) -> None:
+        """Apply the last suggestion's gains through the guard (source ``suggested``)."""
+        ...
+
     def revert_gains(self) -> None: ...
     def default_gains(self) -> None: ...
     def set_plant(self, changes: Mapping[str, float]) -> None: ...

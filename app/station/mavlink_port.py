@@ -147,6 +147,7 @@ def open_mavlink_live(
         publish_cmd: Callable[[bytes], None] = lambda _payload: None  # noqa: E731
         publish_state: Callable[[bytes], None] | None = None
         holder: list[Station] = []
+        ground = None
         if zenoh is not None:
             from transports.zenoh_link import GroundLink, check_vehicle_name, open_session
 
@@ -182,6 +183,8 @@ def open_mavlink_live(
             on_tick=tick,
             autopilot_ok=link.link_ok,
         )
+        if ground is not None:
+            loop.publish_gain_result = ground.publish_gains_result
         holder.append(loop)
         bridge.loop = loop
     except BaseException:

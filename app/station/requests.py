@@ -47,9 +47,10 @@ class StationRequests:
         not yet flown; checked in the loop (refused with a ``legs_refused`` event and a log line)."""
         self.mailbox.put_local(("legs", tuple(legs)))
 
-    def set_gains(self, changes: Mapping[str, object]) -> None:
-        """Change some gains (validated by ``core.params.with_values`` in the loop, like ``gains/set``)."""
-        self.mailbox.put_local(("gains", dict(changes)))
+    def set_gains(self, changes: Mapping[str, object], source: str = "local") -> None:
+        """Ask for a change of some gains from ``source``: checked against their ranges in the loop, then
+        predicted by the gain guard (``app.station.gain_desk``) before it applies, like ``gains/set``."""
+        self.mailbox.put_local(("gains", (dict(changes), source)))
 
     def set_target(self, target: Vec3) -> None:
         """Move the target (m, world frame)."""

@@ -8,17 +8,21 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from app.errors import ConfigError
 from core.engine import Supervision
 from core.estimation import EstimatorConfig, GateConfig
+from core.gain_guard import GuardConfig
 from core.loop import LoopConfig
 from core.mission import validate_mission
+from core.params import ParameterError
 from core.safety import SafetyConfig
-from core.scenarios import Scenario
+from core.scenarios import Scenario, apply_overrides
 
 Vec3 = tuple[float, float, float]
 
@@ -54,6 +58,10 @@ class LiveSettings:
     lift_swing_rad: float = math.radians(5.0)
     on_end: str = "land"
     floor_known: bool = False
+    gain_guard: bool = True
+    gain_watch_s: float = 4.0
+    gain_step_m: float = 1.0
+    gain_belief: tuple[tuple[str, object], ...] = ()
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     gate: GateConfig = field(default_factory=GateConfig)
@@ -108,6 +116,22 @@ class LiveSettings:
                 if value not in ("land", "hold", "none"):
                     raise ConfigError("[live] on_end must be 'land', 'hold' or 'none'")
                 top[key] = value
+            elif key == "gain_guard":
+                if not isinstance(value, bool):
+                    raise ConfigError("[live] gain_guard must be true or false")
+                top[key] = value
+            elif key == "gain_watch_s":
+                v = _finite(key, value)
+                if not 0.0 <= v <= 60.0:
+                    raise ConfigError("[live] gain_watch_s must lie in [0, 60] s")
+                top[key] = v
+            elif key == "gain_step_m":
+                v = _positive(key, value)
+                if v > 5.0:
+                    raise ConfigError("[live] gain_step_m must be at most 5 m")
+                top[key] = v
+            elif key == "gain_belief":
+                top[key] = belief_overrides(value)
             elif key == "yaw_deg":
                 top["yaw"] = math.radians(_finite(key, value))
             elif key == "state_rate_hz":
@@ -161,6 +185,10 @@ class LiveSettings:
             lift_swing_rad=self.lift_swing_rad,
         )
 
+    def guard_config(self) -> GuardConfig:
+        """How the gain guard predicts a change under these settings (``core.gain_guard``)."""
+        return GuardConfig(step_m=self.gain_step_m, watch_s=self.gain_watch_s, supervision=self.supervision())
+
     def describe(self) -> dict[str, Any]:
         """A JSON-friendly description for the flight metadata."""
         return _plain(dataclasses.asdict(self))
@@ -188,6 +216,10 @@ _LIVE_KEYS = (
     "climb_mps",
     "lift_swing_deg",
     "on_end",
+    "gain_guard",
+    "gain_watch_s",
+    "gain_step_m",
+    "gain_belief",
     *_SAFETY_SECONDS,
     "swing_limit_deg",
     "geofence_min",
@@ -236,6 +268,30 @@ def live_table(config: Mapping[str, Any]) -> dict[str, object]:
     table = dict(config.get("live", {}) or {})
     LiveSettings.from_table(table)
     return table
+
+
+def belief_overrides(value: object) -> tuple[tuple[str, object], ...]:
+    """The ``[plant]`` and ``[scenario]`` tables of the TOML file ``value`` names, as dotted overrides;
+    ``ConfigError`` (one line) when it cannot be read or holds neither."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError("[live] gain_belief must name a file (swingfree identify's plant.toml)")
+    try:
+        doc = tomllib.loads(Path(value).read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"[live] gain_belief {value}: {exc}") from None
+    out: list[tuple[str, object]] = []
+    for section in ("plant", "scenario"):
+        table = doc.get(section, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"[live] gain_belief {value}: [{section}] must be a table")
+        out += [(f"{section}.{k}", v) for k, v in table.items()]
+    if not out:
+        raise ConfigError(f"[live] gain_belief {value}: no [plant] or [scenario] table")
+    try:
+        apply_overrides(Scenario(name="belief", q0=(0.0,) * 5, target=(0.0, 0.0, -1.0)), dict(out))
+    except ParameterError as exc:
+        raise ConfigError(f"[live] gain_belief {value}: {exc}") from None
+    return tuple(out)
 
 
 def live_settings_from_config(config: Mapping[str, Any]) -> LiveSettings:

@@ -31,6 +31,13 @@ import numpy as np
 
 from app.flight import CONTROLLERS, FlightResult
 from app.station.session_flight import Flight, mission_scenario, new_flight, operator_request, vehicle_fields
+from app.station.session_gains import (
+    GainMessage,
+    OperatorGainRequests,
+    SessionGains,
+    Suggester,
+    check_barrier,
+)
 from app.station.session_requests import (
     KICK,
     MAX_DURATION,
@@ -68,7 +75,7 @@ from core.scenarios import CASES, Scenario, validate
 Vec3 = tuple[float, float, float]
 
 
-class Session(OperatorRequests):
+class Session(OperatorRequests, OperatorGainRequests):
     """The control loop thread behind its operator port (``OperatorRequests``). Thread-safe: every public
     method.
 
@@ -89,6 +96,7 @@ class Session(OperatorRequests):
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
         settings: LiveSettings | None = None,
+        suggest: Suggester | None = None,
     ) -> None:
         if controller not in CONTROLLERS:
             raise ParameterError(f"unknown controller {controller!r} (known: {', '.join(CONTROLLERS)})")
@@ -115,8 +123,8 @@ class Session(OperatorRequests):
         self._plant: PlantParams = scenario.plant  # the plant the next flight flies (edited on the ground)
         self._controller = controller
         self._speed = speed
-        self._gains = scenario.gains
-        self._gains_seq = 0
+        self._desk = SessionGains(scenario, controller, self._settings)
+        self._suggest = suggest
         self._start_gains = scenario.gains
         self._flight: Flight | None = None
         self._ended: Flight | None = None  # the last flight, shown where it ended until the next one
@@ -270,6 +278,11 @@ class Session(OperatorRequests):
         try:
             if isinstance(msg, SetGains):
                 self._apply_gains(msg.changes, msg.source)
+            elif isinstance(msg, GainMessage):
+                last = self._last.folder if self._last is not None else None
+                line = self._desk.handle(msg, last, self._suggest)
+                if line is not None:
+                    self._notify(line)
             elif isinstance(msg, Simple):
                 self._simple(msg.what)
             elif isinstance(msg, SetPlant):
@@ -349,6 +362,7 @@ class Session(OperatorRequests):
         self._scenario = scenario
         self._plant = scenario.plant
         self._controller = controller
+        self._desk.prepared(scenario, controller)
         self._ended = None
         self._phase = "ready"
 
@@ -358,42 +372,26 @@ class Session(OperatorRequests):
         self._prepare(mission_scenario(self._scenario, msg.mission, self._settings), self._controller)
         self._notify(f"mission {msg.mission.name} loaded: {len(msg.mission.legs)} legs; Start to fly it")
 
-    def _check_barrier(self, gains: Gains) -> None:
-        """Refuse an overshoot bound that the vehicle is already outside of (eq 17 while flying)."""
-        flight = self._flight
-        if flight is None or flight.meas is None:
-            return
-        q, target = flight.meas.q, flight.sim.station.loop_state.target
-        for i, axis in enumerate("xyz"):
-            eps = getattr(gains, f"eps_{axis}")
-            e = abs(q[i] - target[i])
-            if eps <= e:
-                raise ParameterError(
-                    f"eps_{axis}={eps:g} m would put the vehicle outside its barrier (|e_{axis}| = {e:.3g} m now)"
-                )
-
     def _apply_gains(self, changes: Mapping[str, float], source: str) -> None:
         for name, value in changes.items():
             check_value(Gains, name, value)
-        new = with_values(self._gains, dict(changes))
-        self._replace_gains(new, source)
+        self._replace_gains(with_values(self._desk.gains, dict(changes)), source)
 
     def _replace_gains(self, new: Gains, source: str) -> None:
-        if new == self._gains:
+        """Ask for ``new`` through the guard (the flight's station decides; on the ground, the session)."""
+        if new == self._desk.gains:
             return
-        self._check_barrier(new)
-        old = as_dict(self._gains)
-        diff = {k: v for k, v in as_dict(new).items() if v != old[k]}
-        self._gains = new
-        self._gains_seq += 1
         flight = self._flight
-        if flight is not None:
-            # The station applies them at its next tick, like any gains, and the recorder logs the change
-            # (a ``gain_change`` event and the gain_* columns); the operator's action is recorded here.
-            flight.sim.station.set_gains(as_dict(new))
-            if source != "dashboard":
-                flight.recorder.event(flight.t, "operator", {"action": source, "changes": diff})
-        if source != "dashboard":
+        if flight is not None and flight.meas is not None:
+            check_barrier(new, flight.meas.q, flight.sim.station.loop_state.target)
+        old = as_dict(self._desk.gains)
+        diff = {k: v for k, v in as_dict(new).items() if v != old[k]}
+        if flight is not None and source not in ("dashboard", "preview"):
+            flight.recorder.event(flight.t, "operator", {"action": source, "changes": diff})
+        line = self._desk.request(diff, source)
+        if line is not None:
+            self._notify(line)
+        elif source != "dashboard":
             self._notify(f"gains: {source}")
 
     def _apply_plant(self, changes: Mapping[str, float]) -> None:
@@ -412,12 +410,13 @@ class Session(OperatorRequests):
             )
 
     def _start(self) -> None:
-        sc = operator_takeoff(dataclasses.replace(self._scenario, gains=self._gains, plant=self._plant))
+        sc = operator_takeoff(dataclasses.replace(self._scenario, gains=self._desk.gains, plant=self._plant))
         validate(sc)
         self._flight_count += 1
         folder = self._choose_folder(self._root, sc.name, self._controller)
         flight = new_flight(self._flight_count, sc, self._controller, self._settings, folder, self._leg_pool)
         self._start_gains = sc.gains
+        self._desk.attach(flight.sim.station)
         self._flight, self._ended, self._phase = flight, None, "flying"
         self._anchor = (self._clock(), 0.0)
         self._notify(f"flight {flight.number} started: {sc.name}, {self._controller}")
@@ -426,6 +425,7 @@ class Session(OperatorRequests):
         flight = self._flight
         assert flight is not None
         self._flight = None
+        self._desk.detach()
         self._ended = flight
         self._phase = "finished"
         if flight.legs is not None:
@@ -473,6 +473,7 @@ class Session(OperatorRequests):
             self._stat_cache = (self._stats.rate(now), p50, p99)
         rate, p50, p99 = self._stat_cache
         flight = self._flight
+        self._desk.follow()
         sc = flight.scenario if flight is not None else self._scenario
         flying = flight is not None
         return Snapshot(
@@ -482,8 +483,7 @@ class Session(OperatorRequests):
             controller=flight.controller_name if flight is not None else self._controller,
             speed=self._speed,
             flight=flight.number if flight is not None else self._flight_count,
-            gains=self._gains,
-            gains_seq=self._gains_seq,
+            **self._desk.view(),
             start_gains=self._start_gains,
             control_rate_hz=rate if flying else 0.0,
             sim_rate=rate / sc.control_rate if flying else 0.0,

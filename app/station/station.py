@@ -18,13 +18,14 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
 from app.flight import make_controller
 from app.recording.recorder import FlightRecorder
 from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed, offer_events
+from app.station.gain_desk import GAIN_REQUESTS, GainDesk
 from app.station.mailbox import Item, Mailbox
 from app.station.operator_legs import accept_legs, from_the_floor
 from app.station.requests import StationRequests
@@ -50,7 +51,7 @@ from core.controllers.base import Measurement
 from core.estimation import MocapSample
 from core.loop import LoopState, initial_loop_state, loop_step
 from core.mission import Leg
-from core.params import ParameterError, with_values
+from core.params import ParameterError
 from core.phases import NAN3
 from core.safety import Transition, failsafe_details
 from core.scenarios import Scenario
@@ -68,7 +69,7 @@ log = logging.getLogger("swingfree.live")
 Vec3 = tuple[float, float, float]
 
 
-class Station(StationRequests):
+class Station(StationRequests, GainDesk):
     """The supervised control loop of one vehicle (see the module docstring).
 
     A recorded flight starts at the first accepted mocap sample if ``make_recorder`` is given (``fly``), or
@@ -141,6 +142,7 @@ class Station(StationRequests):
         self.latest: StationTick | None = None
         self.gains_payload: bytes = encode_gains(sc.gains)
         self.steady = SteadyTicks(steady_kernel and supervised)  # off only to compare it with loop_step
+        self._init_gain_desk()
 
     @property
     def mission_done(self) -> bool:
@@ -247,8 +249,8 @@ class Station(StationRequests):
                 self._operator(request, "local", now)
             elif request == "legs":
                 self._operator_legs(value, now)
-            elif request == "gains":
-                self._apply_gains(value, "local")
+            elif request in GAIN_REQUESTS:
+                self._gain_request(request, value)
             elif request == "begin":
                 if self.recorder is not None:
                     log.warning("begin_flight ignored: a flight is being recorded (end_flight first)")
@@ -311,22 +313,6 @@ class Station(StationRequests):
             return
         self._legs = legs
         self._operator("legs", "local", now)
-
-    def _apply_gains(self, changes: Mapping[str, object], source: str) -> None:
-        try:
-            gains = with_values(self._loop.gains, dict(changes))
-        except ParameterError as exc:
-            self._reject_gains(str(exc))
-            return
-        self._loop = dataclasses.replace(self._loop, gains=gains)
-        self.gains_payload = encode_gains(gains)
-        self.counters["gains_changes"] += 1
-        log.info("gains changed (%s): %s", source, ", ".join(f"{k}={getattr(gains, k):g}" for k in changes))
-
-    def _reject_gains(self, why: str) -> None:
-        self.counters["gains_rejected"] += 1
-        log.warning("gains/set rejected: %s", why)
-        self._event("gains_rejected", {"error": why})
 
     def offer_sample(self, arrival: float, sample: MocapSample, now: float) -> None:
         """Simulated-time drive (``app.station.sim_port``): take one decoded mocap sample that arrived at
@@ -476,6 +462,8 @@ class Station(StationRequests):
         compute_s = time.perf_counter() - t_start
         tick = station_tick(t_flight, inp, out, cmd, self._loop, self.feed.cable, rec is not None, compute_s)
         self.latest = tick
+        if self._gain_watch is not None or out.leg != self._history_leg:
+            self._watch_gains(tick, t_loop)
         if self._publish_state is not None and now - self._last_state >= self.settings.state_period_s:
             self._last_state = now
             self._publish_state(encode_state(self.state_message(tick)))
@@ -485,7 +473,10 @@ class Station(StationRequests):
 
     def state_message(self, tick: StationTick) -> dict[str, Any]:
         """The ``state`` message of ``tick`` (docs/interfaces.md section 4; non-finite numbers become null)."""
-        return state_message(tick, self.controller_name, self.snapshot_counters())
+        msg = state_message(tick, self.controller_name, self.snapshot_counters())
+        decision = self.gain_decision
+        msg["gain_decision"] = None if decision is None else decision.message()
+        return msg
 
     def _transition(self, tr: Transition, mocap_age: float) -> None:
         calm = tr.to_mode in ("track", "degraded") and tr.from_mode != "kill"

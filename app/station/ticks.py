@@ -32,6 +32,8 @@ COUNTERS = (
     "watchdog_ticks",
     "gains_changes",
     "gains_rejected",
+    "gains_refused",
+    "gains_reverted",
     "operator_rejected",
     "sanitized",
 )

@@ -19,6 +19,7 @@ import numpy as np
 
 from app.flight import FlightResult
 from core.autopilot import AutopilotStatus
+from core.gain_sets import GainDecision, GainHistory, GainPreview, GainSets, Suggestion
 from core.metrics import MetricsError, leg_metrics
 from core.model import Vec5, payload_position
 from core.params import Gains, PlantParams, as_dict
@@ -121,7 +122,9 @@ class Snapshot:
     ``reason`` why the loop is in its mode (live failsafes); ``autopilot`` the MAVLink link's status (None
     without one). ``cable_slack``: the cable is slack now (simulated plant: its own state; live vehicle: the
     measured quad-payload distance is shorter than ``l`` by more than 5 %); ``cable_tension`` its tension in
-    N where it is known (the simulated plant; NaN on a live vehicle or on the ground).
+    N where it is known (the simulated plant; NaN on a live vehicle or on the ground). The gain guard's
+    values (``core.gain_sets``): ``gain_preview`` the latest preview, ``gain_decision`` the last change and
+    what became of it, ``gain_sets``, ``gain_history`` and ``suggestion`` (*Suggest gains*).
     """
 
     phase: str = "ready"
@@ -145,6 +148,11 @@ class Snapshot:
     gains: Gains = Gains()
     gains_seq: int = 0
     start_gains: Gains = Gains()
+    gain_preview: GainPreview | None = None
+    gain_decision: GainDecision | None = None
+    gain_sets: GainSets = GainSets({})
+    gain_history: GainHistory = GainHistory()
+    suggestion: Suggestion | None = None
     mp_hat: float = math.nan
     control_rate_hz: float = 0.0
     sim_rate: float = 0.0

@@ -101,5 +101,6 @@ def open_live(
         make_recorder=make_recorder,
         on_tick=on_tick,
     )
+    loop.publish_gain_result = link.publish_gains_result
     holder.append(loop)
     return LiveSession(session=session, link=link, loop=loop, mocap_in=mocap_in)

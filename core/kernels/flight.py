@@ -47,6 +47,7 @@ from core.kernels.layout import (
     S_DIST_T,
     S_DQ0,
     S_DURATION,
+    S_EST0,
     S_HYBRID,
     S_LAW_G,
     S_LAW_M_Q,
@@ -166,7 +167,7 @@ def fly(
     )
     attitude = level_attitude(yaw)
     nan = math.nan
-    est = (0.0, 0.0, 0.0, 0.0)
+    est = (setup[S_EST0], setup[S_EST0 + 1], setup[S_EST0 + 2], setup[S_EST0 + 3])
     kicked = setup[S_DIST_ON] == 0.0
     acc = new_accumulators()
     ok = True

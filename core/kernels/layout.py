@@ -131,7 +131,10 @@ S_WIND = 41  # N_WIND entries: the wind record of core.kernels.wind
 S_XH0_ON = S_WIND + N_WIND
 S_XH0 = S_XH0_ON + 1  # N_XH0 entries: the hybrid state of core.kernels.slack (``core.cable.floor_start``)
 N_XH0 = 13  # == core.kernels.slack.N_HYBRID (checked there)
-N_SETUP = S_XH0 + N_XH0
+#: 4 entries: the adaptive law's estimates at t = 0 (``E_*``: m_p_hat kg, c_x_hat, c_y_hat, c_z_hat N s/m);
+#: zeros, the paper's start, unless a flight continues from a live state (``core.gain_guard``).
+S_EST0 = S_XH0 + N_XH0
+N_SETUP = S_EST0 + 4
 
 CONTROLLER_ADAPTIVE, CONTROLLER_LQR = 0.0, 1.0
 PLANT_POINT, PLANT_ATTITUDE = 0.0, 1.0

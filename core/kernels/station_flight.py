@@ -62,6 +62,7 @@ from core.kernels.layout import (
     S_DIST_T,
     S_DQ0,
     S_DURATION,
+    S_EST0,
     S_HYBRID,
     S_LAW_G,
     S_LAW_M_Q,
@@ -253,7 +254,7 @@ def fly_supervised(
     last_quad = -math.inf
     last_payload = -math.inf
     # The station: the law's estimates, the failsafes, the tick clock; the record's start.
-    est = (0.0, 0.0, 0.0, 0.0)
+    est = (setup[S_EST0], setup[S_EST0 + 1], setup[S_EST0 + 2], setup[S_EST0 + 3])
     sf = np.zeros(N_SAFETY)
     sf[SF_MODE] = MODE_IDLE
     last_tick = -math.inf
