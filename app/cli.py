@@ -27,6 +27,7 @@ COMMANDS: tuple[str, ...] = (
     "app.commands.replay",
     "app.commands.sweep",
     "app.commands.tune",
+    "app.commands.suggest",
 )
 
 

@@ -434,7 +434,7 @@ class LiveStation(StationLegRequests, LiveGainRequests):
             sc = self._scenario
         try:
             sc = dataclasses.replace(sc, mission=mission, name=mission.name)
-            check_mission(sc, self.settings)
+            check_mission(sc, self.settings, guard=True)
         except ParameterError as exc:
             self._notify(f"refused: {exc}")
             return

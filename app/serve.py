@@ -237,7 +237,7 @@ def scenario_from(args: argparse.Namespace, config: dict[str, Any], assignments:
     if sc.mission is not None:
         if sc.limits != "vehicle":
             raise ParameterError("a mission flies through the station: it needs scenario.limits=vehicle")
-        check_mission(sc, live_settings_from_config(config))
+        check_mission(sc, live_settings_from_config(config), guard=True)
     return sc
 
 

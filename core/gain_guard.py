@@ -31,8 +31,9 @@ from core.engine import FlightArrays, FlightSpec, Supervision, run_flight
 from core.kernels.laws import adaptive_step
 from core.kernels.layout import gain_record
 from core.metrics import AXES
+from core.mission import leg_gains
 from core.model import accelerations
-from core.params import Gains, PlantParams
+from core.params import Gains, ParameterError, PlantParams
 from core.scenarios import Scenario
 
 Vec3 = tuple[float, float, float]
@@ -336,3 +337,27 @@ def predict_change(
         refused=refused,
         watch=watch if refused is None else None,
     )
+
+
+def check_leg_gains(sc: Scenario, cfg: GuardConfig) -> None:
+    """Each leg of the mission of ``sc`` that changes gains, predicted as the station would when the leg
+    starts: from hover at the previous leg's target (the mission's first: ``sc.q0``) to the leg's target, for
+    the leg's hold, with the gains in force before it and with the leg's (``core.mission.leg_gains``, which
+    accumulate). ``ParameterError`` (one line) naming the first leg the guard refuses."""
+    mission = sc.mission
+    if mission is None:
+        return
+    gains = sc.gains
+    hover = mission.takeoff.hover if mission.takeoff is not None else sc.q0
+    start: Vec3 = (float(hover[0]), float(hover[1]), float(hover[2]))
+    for n, leg in enumerate(mission.legs, start=1):
+        new = leg_gains(gains, leg)
+        target = (float(leg.target[0]), float(leg.target[1]), float(leg.target[2]))
+        if leg.gains and (leg.controller or "adaptive") == "adaptive":
+            now = FlightNow(
+                (*start, 0.0, 0.0), AT_REST, (sc.plant.m_p, 0.0, 0.0, 0.0), target, leg.hold_s, True
+            )
+            pred = predict_change(sc, "adaptive", now, gains, new, cfg)
+            if pred.refused is not None:
+                raise ParameterError(f"leg {n}'s gains are refused by the gain guard: {pred.refused}")
+        gains, start = new, target

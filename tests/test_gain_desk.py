@@ -113,3 +113,39 @@ def test_a_sound_change_on_a_heavier_payload_and_with_noisy_mocap_is_kept() -> N
             assert df["true_m_p"].iloc[-1] == heavier["m_p"]
         assert "gain_confirmed" in kinds(events) and "gain_revert" not in kinds(events), kinds(events)
         assert df["gain_k_dgx"].iloc[-1] == 3.0
+
+
+def test_a_mission_leg_whose_gains_the_guard_refuses_is_refused_before_the_flight(tmp_path: Path) -> None:
+    from cli_process import run_cli
+
+    root = Path(__file__).parents[1]
+    mission = tmp_path / "m.toml"
+    mission.write_text(
+        "[[leg]]\ntarget = [0.5, -1.0, -1.7]\nhold_s = 10\n"
+        "[[leg]]\ntarget = [0.5, 0.0, -1.7]\nhold_s = 10\ngains = { k_py = 10.0 }\n"
+    )
+    tuned = str(root / "docs" / "tuned-gains.toml")
+    proc = run_cli(
+        "fly", "--mission", str(mission), "--config", tuned, "--out", str(tmp_path / "f"), cwd=root
+    )
+    assert proc.returncode == 2 and not (tmp_path / "f").exists()
+    lines = proc.stderr.strip().splitlines()
+    assert (
+        len(lines) == 1
+        and "leg 2's gains are refused by the gain guard" in lines[0]
+        and "unstable" in lines[0]
+    )
+    # the same mission with a sound second leg flies
+    mission.write_text(mission.read_text().replace("k_py = 10.0", "k_dgy = 2.0"))
+    proc = run_cli(
+        "fly",
+        "--mission",
+        str(mission),
+        "--config",
+        tuned,
+        "--out",
+        str(tmp_path / "g"),
+        "--no-report",
+        cwd=root,
+    )
+    assert proc.returncode == 0, proc.stderr

@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     if sc.mission is not None:
         if sc.limits != "vehicle":
             raise ParameterError("a mission flies through the station: it needs scenario.limits=vehicle")
-        check_mission(sc, live_settings_from_config(load_config(args.config, args.assignments)))
+        check_mission(sc, live_settings_from_config(load_config(args.config, args.assignments)), guard=True)
         other = [leg.controller for leg in sc.mission.legs if leg.controller not in (None, args.controller)]
         if other:
             raise ParameterError(

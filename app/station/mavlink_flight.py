@@ -110,7 +110,7 @@ def run_fly_mavlink(args: argparse.Namespace) -> int:
     live = live_settings_for_mavlink(config, settings)
     sc = scenario_from_args(argparse.Namespace(**{**vars(args), "assignments": rest}))
     validate(sc)
-    check_mission(sc, live)
+    check_mission(sc, live, guard=True)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
     vehicle = args.vehicle or config.get("vehicle") or "quad1"
     zenoh = None

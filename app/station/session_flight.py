@@ -244,5 +244,5 @@ def mission_scenario(sc: Scenario, mission: Mission, settings: LiveSettings) -> 
     out = with_mission(sc, mission, None)
     if out.limits != "vehicle":
         raise ParameterError("a mission flies through the station: it needs scenario.limits=vehicle")
-    check_mission(out, settings)
+    check_mission(out, settings, guard=True)
     return out

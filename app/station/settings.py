@@ -17,7 +17,7 @@ from typing import Any
 from app.errors import ConfigError
 from core.engine import Supervision
 from core.estimation import EstimatorConfig, GateConfig
-from core.gain_guard import GuardConfig
+from core.gain_guard import GuardConfig, check_leg_gains
 from core.loop import LoopConfig
 from core.mission import validate_mission
 from core.params import ParameterError
@@ -299,10 +299,11 @@ def live_settings_from_config(config: Mapping[str, Any]) -> LiveSettings:
     return LiveSettings.from_table(config.get("live", {}))
 
 
-def check_mission(sc: Scenario, settings: LiveSettings) -> None:
+def check_mission(sc: Scenario, settings: LiveSettings, guard: bool = False) -> None:
     """``core.mission.validate_mission`` for the mission of ``sc`` under these settings' geofence and floor
     (the scenario's ``ground_z``, or live, ``[live] ground_z``); ``ParameterError`` (one line) when it
-    cannot be flown."""
+    cannot be flown. ``guard`` (a flight about to fly, under ``[live] gain_guard``): each leg that changes
+    gains is predicted by the gain guard too (``core.gain_guard.check_leg_gains``), and refused likewise."""
     if sc.mission is None:
         return
     m = sc.mission
@@ -312,3 +313,6 @@ def check_mission(sc: Scenario, settings: LiveSettings) -> None:
     validate_mission(
         sc.mission, sc.gains, sc.barrier, ground_z, sc.plant.l, (s.geofence_min, s.geofence_max), sc.q0[:3]
     )
+    if guard and settings.gain_guard:
+        belief = apply_overrides(sc, dict(settings.gain_belief)) if settings.gain_belief else sc
+        check_leg_gains(belief, settings.guard_config())
