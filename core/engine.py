@@ -483,7 +483,9 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
         tilt=ticks[:, lay.C_TILT].copy(),
         at_limit=ticks[:, lay.C_AT_LIMIT] != 0.0,
         mode="track",
-        modes=tuple(sv.MODE_NAMES[int(m)] for m in ticks[:, lay.C_MODE]) if on else None,
+        modes=tuple(np.asarray(sv.MODE_NAMES, dtype=object)[ticks[:, lay.C_MODE].astype(np.int64)].tolist())
+        if on
+        else None,
         true_q=ticks[:, lay.C_TRUE : lay.C_TRUE + 5].copy() if on else None,
         true_dq=ticks[:, lay.C_TRUE + 5 : lay.C_TRUE + 10].copy() if on else None,
         gains=sc.gains,

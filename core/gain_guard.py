@@ -120,14 +120,15 @@ class Response:
 
 @dataclass(frozen=True, slots=True)
 class WatchReference:
-    """The first ``watch_s`` of the predicted remaining flight with the proposed gains, at every control tick:
-    ``t`` (s from the prediction's start), the swing energy ``energy`` (J, about the hanging payload), the
-    position error norm ``error`` (m) and the force's departure from the hover weight ``force`` (N)."""
+    """The first ``watch_s`` of the predicted remaining flight with the proposed gains, at every control tick
+    (read-only float64 arrays of one length): ``t`` (s from the prediction's start), the swing energy
+    ``energy`` (J, about the hanging payload), the position error norm ``error`` (m) and the force's departure
+    from the hover weight ``force`` (N)."""
 
-    t: tuple[float, ...]
-    energy: tuple[float, ...]
-    error: tuple[float, ...]
-    force: tuple[float, ...]
+    t: Array = field(repr=False)
+    energy: Array = field(repr=False)
+    error: Array = field(repr=False)
+    force: Array = field(repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,11 +236,9 @@ def _response(fa: FlightArrays, target: Vec3) -> Response:
     s = fa.summary
     t_a = {a: s.get(f"T_a.{a}") for a in AXES}
     failsafe = None
-    if fa.modes is not None:
-        for i, mode in enumerate(fa.modes):
-            if mode != "track":
-                failsafe = f"{mode} at {fa.t[i]:.1f} s"
-                break
+    if fa.modes is not None and set(fa.modes) != {"track"}:  # the set is built in C; the loop seldom runs
+        i = next(i for i, mode in enumerate(fa.modes) if mode != "track")
+        failsafe = f"{fa.modes[i]} at {fa.t[i]:.1f} s"
     every = max(1, round(1.0 / (TRACE_RATE_HZ * max(fa.t[1] - fa.t[0], 1e-6)))) if fa.t.size > 1 else 1
     q = fa.true_q if fa.true_q is not None else fa.q
     idx = slice(0, None, every)
@@ -255,9 +254,9 @@ def _response(fa: FlightArrays, target: Vec3) -> Response:
         ok=bool(s.get("ok")) and finite and swing < 89.0,
         failsafe=failsafe,
         trace=Trace(
-            t=tuple(float(v) for v in fa.t[idx]),
-            e=tuple((float(a), float(b), float(c)) for a, b, c in np.nan_to_num(e, posinf=1e9, neginf=-1e9)),
-            gamma=tuple((float(a), float(b)) for a, b in np.nan_to_num(q[idx, 3:5], posinf=1e9, neginf=-1e9)),
+            t=tuple(fa.t[idx].tolist()),
+            e=tuple(map(tuple, np.nan_to_num(e, posinf=1e9, neginf=-1e9).tolist())),
+            gamma=tuple(map(tuple, np.nan_to_num(q[idx, 3:5], posinf=1e9, neginf=-1e9).tolist())),
         ),
     )
 
@@ -276,14 +275,16 @@ def _watch(fa: FlightArrays, target: Vec3, p: PlantParams, watch_s: float) -> Wa
     n = int(np.searchsorted(fa.t, watch_s, side="right"))
     weight = np.array([0.0, 0.0, (p.m_q + p.m_p) * p.g])
 
-    def floats(a: Array) -> tuple[float, ...]:
-        return tuple(float(v) for v in np.nan_to_num(a[:n], nan=1e9, posinf=1e9))
+    def frozen(a: Array) -> Array:
+        out = np.nan_to_num(np.asarray(a[:n], dtype=np.float64), nan=1e9, posinf=1e9)
+        out.flags.writeable = False
+        return out
 
     return WatchReference(
-        t=floats(fa.t),
-        energy=floats(swing_energy(q, dq, p)),
-        error=floats(np.linalg.norm(q[:, 0:3] - np.asarray(target), axis=1)),
-        force=floats(np.linalg.norm(fa.force - weight, axis=1)),
+        t=frozen(fa.t),
+        energy=frozen(swing_energy(q[:n], dq[:n], p)),
+        error=frozen(np.linalg.norm(q[:n, 0:3] - np.asarray(target), axis=1)),
+        force=frozen(np.linalg.norm(fa.force[:n] - weight, axis=1)),
     )
 
 

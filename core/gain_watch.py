@@ -19,10 +19,12 @@ force) is not a departure, a divergence is. The watch ends (the change confirmed
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
 
 from core.gain_guard import WatchReference
 from core.params import Gains, PlantParams
@@ -70,7 +72,7 @@ class GainWatch:
     previous: Gains
     applied: Gains
     reference: WatchReference
-    peaks: tuple[tuple[float, float, float], ...]
+    peaks: NDArray[np.float64] = field(repr=False)
     energy0: float
     bounds: WatchBounds
     seq: int = 0
@@ -92,13 +94,11 @@ def start_watch(
 ) -> GainWatch:
     """A watch of ``applied`` from flight time ``t_now`` (s) for ``watch_s`` s; the prediction started at
     ``t_ref`` (s, the state it was flown from)."""
-    peaks: list[tuple[float, float, float]] = []
-    e = r = f = 0.0
-    for i in range(len(reference.t)):
-        e, r, f = max(e, reference.energy[i]), max(r, reference.error[i]), max(f, reference.force[i])
-        peaks.append((e, r, f))
+    columns = (reference.energy, reference.error, reference.force)
+    peaks = np.stack([np.maximum.accumulate(a) if a.size else a for a in columns], axis=1)
+    peaks.flags.writeable = False
     return GainWatch(
-        t_ref, t_now, t_now + watch_s, previous, applied, reference, tuple(peaks), energy_now, bounds, seq
+        t_ref, t_now, t_now + watch_s, previous, applied, reference, peaks, energy_now, bounds, seq
     )
 
 
@@ -122,7 +122,7 @@ def watch_step(
     if t >= w.t_end:
         return None, None
     ref, b = w.reference, w.bounds
-    if not ref.t:
+    if ref.t.size == 0:
         return w, None
     if not all(math.isfinite(v) for v in values):
         return None, "the measured state is not finite"
@@ -148,11 +148,11 @@ def _departure(w: GainWatch, t: float, values: tuple[float, float, float]) -> st
     """Why the (low-passed) measurements depart from the prediction at flight time ``t`` (None: they do not)."""
     ref, b = w.reference, w.bounds
     energy, error, force = values
-    i = min(max(bisect.bisect_right(ref.t, t - w.t_ref + b.lead_s) - 1, 0), len(ref.t) - 1)
-    e_peak, r_peak, f_peak = w.peaks[i]
+    i = min(max(int(np.searchsorted(ref.t, t - w.t_ref + b.lead_s, side="right")) - 1, 0), ref.t.size - 1)
+    e_peak, r_peak, f_peak = (float(v) for v in w.peaks[i])
     if energy > b.energy_factor * e_peak + b.energy_floor_j:
         return f"the swing energy is {energy:.3g} J, above the {e_peak:.3g} J predicted"
-    decays = ref.energy[i] <= ref.energy[0] * 1.05
+    decays = float(ref.energy[i]) <= float(ref.energy[0]) * 1.05
     if decays and energy > b.growth_factor * w.energy0 + b.energy_floor_j:
         return f"the swing energy grows ({w.energy0:.3g} J -> {energy:.3g} J) where the prediction decays"
     if error > b.error_factor * r_peak + b.error_margin_m:
