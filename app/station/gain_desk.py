@@ -16,11 +16,13 @@ comes back through the mailbox (``gains_checked``): applied and watched (``core.
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
 import itertools
 import json
 import logging
 import math
+import os
 import threading
 import time
 import tomllib
@@ -54,6 +56,8 @@ log = logging.getLogger("swingfree.live")
 
 #: The shipped tuned gains (``swingfree tune``): the ``tuned`` gain set from the first ``make run``.
 TUNED_GAINS_FILE = Path(__file__).resolve().parents[2] / "docs" / "tuned-gains.toml"
+#: The nice value of the guard's thread (its predictions yield the cores to the loop on a busy machine).
+GUARD_NICE = 10
 #: The local requests the desk handles (``StationRequests`` posts them).
 GAIN_REQUESTS: tuple[str, ...] = ("gains", "gains_checked", "gain_set", "store_set", "file_set")
 
@@ -121,6 +125,10 @@ class GuardWorker:
             self._wake.notify()
 
     def _run(self) -> None:
+        # Below the loop's priority: on a busy machine the loop's ticks come first, the guard takes what is
+        # left (a thread may always lower its own priority; where it cannot, it runs as it is).
+        with contextlib.suppress(OSError, AttributeError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), GUARD_NICE)
         while True:
             with self._wake:
                 while not self._closed and not self._changes and self._preview is None:
