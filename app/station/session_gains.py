@@ -87,8 +87,11 @@ class SessionGains:
     """The session's gains on the ground and the link to the flying station's desk (the module docstring).
     ``gains`` are the next flight's (or, flying, the station's); ``seq`` counts their changes."""
 
-    def __init__(self, scenario: Scenario, controller: str, settings: LiveSettings) -> None:
+    def __init__(
+        self, scenario: Scenario, controller: str, settings: LiveSettings, paced: bool = True
+    ) -> None:
         self.gains: Gains = scenario.gains
+        self._paced = paced
         self.seq = 0
         self.scenario, self.controller, self.settings = scenario, controller, settings
         self.sets: GainSets = initial_sets(tuned_gains(), scenario.gains)
@@ -105,8 +108,16 @@ class SessionGains:
     def attach(self, station: Station) -> None:
         """A flight starts: its station takes the sets; previews and changes go to it from now on."""
         station.gain_sets = self.sets
-        station.guard_async = True  # the session paces in wall time: the loop must not wait for a guard
+        station.guard_async = self._paced
         self._station = station
+
+    def paced(self, paced: bool) -> None:
+        """The session paces its flights in wall time (real time, 2x): the loop must not wait for the guard,
+        which predicts in its own thread; as fast as possible, the flight waits for each verdict (as ``fly``
+        does), else it would fly seconds ahead while a change is predicted."""
+        self._paced = paced
+        if self._station is not None:
+            self._station.guard_async = paced
 
     def detach(self) -> None:
         """The flight ended: keep its gains, sets, history and last decision for the next one."""

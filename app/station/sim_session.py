@@ -123,7 +123,7 @@ class Session(OperatorRequests, OperatorGainRequests):
         self._plant: PlantParams = scenario.plant  # the plant the next flight flies (edited on the ground)
         self._controller = controller
         self._speed = speed
-        self._desk = SessionGains(scenario, controller, self._settings)
+        self._desk = SessionGains(scenario, controller, self._settings, paced=math.isfinite(SPEEDS[speed]))
         self._suggest = suggest
         self._start_gains = scenario.gains
         self._flight: Flight | None = None
@@ -291,6 +291,7 @@ class Session(OperatorRequests, OperatorGainRequests):
                 if msg.speed not in SPEEDS:
                     raise ParameterError(f"unknown speed {msg.speed!r} (known: {', '.join(SPEEDS)})")
                 self._speed = msg.speed
+                self._desk.paced(math.isfinite(SPEEDS[msg.speed]))
                 if self._flight is not None:
                     self._anchor = (self._clock(), self._flight.t)
             elif isinstance(msg, Inject):
