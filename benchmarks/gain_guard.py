@@ -87,7 +87,9 @@ def main() -> int:
         seq += n
 
     feed(480, None)  # 2 s: tracking, the caches warm
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; station in {st.loop_state.mode}")
+    print(
+        f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; station in {st.loop_state.mode}"
+    )
 
     # 1. Preview latency, one at a time (the first loads the guard's kernels: reported apart).
     latencies = []

@@ -184,6 +184,8 @@ def test_moving_the_k_px_slider_changes_the_gain_the_loop_uses(page: Any, statio
     thumb.focus()
     for _ in range(5):  # 5 steps of 0.01 N/m
         thumb.press("ArrowRight")
+    # a move previews the change; Apply asks the station for it (its guard predicts it first)
+    page.get_by_role("button", name="Apply", exact=True).click()
     snap = wait_snapshot(station, lambda v: abs(v.gains.k_px - 4.95) < 1e-9)
     assert snap.phase == "flying"
     assert float(slider_box(page, "k_px").input_value()) == pytest.approx(4.95)

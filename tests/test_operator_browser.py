@@ -199,6 +199,8 @@ def test_after_the_token_the_browser_flies_and_tunes(
     thumb.focus()
     for _ in range(10):  # steps of 0.01 N/m
         thumb.press("ArrowRight")
+    # a move previews the change; Apply asks the station for it (its guard predicts it first)
+    page.get_by_role("button", name="Apply", exact=True).click()
     wanted = Gains().k_px + 0.10
     wait_until(lambda: snapshot_if(station, lambda v: abs(v.gains.k_px - wanted) < 1e-9), "the gain")
     page.get_by_role("tab", name="Flight").click()

@@ -114,6 +114,8 @@ def test_serve_mocap_zenoh_flies_tunes_failsafes_and_records(
         thumb.focus()
         for _ in range(10):
             thumb.press("ArrowRight")
+        # a move previews the change; Apply asks the station for it (its guard predicts it first)
+        page.get_by_role("button", name="Apply", exact=True).click()
         wait_snapshot(station, lambda v: abs(v.gains.k_px - 5.0) < 1e-9, 10.0)
         page.get_by_role("tab", name="Flight").click()
         snap = wait_snapshot(station, lambda v: v.t > 5.5, 15.0)

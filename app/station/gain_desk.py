@@ -270,7 +270,10 @@ class GainDesk:
             self._reject_gains(str(exc))
             self._decide(GainDecision(seq, source, _floats(changes), "refused", str(exc), self._t_flight()))
             return
-        if proposed == self._loop.gains:
+        if proposed == self._loop.gains:  # nothing to predict: said so, so that whoever asked hears back
+            self._decide(
+                GainDecision(seq, source, _floats(changes), "applied", "no change", self._t_flight())
+            )
             return
         if not (self.settings.gain_guard and self.controller_name == "adaptive"):
             self._set_gains(proposed, seq, source, _floats(changes), None, None)
@@ -423,8 +426,13 @@ class GainDesk:
                 q, dq = mq, mdq
             if math.isfinite(tick.t):
                 remaining = sc.duration - tick.t
-        now = FlightNow(q, dq, est, target, remaining, airborne)  # type: ignore[arg-type]
         t_loop = self._clock() - self._origin
+        phases, mission = loop.phases, self.scenario.mission
+        if phases is not None and phases.leg > 0:  # a mission's leg: what is left of its hold
+            legs = phases.legs if phases.legs is not None else (mission.legs if mission is not None else ())
+            if phases.leg <= len(legs):
+                remaining = legs[phases.leg - 1].hold_s - (t_loop - phases.leg_since)
+        now = FlightNow(q, dq, est, target, remaining, airborne)  # type: ignore[arg-type]
         return GuardJob(
             seq, source, _floats(changes), base, proposed, now, t_loop, preview, time.perf_counter()
         )

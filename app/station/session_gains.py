@@ -165,6 +165,7 @@ class SessionGains:
             self.decision = GainDecision(seq, source, dict(changes), "refused", str(exc))
             return f"refused: {exc}"
         if proposed == self.gains:
+            self.decision = GainDecision(seq, source, dict(changes), "applied", "no change")
             return None
         prediction = None
         if self.settings.gain_guard and self.controller == "adaptive":

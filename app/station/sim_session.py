@@ -380,8 +380,6 @@ class Session(OperatorRequests, OperatorGainRequests):
 
     def _replace_gains(self, new: Gains, source: str) -> None:
         """Ask for ``new`` through the guard (the flight's station decides; on the ground, the session)."""
-        if new == self._desk.gains:
-            return
         flight = self._flight
         if flight is not None and flight.meas is not None:
             check_barrier(new, flight.meas.q, flight.sim.station.loop_state.target)
