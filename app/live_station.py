@@ -36,7 +36,7 @@ from app.flight import CONTROLLERS, FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
 from app.station.live_view import LiveFacts, live_snapshot, mocap_preview
 from app.station.mailbox import GatedMailbox
-from app.station.session_gains import LiveGainRequests, Suggester, SuggestRunner
+from app.station.session_gains import LiveGainRequests, Suggester, SuggestRunner, check_barrier
 from app.station.session_requests import StationLegRequests, mission_fields, operator_takeoff
 from app.station.settings import LiveSettings, check_mission
 from app.station.station import Station, StationTick
@@ -54,7 +54,7 @@ from app.station.views import (
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
 from core.mission import Mission
-from core.params import Gains, ParameterError, as_dict, check_value
+from core.params import Gains, ParameterError, as_dict, check_value, with_values
 from core.scenarios import Scenario
 
 log = logging.getLogger("swingfree.live")
@@ -377,17 +377,8 @@ class LiveStation(StationLegRequests, LiveGainRequests):
     def _check_barrier(self, changes: Mapping[str, float]) -> None:
         """Refuse an overshoot bound the vehicle is already outside of (eq 17 while flying)."""
         latest = self.loop.latest
-        if latest is None or not math.isfinite(latest.mocap_age):
-            return
-        for i, axis in enumerate("xyz"):
-            eps = changes.get(f"eps_{axis}")
-            if eps is None:
-                continue
-            e = abs(latest.meas.q[i] - latest.target[i])
-            if eps <= e:
-                raise ParameterError(
-                    f"eps_{axis}={eps:g} m would put the vehicle outside its barrier (|e_{axis}| = {e:.3g} m now)"
-                )
+        if latest is not None and math.isfinite(latest.mocap_age):
+            check_barrier(with_values(latest.gains, dict(changes)), latest.meas.q, latest.target)
 
     def _replace_gains(self, new: Gains, what: str) -> None:
         latest = self.loop.latest
