@@ -143,6 +143,7 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "limit_fraction",
     "ok",
     "slack_fraction",
+    "diverged_at",
 )
 """Summary columns, in order. ``T_a`` in s; ``sigma_d``, ``M_r``, ``mean`` over ``t >= t_s`` in m (x, y, z)
 or degrees (swing), NaN when the axis did not settle; ``tail.*`` the same over the last 10 s;
@@ -151,7 +152,9 @@ or degrees (swing), NaN when the axis did not settle; ``tail.*`` the same over t
 ``limit_fraction`` the fraction of ticks at which a tilt or thrust limit acted; ``ok`` (bool) finite
 throughout, swing below 89 deg and, with vehicle limits, the force within them; ``slack_fraction`` the
 fraction of ticks with the cable slack (``scenario.cable=hybrid``) or, rigid, with a negative tension (a
-real cable would have gone slack)."""
+real cable would have gone slack); ``diverged_at`` (s) when the state left the model (not finite, or a swing
+past 89 deg; NaN if it never did); a diverged flight's ``T_a``, ``sigma_d``, ``M_r`` and ``mean`` (whole and
+``tail.*``) are NaN, and its ``ok`` is false."""
 
 # The summary record holds the table columns, then what only the station log needs (R_SANITIZED).
 assert len(SUMMARY_COLUMNS) == lay.R_SANITIZED and SUMMARY_COLUMNS[lay.R_OK] == "ok"

@@ -2,7 +2,9 @@
 
 A heat map over the first two numeric varied names (the mean over the other names and the samples), a curve
 for a single varied name, metric distributions for Monte Carlo (``--random``), the best and the worst rows by
-the sum of the five ``T_a`` (an unsettled axis counts as the duration), and the base configuration.
+the sum of the five ``T_a`` (an unsettled axis counts as the duration), and the base configuration. A diverged
+row (``diverged_at`` set: its state left the model) is left out of the distributions, counted in their title
+and marked in the tables: its numbers would measure nothing real.
 """
 
 from __future__ import annotations
@@ -37,6 +39,13 @@ def _array(table: pa.Table, name: str) -> np.ndarray:
     if pa.types.is_boolean(col.type):
         return np.asarray(col.to_pylist(), dtype=bool)
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=float)
+
+
+def diverged_rows(table: pa.Table) -> np.ndarray:
+    """Which rows diverged (bool per row; none for a table written before ``diverged_at`` existed)."""
+    if "diverged_at" not in table.column_names:
+        return np.zeros(table.num_rows, dtype=bool)
+    return np.isfinite(_array(table, "diverged_at"))
 
 
 def scores(table: pa.Table, duration: float) -> np.ndarray:
@@ -89,12 +98,15 @@ def curve(table: pa.Table, name: str, metrics: Mapping[str, np.ndarray]) -> Figu
 
 
 def distributions(table: pa.Table, score: np.ndarray) -> Figure:
-    """Histograms of the ``T_a`` of each axis, the score and the largest swing and tilt."""
+    """Histograms of the ``T_a`` of each axis, the score and the largest swing and tilt, over the rows that
+    did not diverge (how many did is in each title)."""
     names = [*HIST_METRICS, "score"]
     fig = Figure(figsize=(10.0, 6.5))
     axes = fig.subplots(3, 3).ravel()
+    kept = ~diverged_rows(table)
+    n_diverged = int(np.sum(~kept))
     for ax, name in zip(axes, names, strict=False):
-        v = score if name == "score" else _array(table, name)
+        v = (score if name == "score" else _array(table, name))[kept]
         finite = v[np.isfinite(v)]
         missing = v.size - finite.size
         if finite.size:
@@ -103,9 +115,9 @@ def distributions(table: pa.Table, score: np.ndarray) -> Figure:
             bins = min(30, max(5, finite.size // 4)) if hi - lo > 1e-9 * max(1.0, abs(hi)) else 1
             ax.hist(finite, bins=bins, color="#1f4fd8", alpha=0.8)
         title = "sum of T_a (s)" if name == "score" else name
-        ax.set_title(
-            title + (f" ({missing} not settled)" if missing and name.startswith("T_a") else ""), fontsize=9
-        )
+        notes = [f"{missing} not settled"] if missing and name.startswith("T_a") else []
+        notes += [f"{n_diverged} diverged left out"] if n_diverged else []
+        ax.set_title(title + (f" ({'; '.join(notes)})" if notes else ""), fontsize=9)
         ax.tick_params(labelsize=7)
     fig.tight_layout()
     return fig
@@ -114,6 +126,11 @@ def distributions(table: pa.Table, score: np.ndarray) -> Figure:
 def ranked_rows(table: pa.Table, score: np.ndarray, names: list[str]) -> str:
     order = np.argsort(score, kind="stable")
     header = ["flight", *names, *(f"T_a.{a}" for a in AXES), "sum T_a", "max_swing_deg", "ok"]
+    diverged_at = (
+        _array(table, "diverged_at")
+        if "diverged_at" in table.column_names
+        else np.full(table.num_rows, np.nan)
+    )
 
     def rows(idx: np.ndarray) -> list[list[Any]]:
         out = []
@@ -128,8 +145,8 @@ def ranked_rows(table: pa.Table, score: np.ndarray, names: list[str]) -> str:
                     *(rec[n] for n in names),
                     *(rec[c] for c in T_A_COLUMNS),
                     float(score[i]),
-                    rec["max_swing_deg"],
-                    rec["ok"],
+                    rec["max_swing_deg"] if math.isnan(diverged_at[i]) else "diverged",
+                    rec["ok"] if math.isnan(diverged_at[i]) else f"diverged at {diverged_at[i]:.2f} s",
                 ]
             )
         return out
@@ -182,7 +199,8 @@ def render_sweep_report(table: pa.Table, info: Mapping[str, Any]) -> str:
             [[v["name"], _values_text(v["values"])] for v in info["vary"]]
             + [[r["name"], f"{r['dist']}, {info['samples']} samples per grid point"] for r in info["random"]],
         ),
-        f"<p>Rows ok: {int(np.sum(_array(table, 'ok')))} of {table.num_rows}.</p>",
+        f"<p>Rows ok: {int(np.sum(_array(table, 'ok')))} of {table.num_rows}; diverged (the state left the "
+        f"model; no metrics): {int(np.sum(diverged_rows(table)))}.</p>",
     ]
     numeric_vary = [v["name"] for v in info["vary"] if _numeric(table, v["name"]) and len(v["values"]) > 1]
     body = list(head)

@@ -30,14 +30,18 @@ from core.kernels.layout import (
     C_TENSION,
     C_TILT,
     CONTROLLER_ADAPTIVE,
+    N_AXES,
     N_RECORD,
     PLANT_ATTITUDE,
+    R_DIVERGED_AT,
     R_LIMIT_FRACTION,
     R_MAX_SWING_DEG,
     R_MAX_TILT_DEG,
     R_MP_HAT_FINAL,
     R_OK,
     R_SLACK_FRACTION,
+    R_T_A,
+    R_TAIL_MEAN,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
     S_CONTROLLER,
@@ -172,6 +176,7 @@ def fly(
     acc = new_accumulators()
     ok = True
     max_swing = 0.0
+    diverged_at = nan
     max_tilt = 0.0  # rad, of the attitude plant's tilts
     min_tilt_cos = 1.0  # of the commanded force's tilts (without the attitude plant)
     # tilt > tilt_max (1 + 1e-12), in cosines (tilt_max in [0, pi]).
@@ -253,6 +258,8 @@ def fly(
                 ok = False
         swing = max(abs(x[3]), abs(x[4])) * DEG
         max_swing = max(max_swing, swing)
+        if math.isnan(diverged_at) and not (swing < SWING_LIMIT_DEG):  # NaN too: the state left the model
+            diverged_at = t
         if lag:
             max_tilt = max(max_tilt, tilt)
         else:
@@ -305,12 +312,23 @@ def fly(
                 n_sub,
             )
     finish(acc, t0, t_end, summary)
+    diverged(summary, diverged_at)
     summary[R_MP_HAT_FINAL] = mp_final
     summary[R_MAX_SWING_DEG] = max_swing
     summary[R_MAX_TILT_DEG] = max(max_tilt, math.acos(min_tilt_cos)) * DEG
     summary[R_LIMIT_FRACTION] = at_limit_ticks / (n_ticks + 1)
     summary[R_OK] = 1.0 if ok and max_swing < SWING_LIMIT_DEG else 0.0
     summary[R_SLACK_FRACTION] = slack_ticks / (n_ticks + 1)
+
+
+@inline_kernel
+def diverged(summary: np.ndarray, diverged_at: float) -> None:
+    """Record when the flight diverged (``R_DIVERGED_AT``, s; NaN: never) and, if it did, blank its metrics:
+    a step response of a state that left the model measures nothing."""
+    summary[R_DIVERGED_AT] = diverged_at
+    if not math.isnan(diverged_at):
+        for k in range(R_T_A, R_TAIL_MEAN + N_AXES):
+            summary[k] = math.nan
 
 
 @parallel_kernel

@@ -149,10 +149,13 @@ R_TAIL_SIGMA_D = 20
 R_TAIL_M_R = 25
 R_TAIL_MEAN = 30
 R_MP_HAT_FINAL, R_MAX_SWING_DEG, R_MAX_TILT_DEG, R_LIMIT_FRACTION, R_OK, R_SLACK_FRACTION = range(35, 41)
+#: s, when the state left the model (not finite, or a swing past ``SWING_LIMIT_DEG``); NaN if it never did.
+#: A diverged flight's metrics (``R_T_A`` to ``R_TAIL_MEAN``) are NaN: they would measure nothing real.
+R_DIVERGED_AT = 41
 #: Supervised flights: ticks whose law force was not finite and got the hold force (the station's
 #: ``sanitized`` counter); 0 for a plain flight. Not a column of the summary table.
-R_SANITIZED = 41
-N_SUMMARY = 42
+R_SANITIZED = 42
+N_SUMMARY = 43
 
 # A recorded tick (one row per control tick of ``core.engine.run_flight``).
 C_T = 0  # s

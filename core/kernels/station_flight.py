@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, flight_ticks, plant_values
+from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, diverged, flight_ticks, plant_values
 from core.kernels.integrate import substeps
 from core.kernels.jit import inline_kernel, kernel
 from core.kernels.laws import adaptive_step, lqr_force
@@ -266,6 +266,7 @@ def fly_supervised(
     acc = new_accumulators()
     ok = True
     max_swing = 0.0
+    diverged_at = nan
     max_tilt = 0.0
     at_limit_ticks = 0
     slack_ticks = 0
@@ -406,8 +407,14 @@ def fly_supervised(
             for v in x:
                 if not math.isfinite(v):
                     ok = False
+            swing = max(abs(x[3]), abs(x[4])) * DEG
             if not exempt:  # a payload resting on the floor does not swing
-                max_swing = max(max_swing, max(abs(x[3]), abs(x[4])) * DEG)
+                max_swing = max(max_swing, swing)
+            finite = True
+            for v in x:
+                finite = finite and math.isfinite(v)
+            if math.isnan(diverged_at) and (not finite or (not exempt and swing >= SWING_LIMIT_DEG)):
+                diverged_at = t  # the state left the model
             max_tilt = max(max_tilt, tilt if lag else cmd_tilt)
             if math.isfinite(shown[0]):
                 mp_final = shown[0]
@@ -476,6 +483,7 @@ def fly_supervised(
             summary[k] = nan
     else:
         finish(acc, t0, t_end, summary)
+        diverged(summary, diverged_at)
         summary[R_MP_HAT_FINAL] = mp_final
         summary[R_MAX_SWING_DEG] = max_swing
         summary[R_MAX_TILT_DEG] = max_tilt * DEG
