@@ -16,7 +16,7 @@ of the paper's model; ``vehicle`` sends the force through the live command path'
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +27,7 @@ from core.cable import cable_model, floor_start, is_richer, mocap_seed, scenario
 from core.controllers.adaptive import AdaptiveController
 from core.controllers.lqr import LQRController
 from core.estimation import EstimatorConfig, GateConfig, estimation_record
+from core.flight_arrays import BatchSummary, FlightArrays
 from core.kernels import layout as lay
 from core.kernels import supervision as sv
 from core.kernels.flight import flight_ticks, fly, fly_batch
@@ -38,7 +39,7 @@ from core.kernels.wind import N_WIND
 from core.loop import LoopConfig
 from core.metrics import AXES, THRESHOLDS
 from core.mission_record import mission_columns, mission_outcome, mission_record, mission_width
-from core.params import Gains, ParameterError
+from core.params import ParameterError
 from core.phases import PhaseConfig
 from core.plant_attitude import default_limits
 from core.safety import SafetyConfig
@@ -47,6 +48,7 @@ from core.wind import wind_record
 
 Array = NDArray[np.float64]
 CONTROLLERS: tuple[str, ...] = ("adaptive", "lqr")
+MODE_NAMES = np.asarray(sv.MODE_NAMES, dtype=object)  # indexed by a record's mode column in one call
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,59 +161,8 @@ past 89 deg; NaN if it never did); a diverged flight's ``T_a``, ``sigma_d``, ``M
 # The summary record holds the table columns, then what only the station log needs (R_SANITIZED).
 assert len(SUMMARY_COLUMNS) == lay.R_SANITIZED and SUMMARY_COLUMNS[lay.R_OK] == "ok"
 assert (
-    SUMMARY_COLUMNS[lay.R_TAIL_MEAN] == "tail.mean.x"
-    and SUMMARY_COLUMNS[lay.R_MP_HAT_FINAL] == "mp_hat_final"
+    SUMMARY_COLUMNS[lay.R_TAIL_MEAN] == "tail.mean.x" and SUMMARY_COLUMNS[lay.R_DIVERGED_AT] == "diverged_at"
 )
-
-
-@dataclass(frozen=True)
-class BatchSummary:
-    """One row per flight: ``columns[name]`` is an array of length N for every name of ``SUMMARY_COLUMNS``
-    (float64, ``ok`` bool)."""
-
-    columns: Mapping[str, np.ndarray]
-
-    def __len__(self) -> int:
-        return len(self.columns["ok"])
-
-
-@dataclass(frozen=True)
-class FlightArrays:
-    """Every control tick of one flight (N ticks at ``t = i / control_rate``).
-
-    ``t`` (s); ``q`` (N, 5): x, y, z (m), gamma_x, gamma_y (rad); ``dq`` (N, 5) their rates; ``target``
-    (N, 3) in m; ``force`` (N, 3) the force applied (N, world, z up); ``estimates`` (N, 4): ``mp_hat`` (kg),
-    ``cx_hat, cy_hat, cz_hat`` (N s/m) in force at each tick (NaN for the LQR); ``tilt`` (N,) of the
-    commanded thrust direction (rad); ``at_limit`` (N,) bool; ``mode`` the mode of every tick; ``gains`` the
-    gains in force throughout; ``summary`` the summary row of the flight (``summary_row``); ``tension`` (N,)
-    the cable tension (N) and ``slack`` (N,) bool whether the cable is (hybrid) or would be (rigid) slack.
-    A supervised flight (mocap faults): ``q``, ``dq`` are the station's estimate the controller used (what
-    its log records), ``t`` counts from the first accepted mocap frame, ``modes`` is the mode of every tick
-    and ``true_q``, ``true_dq`` the plant's true state (None for a plain flight, whose ``q`` is the truth);
-    ``sanitized_ticks`` how many ticks the station replaced a non-finite law force by the hold force.
-    A mission: ``leg`` (N,) the leg flown at every tick (1-based, 0: none; None without a mission), and
-    ``mission`` its outcome (``core.mission_record``: the ``mission.*`` values without the prefix, and
-    ``legs``, each leg's metrics); the flight ends as ``fly_station``'s, at most ``duration`` s."""
-
-    t: Array
-    q: Array
-    dq: Array
-    target: Array
-    force: Array
-    estimates: Array
-    tilt: Array
-    at_limit: NDArray[np.bool_]
-    mode: str
-    gains: Gains
-    summary: dict[str, float | bool | None]
-    tension: Array
-    slack: NDArray[np.bool_]
-    modes: tuple[str, ...] | None = None
-    true_q: Array | None = None
-    true_dq: Array | None = None
-    sanitized_ticks: int = 0
-    leg: NDArray[np.int64] | None = None
-    mission: dict[str, object] | None = None
 
 
 def controller_for(sc: Scenario, name: str) -> AdaptiveController | LQRController:
@@ -456,6 +407,11 @@ def summary_row(summary: BatchSummary, i: int) -> dict[str, float | bool | None]
     return row
 
 
+def _sanitized(summary: Array, supervised: bool) -> int:
+    v = summary[lay.R_SANITIZED]
+    return int(v) if supervised and math.isfinite(v) else 0
+
+
 def run_flight(spec: FlightSpec) -> FlightArrays:
     """Fly one spec in compiled code and return every control tick (``ParameterError`` if invalid)."""
     rec = flight_records([spec])
@@ -486,18 +442,14 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
         tilt=ticks[:, lay.C_TILT].copy(),
         at_limit=ticks[:, lay.C_AT_LIMIT] != 0.0,
         mode="track",
-        modes=tuple(np.asarray(sv.MODE_NAMES, dtype=object)[ticks[:, lay.C_MODE].astype(np.int64)].tolist())
-        if on
-        else None,
+        modes=tuple(MODE_NAMES[ticks[:, lay.C_MODE].astype(np.int64)].tolist()) if on else None,
         true_q=ticks[:, lay.C_TRUE : lay.C_TRUE + 5].copy() if on else None,
         true_dq=ticks[:, lay.C_TRUE + 5 : lay.C_TRUE + 10].copy() if on else None,
         gains=sc.gains,
         summary=summary_row(BatchSummary(columns=_columns(summary)), 0),
         tension=ticks[:, lay.C_TENSION].copy(),
         slack=ticks[:, lay.C_SLACK] != 0.0,
-        sanitized_ticks=int(summary[0, lay.R_SANITIZED])
-        if on and math.isfinite(summary[0, lay.R_SANITIZED])
-        else 0,
+        sanitized_ticks=_sanitized(summary[0], on),
         leg=ticks[:, lay.C_LEG].astype(np.int64) if flies else None,
         mission=mission_outcome(mission_out, rec.n_legs) if flies else None,
     )

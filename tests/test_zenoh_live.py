@@ -240,9 +240,14 @@ def _direct_faults(run: FaultRun, session: Any, vehicle: str) -> None:
         put("gains_bad", b'{"bogus": 1.0}', keys.gains_set)
         put("gains_bad", b"not json", keys.gains_set)
         put("gains_bad", b'{"k_py": NaN}', keys.gains_set)
-        time.sleep(0.3)
-        raw = get_gains(session, vehicle)
-        run.gains_after_set = json.loads(raw) if raw is not None else None
+        # The gain guard predicts a change before it applies (docs/interfaces.md): wait for its verdict.
+        end = time.monotonic() + 10.0
+        while True:
+            raw = get_gains(session, vehicle)
+            run.gains_after_set = json.loads(raw) if raw is not None else None
+            if (run.gains_after_set or {}).get("k_px") == 5.0 or time.monotonic() > end:
+                break
+            time.sleep(0.05)
         # Payload loss (3-4 s) and the mocap stop (5.5 s) come from mocap-sim; kill once landing.
         if not wait_for(lambda: "land" in modes(), 15.0):
             run.notes.append("never saw land")

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from core.gain_guard import FlightNow, GainPrediction, predict_change
+from core.gain_guard import FlightNow, GainPrediction, GuardConfig, predict_change
 from core.gain_sets import (
     LAST_GOOD,
     STORABLE,
@@ -69,6 +69,15 @@ def tuned_gains(path: Path = TUNED_GAINS_FILE) -> dict[str, float] | None:
         return {k: float(v) for k, v in table.items() if k in GAIN_NAMES}
     except (OSError, tomllib.TOMLDecodeError, TypeError, ValueError):
         return None
+
+
+def warm_guard(sc: Scenario) -> None:
+    """Load the guard's compiled kernels now (a 2 ms prediction), so that the first change a station is
+    asked for is judged in tens of ms, not after the kernels load from the cache (tenths of a s)."""
+    now = FlightNow((*sc.target, 0.0, 0.0), (0.0,) * 5, (0.0,) * 4, sc.target, 0.002, True)  # type: ignore[arg-type]
+    cfg = GuardConfig(step_s=0.002, remaining_min_s=0.002, remaining_max_s=0.002, watch_s=0.001)
+    with contextlib.suppress(ParameterError):
+        predict_change(dataclasses.replace(sc, mission=None), "adaptive", now, sc.gains, sc.gains, cfg)
 
 
 def belief_scenario(sc: Scenario, overrides: tuple[tuple[str, object], ...]) -> Scenario:
@@ -168,6 +177,8 @@ class GainDesk:
     _event: Callable[..., None]
 
     def _init_gain_desk(self) -> None:
+        if self.settings.gain_guard and self.controller_name == "adaptive":
+            warm_guard(self.scenario)
         #: The scenario the guard predicts on: the configured one, or ``[live] gain_belief`` (an identified
         #: plant) applied to it.
         self.belief = belief_scenario(self.scenario, self.settings.gain_belief)
