@@ -11,6 +11,7 @@ import logging
 import math
 import os
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from app.flight import FlightResult, flight_metadata
@@ -55,11 +56,12 @@ def fly_live(
     settings: LiveSettings,
     make_recorder: RecorderFactory,
     mocap_source: Any = None,
+    on_station: Callable[[Station], None] | None = None,
 ) -> tuple[Station, FlightRecorder]:
     """Fly ``sc.duration`` s of flight time (from the first accepted mocap sample) on live data.
 
     Ctrl-C ends the flight early and keeps what was recorded. ``NoMocapError`` if no valid mocap arrived
-    within ``settings.wait_for_mocap_s``.
+    within ``settings.wait_for_mocap_s``. ``on_station(station)``: called once before the loop runs.
     """
     ensure_log_handler()
     if settings.realtime_priority:
@@ -80,6 +82,8 @@ def fly_live(
         direct_mocap=False,
     ) as live:
         loop = live.loop
+        if on_station is not None:
+            on_station(loop)
         log.info("live: waiting for mocap on swingfree/%s/mocap", vehicle)
         try:
             loop.run(duration=sc.duration, wait_for_mocap=settings.wait_for_mocap_s)
@@ -102,8 +106,9 @@ def fly_live(
     return loop, loop.recorder
 
 
-def run_fly(args: Any, sc: Scenario) -> int:
-    """``swingfree fly --mocap zenoh``: the headless live flight, recorded into a flight folder as usual."""
+def run_fly(args: Any, sc: Scenario, on_station: Callable[[Station], None] | None = None) -> int:
+    """``swingfree fly --mocap zenoh``: the headless live flight, recorded into a flight folder as usual
+    (``on_station``: as ``fly_live``'s)."""
     import datetime as dt
     from pathlib import Path
 
@@ -137,6 +142,7 @@ def run_fly(args: Any, sc: Scenario) -> int:
             settings=settings,
             make_recorder=make_recorder,
             mocap_source=mocap_source_from_args(args),  # --mocap ros2
+            on_station=on_station,
         )
     except BaseException:
         for rec in made:

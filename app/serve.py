@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import viser
 
@@ -40,6 +40,9 @@ from core.scenarios import Scenario, apply_overrides, case, validate
 from web.dashboard import Dashboard
 from web.operator_gate import OperatorGate, new_token, read_token
 
+if TYPE_CHECKING:
+    from app.lab.foxglove_live import FoxgloveLive
+
 
 @dataclass
 class GroundStation:
@@ -50,12 +53,15 @@ class GroundStation:
     session: Session | LiveStation
     dashboard: Dashboard
     notes: list[str] = field(default_factory=list)
+    foxglove: FoxgloveLive | None = None  # serve --foxglove; closed first
 
     @property
     def port(self) -> int:
         return self.server.get_port()
 
     def close(self) -> None:
+        if self.foxglove is not None:
+            self.foxglove.close()
         self.dashboard.close()
         self.session.close()
         self.server.stop()
@@ -252,6 +258,42 @@ def operator_gate(host: str, token_file: str | None) -> tuple[OperatorGate, str 
     return OperatorGate(required=True, token=token), token
 
 
+def _foxglove_address(
+    args: argparse.Namespace, config: dict[str, Any], gate: OperatorGate
+) -> tuple[str, int, str, OperatorGate] | None:
+    """``--foxglove [HOST:]PORT`` checked (one-line errors before anything starts): host, port, vehicle and
+    the Foxglove clients' operator gate (the dashboard's; a token of its own, printed, for a HOST other than
+    loopback beside an open dashboard)."""
+    if getattr(args, "foxglove", None) is None:
+        return None
+    from app.lab.foxglove_live import foxglove_gate
+    from transports.foxglove_link import parse_address
+    from transports.foxglove_scene import check_vehicle
+
+    host, port = parse_address(args.foxglove)
+    vehicle = check_vehicle(args.vehicle or config.get("vehicle") or "quad1")
+    fox_gate, token = foxglove_gate(host, None, gate)
+    if token is not None:
+        print(
+            f"swingfree serve: foxglove operator token: {token} (--foxglove {host}: Foxglove clients are "
+            "viewers until they set the parameter swingfree.operator_token to it)",
+            file=sys.stderr,
+            flush=True,
+        )
+    return host, port, vehicle, fox_gate
+
+
+def _start_foxglove(station: GroundStation, host: str, port: int, vehicle: str, gate: OperatorGate) -> None:
+    """The Foxglove server beside the dashboard; the station is closed again if it cannot listen."""
+    from app.lab.foxglove_live import serve_foxglove
+
+    try:
+        station.foxglove = serve_foxglove(station.session, host, port, vehicle, gate)
+    except BaseException:
+        station.close()
+        raise
+
+
 def serve(args: argparse.Namespace) -> int:
     """``swingfree serve``: run until Ctrl-C or SIGTERM."""
     if not 0 <= args.port <= 65535:
@@ -260,6 +302,7 @@ def serve(args: argparse.Namespace) -> int:
         raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
     gate, generated = operator_gate(args.host, getattr(args, "operator_token", None))
     config = load_config(args.config, getattr(args, "assignments", None))
+    foxglove = _foxglove_address(args, config, gate)
     live = args.mocap in ("zenoh", "ros2") or args.mavlink
     make: Callable[[], GroundStation]
     if live:
@@ -312,6 +355,8 @@ def serve(args: argparse.Namespace) -> int:
     elif gate.required:
         print(f"swingfree serve: operator mode: the token is in {args.operator_token}", file=sys.stderr)
     station = make()
+    if foxglove is not None:
+        _start_foxglove(station, *foxglove)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -322,6 +367,10 @@ def serve(args: argparse.Namespace) -> int:
     shown = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
     note = "" if station.port == args.port or args.port == 0 else f" (port {args.port} was taken)"
     print(f"swingfree ground station: http://{shown}:{station.port}{note}", flush=True)
+    if foxglove is not None and station.foxglove is not None:
+        fox = "127.0.0.1" if foxglove[0] in ("0.0.0.0", "::") else foxglove[0]
+        fox = f"[{fox}]" if ":" in fox else fox
+        print(f"foxglove: ws://{fox}:{station.foxglove.port} (Foxglove WebSocket)", flush=True)
     if live:
         for note in station.notes:
             print(note, flush=True)

@@ -31,6 +31,7 @@ REALTIME_MODULES = {
     "test_gain_guard_live",
     "test_floor_live",
     "test_floor_mavlink",
+    "test_foxglove_live",
     "test_mavlink_link",
     "test_mission_browser",
     "test_mocap_bridge",

@@ -20,6 +20,7 @@ IO_LIBRARIES = {
     "time",
     "subprocess",
     "requests",
+    "foxglove",
 }
 ALLOWED = {
     "core": set(),
@@ -96,6 +97,22 @@ def test_only_the_protocol_module_imports_pymavlink() -> None:
         if module.split(".")[0] == "pymavlink"
     }
     assert importers == {"transports/mavlink_protocol.py"}
+
+
+#: The modules that may import foxglove-sdk: the scene builder and the live server (issue 26).
+FOXGLOVE_IMPORTERS = {"transports/foxglove_scene.py", "transports/foxglove_link.py"}
+
+
+def test_only_the_scene_and_the_live_server_import_foxglove() -> None:
+    importers = {
+        path.relative_to(ROOT).as_posix()
+        for layer in LAYERS
+        for path in (ROOT / layer).rglob("*.py")
+        for _, module in imported_modules(path)
+        if module.split(".")[0] == "foxglove"
+    }
+    assert "transports/foxglove_scene.py" in importers
+    assert importers <= FOXGLOVE_IMPORTERS, importers - FOXGLOVE_IMPORTERS
 
 
 MAX_LINES = 500

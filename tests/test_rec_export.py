@@ -1,4 +1,4 @@
-"""``swingfree export``: CSV with every column, and MCAP with JSON channels that an MCAP reader can walk."""
+"""``swingfree export``: CSV with every column, and MCAP whose JSON channels an MCAP reader can walk."""
 
 from __future__ import annotations
 
@@ -17,8 +17,6 @@ from app.commands.fly import start_recorder, write_flight
 from app.flight import flight_metadata, fly_sim
 from app.recording.logfile import read_log
 from core.log_schema import GAIN_COLUMNS
-from core.model import payload_position
-from core.params import PlantParams
 from core.scenarios import case
 
 
@@ -58,18 +56,17 @@ def test_mcap_has_json_channels_with_every_tick(lqr_flight: Path, tmp_path: Path
         summary = reader.get_summary()
         assert summary is not None
         topics = {c.topic: c for c in summary.channels.values()}
-        assert set(topics) == {
-            "/swingfree/tick",
-            "/swingfree/gains",
-            "/swingfree/events",
-            "/swingfree/flight",
-            "/tf",
-        }
-        assert all(c.message_encoding == "json" for c in topics.values())
-        assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
-        assert "foxglove.FrameTransform" in {s.name for s in summary.schemas.values()}
-        by_topic: dict[str, list] = {t: [] for t in topics}
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+        json_topics = {"/swingfree/tick", "/swingfree/gains", "/swingfree/events", "/swingfree/flight"}
+        foxglove = {"/swingfree/quad1/scene", "/tf", "/swingfree/quad1/events", "/swingfree/quad1/state"}
+        assert set(topics) == json_topics | foxglove  # the Foxglove channels: tests/test_foxglove_export.py
+        assert all(topics[t].message_encoding == "json" for t in json_topics)
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in topics.values()}
+        assert schemas["/tf"] == "foxglove.FrameTransforms" and topics["/tf"].message_encoding == "protobuf"
+        tf_count = summary.statistics.channel_message_counts[topics["/tf"].id]
+        by_topic: dict[str, list] = {t: [] for t in json_topics}
+        for _schema, channel, message in reader.iter_messages(
+            topics=sorted(json_topics), log_time_order=True
+        ):
             by_topic[channel.topic].append((message.log_time, json.loads(message.data)))
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
     ticks = by_topic["/swingfree/tick"]
@@ -86,11 +83,4 @@ def test_mcap_has_json_channels_with_every_tick(lqr_flight: Path, tmp_path: Path
     assert len(gains) == 1 and gains[0][1]["gains"]["k_px"] == 4.9
     assert by_topic["/swingfree/flight"][0][1]["scenario"] == "case4"
     assert json.loads(metadata["swingfree"]["controller"]) == "lqr"
-    tf = [m for _, m in by_topic["/tf"]]
-    assert {m["child_frame_id"] for m in tf} == {"quad", "payload"}
-    assert len(tf) == 2 * (len(frame) // 2 + 1)  # 100 Hz of a 200 Hz log, two frames each
-    last_payload = [m for m in tf if m["child_frame_id"] == "payload"][-1]
-    row = frame.iloc[(len(frame) - 1) // 2 * 2]
-    expected = payload_position([row[c] for c in ("x", "y", "z", "gamma_x", "gamma_y")], PlantParams())
-    got = last_payload["translation"]
-    assert np.allclose([got["x"], got["y"], got["z"]], expected)
+    assert tf_count == len(range(0, len(frame), 4))  # 50 Hz of a 200 Hz log, one message of two frames each

@@ -1,4 +1,4 @@
-"""``swingfree export LOG --format csv|mcap``: a flight log as CSV, or as MCAP with JSON channels (Foxglove)."""
+"""``swingfree export LOG --format csv|mcap``: a flight log as CSV, or as MCAP for Foxglove (3D scene, plots)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 from app.recording.logfile import read_log
 
 NAME = "export"
-HELP = "export a flight log as CSV or as MCAP with JSON channels (opens in Foxglove)"
+HELP = "export a flight log as CSV or as MCAP (Foxglove: 3D scene, plots, events)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,6 +22,6 @@ def run(args: argparse.Namespace) -> int:
 
     log = read_log(args.log)
     out = Path(args.out) if args.out else log.path.with_suffix(f".{args.format}")
-    export(log, args.format, out)
+    export(log, args.format, out, vehicle=args.vehicle)
     print(f"{args.format}: {out} ({len(log.frame)} ticks)")
     return 0

@@ -61,6 +61,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--row", type=int, default=None, metavar="N", help="with --from-sweep: the row's flight number"
     )
+    p.add_argument(
+        "--foxglove",
+        nargs="?",
+        const="127.0.0.1:8765",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve the flight to Foxglove as it flies (WebSocket; default off, 127.0.0.1:8765 without a "
+        "value; with --realtime, --mocap zenoh or --mavlink): scene, /tf, state, events, gains, kill/land/confirm",
+    )
+    p.add_argument(
+        "--operator-token",
+        metavar="FILE",
+        default=None,
+        help="with --foxglove: only Foxglove clients that present the token in FILE may change gains or act "
+        "(a --foxglove HOST other than loopback turns it on too, with a token generated and printed)",
+    )
 
 
 def wall_clock_pacer() -> Callable[[float], None]:
@@ -101,6 +117,56 @@ def _sweep_row(args: argparse.Namespace) -> Scenario:
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "foxglove", None) is None:
+        if getattr(args, "operator_token", None) is not None:
+            raise ParameterError("--operator-token is for --foxglove (who may tune the flight from Foxglove)")
+        return _run(args, None)
+    watch, host = _start_foxglove(args)
+    shown: list[bool] = []
+
+    def on_station(station: Any) -> None:  # the address once the flight's station is there
+        if not shown:
+            shown.append(True)
+            where = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+            where = f"[{where}]" if ":" in where else where
+            print(f"foxglove: ws://{where}:{watch.port} (Foxglove WebSocket)", file=sys.stderr, flush=True)
+        watch.attach(station)
+
+    try:
+        return _run(args, on_station)
+    finally:
+        watch.close()
+
+
+def _start_foxglove(args: argparse.Namespace) -> tuple[Any, str]:
+    """``--foxglove``: the server (``app.lab.foxglove_live``) before the flight, for a flight that flies in
+    real time through the station; one-line errors for anything else."""
+    from app.lab.foxglove_live import FoxgloveLive, foxglove_gate
+    from transports.foxglove_link import parse_address
+    from transports.foxglove_scene import check_vehicle
+
+    host, port = parse_address(args.foxglove)
+    live = args.mavlink or args.mocap in ("zenoh", "ros2")
+    if not live and not args.realtime:
+        raise ParameterError(
+            "--foxglove watches a flight as it flies: add --realtime (or fly a vehicle: --mocap zenoh, --mavlink)"
+        )
+    config = load_config(args.config, args.assignments)
+    vehicle = check_vehicle(args.vehicle or config.get("vehicle") or "quad1")
+    gate, token = foxglove_gate(host, args.operator_token)
+    if token is not None:
+        print(
+            f"swingfree fly: foxglove operator token: {token} (--foxglove {host}: Foxglove clients are viewers "
+            "until they set the parameter swingfree.operator_token to it)",
+            file=sys.stderr,
+            flush=True,
+        )
+    ground_z = live_settings_from_config(config).ground_z if live else None
+    return FoxgloveLive(vehicle, gate, ground_z=ground_z).start(host, port), host
+
+
+def _run(args: argparse.Namespace, on_station: Callable[[Any], None] | None) -> int:
+    """``fly`` itself; ``on_station`` (``--foxglove``): called with the station before its first tick."""
     if args.controller not in CONTROLLERS:
         raise ParameterError(f"unknown controller {args.controller!r} (known: {', '.join(CONTROLLERS)})")
     if args.duration is not None and not args.duration > 0:
@@ -112,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
     if args.mavlink:  # a live flight through an autopilot (or the test emulator)
         from app.station.mavlink_flight import run_fly_mavlink
 
-        return run_fly_mavlink(args)
+        return run_fly_mavlink(args, on_station)
     if args.mission is not None and args.from_sweep is not None:
         raise ParameterError("--mission does not combine with --from-sweep")
     sc = scenario_from_args(args) if args.from_sweep is None else _sweep_row(args)
@@ -126,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
             raise ParameterError(
                 f"a leg's controller {other[0]!r} differs from the flight's: not supported yet"
             )
+    if on_station is not None and args.mocap == "sim" and sc.limits != "vehicle":
+        raise ParameterError("--foxglove watches the station: it needs scenario.limits=vehicle (the default)")
     if sc.faults.any and (sc.limits != "vehicle" or args.mocap != "sim"):
         raise ParameterError(
             "scenario.mocap_* and payload_loss faults need the simulated plant with scenario.limits=vehicle"
@@ -133,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     if args.mocap in ("zenoh", "ros2"):
         from app.live import run_fly  # live mode: mocap in, cmd out over zenoh
 
-        return run_fly(args, sc)
+        return run_fly(args, sc, on_station)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
     seed = getattr(args, "flight_seed", 0)  # a sweep row's per-flight seed (wind, mocap noise)
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
@@ -177,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
         if settings is not None:
             from app.station.sim_port import fly_supervised
 
-            result = fly_supervised(sc, args.controller, settings, rec, pace, seed)
+            result = fly_supervised(sc, args.controller, settings, rec, pace, seed, on_station=on_station)
         else:
             result = fly_sim(sc, args.controller, rec, pace=pace)
     except KeyboardInterrupt:

@@ -40,6 +40,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="operator mode: only browsers that enter the token in FILE may fly (a --host other than "
         "loopback turns it on too, with a token generated and printed at start)",
     )
+    p.add_argument(
+        "--foxglove",
+        nargs="?",
+        const="127.0.0.1:8765",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="also serve the flight to Foxglove (WebSocket; default off, 127.0.0.1:8765 without a value): "
+        "scene, /tf, state, events, the gains as parameters, kill/land/confirm/start/stop as services",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,45 +1,59 @@
-"""Export a flight log to CSV or to MCAP with JSON channels (Foxglove opens it).
+"""Export a flight log to CSV or to MCAP: JSON channels and the Foxglove scene (Foxglove plays it back in 3D).
 
-MCAP layout (``message_encoding`` ``json``, schemas ``jsonschema``); log times are ``started_at + t`` in ns:
+MCAP layout; log times are ``started_at + t`` in ns (flight time on the wall clock of the flight's start):
 
-``/swingfree/tick``
+``/swingfree/tick`` (JSON, ``swingfree.Tick``)
     one message per control tick: ``t`` (s), the state ``x y z`` (m), ``gamma_x gamma_y`` (rad), their rates,
     the target, the force (N, world frame), the estimates (null for the LQR), ``mode`` and, for simulated
     flights, the ``true_*`` columns. Gains are not repeated here.
-``/swingfree/gains``
+``/swingfree/gains`` (JSON)
     the gains in force: one message at the start and one at each change (``{"t": s, "gains": {...}}``).
-``/swingfree/events``
+``/swingfree/events`` (JSON)
     the event table: ``{"t": s, "kind": str, "details": {...}}``.
-``/swingfree/flight``
+``/swingfree/flight`` (JSON)
     one message at the start with the log's ``swingfree`` metadata object (also an MCAP metadata record).
-``/tf``
-    ``foxglove.FrameTransform`` from ``world`` to ``quad`` and to ``payload`` (positions in m, z up), at most
-    ``TF_RATE`` Hz, so Foxglove's 3D panel shows the vehicle and its payload.
+``/swingfree/<vehicle>/scene``, ``/tf``, ``/swingfree/<vehicle>/state``, ``/swingfree/<vehicle>/events``
+    the channels of the live Foxglove server, built by the same ``transports.foxglove_scene``
+    (``app.recording.foxglove_export``): ``foxglove.SceneUpdate`` at 50 Hz of flight time (quadrotor, cable,
+    payload, target, trail, force arrow, floor; frame ``world``, z up, m), ``foxglove.FrameTransforms``
+    ``world`` to ``quad`` and ``payload`` at the same ticks, the state JSON (errors, swing in deg, forces,
+    estimates, mode, leg) at most 200 Hz, the events as ``foxglove.Log``. The vehicle: ``--vehicle``, else
+    the metadata's, else ``quad1``.
+
+MCAP metadata records: ``swingfree`` (the log's metadata) and ``metrics`` (``metrics.json`` of the flight
+folder, else the metrics computed as ``swingfree metrics`` does), each key's value as JSON text.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as dt
 import json
 import math
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 from mcap.writer import CompressionType, Writer
 
+from app.recording.foxglove_export import (
+    foxglove_messages,
+    metrics_metadata,
+    register_channels,
+    sorted_events,
+    vehicle_of,
+)
 from app.recording.logfile import FlightLog
 from core.log_schema import GAIN_COLUMNS
-from core.model import payload_position
-from core.params import GAIN_NAMES, PLANT_NAMES, PlantParams
+from core.params import GAIN_NAMES
 
-TF_RATE = 100.0
 FORMATS = ("csv", "mcap")
 
 _NUMBER_OR_NULL = {"type": ["number", "null"]}
+#: The ticks' JSON (floats, None and strings only): msgspec, ~15x faster than ``json.dumps``.
+_TICK_JSON = msgspec.json.Encoder().encode
 
 
 def export_csv(log: FlightLog, out: Path) -> Path:
@@ -89,37 +103,6 @@ def _tick_schema(names: list[str]) -> dict[str, Any]:
     return {"title": "swingfree.Tick", "type": "object", "properties": props}
 
 
-FRAME_TRANSFORM_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.FrameTransform",
-    "description": "A transform between two reference frames in 3D space",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "properties": {
-                "sec": {"type": "integer", "minimum": 0},
-                "nsec": {"type": "integer", "minimum": 0},
-            },
-        },
-        "parent_frame_id": {"type": "string"},
-        "child_frame_id": {"type": "string"},
-        "translation": {
-            "type": "object",
-            "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}},
-        },
-        "rotation": {
-            "type": "object",
-            "properties": {
-                "x": {"type": "number"},
-                "y": {"type": "number"},
-                "z": {"type": "number"},
-                "w": {"type": "number"},
-            },
-        },
-    },
-}
-
-
 def _json(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=str).encode()
 
@@ -134,16 +117,12 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def _plant_params(meta: dict[str, Any]) -> PlantParams:
-    plant = meta.get("plant") or {}
-    known = {k: float(v) for k, v in plant.items() if k in PLANT_NAMES and isinstance(v, int | float)}
-    return dataclasses.replace(PlantParams(), **known)
-
-
-def export_mcap(log: FlightLog, out: Path) -> Path:
-    """Write ``log`` as MCAP with the JSON channels of the module docstring."""
+def export_mcap(log: FlightLog, out: Path, vehicle: str | None = None) -> Path:
+    """Write ``log`` as MCAP with the channels of the module docstring (topics of ``vehicle``: ``vehicle_of``)."""
     frame = log.frame
+    vehicle = vehicle_of(log, vehicle)
     meta = _clean(dict(log.metadata))
+    metrics = metrics_metadata(log)
     base_ns = _start_ns(meta)
     tick_names = [c for c in frame.columns if c not in GAIN_COLUMNS and c != "mode"]
     columns = _column_lists(log, tick_names)
@@ -190,13 +169,13 @@ def export_mcap(log: FlightLog, out: Path) -> Path:
         sid_flight = w.register_schema(
             "swingfree.Flight", "jsonschema", _json({"title": "swingfree.Flight", "type": "object"})
         )
-        sid_tf = w.register_schema("foxglove.FrameTransform", "jsonschema", _json(FRAME_TRANSFORM_SCHEMA))
         ch_tick = w.register_channel("/swingfree/tick", "json", sid_tick)
         ch_gains = w.register_channel("/swingfree/gains", "json", sid_gains)
         ch_event = w.register_channel("/swingfree/events", "json", sid_event)
         ch_flight = w.register_channel("/swingfree/flight", "json", sid_flight)
-        ch_tf = w.register_channel("/tf", "json", sid_tf)
+        fox_channels = register_channels(w, vehicle)
         w.add_metadata("swingfree", {k: json.dumps(v, default=str) for k, v in meta.items()})
+        w.add_metadata("metrics", metrics)
         w.add_message(ch_flight, log_time=stamps[0], data=_json(meta), publish_time=stamps[0], sequence=0)
 
         # Gains: at the start and whenever a value changes.
@@ -213,22 +192,23 @@ def export_mcap(log: FlightLog, out: Path) -> Path:
             }
             w.add_message(ch_gains, log_time=stamps[i], data=_json(msg), publish_time=stamps[i], sequence=seq)
 
-        events = sorted(
-            (
-                e
-                for e in meta.get("events") or []
-                if isinstance(e, dict) and isinstance(e.get("t"), int | float)
-            ),
-            key=lambda e: float(e["t"]),
-        )
+        events = sorted_events(meta)
         events_ns = [base_ns + round(float(e["t"]) * 1e9) for e in events]
+        fox = foxglove_messages(log, vehicle, base_ns)
+        fox_next = next(fox, None)
+        fox_seq = dict.fromkeys(fox_channels, 0)
 
-        params = _plant_params(meta)
-        tf_every = max(1, round(1.0 / (TF_RATE * float(np.median(np.diff(t)))))) if t.size > 1 else 1
-        q = frame[["x", "y", "z", "gamma_x", "gamma_y"]].to_numpy(dtype=np.float64)
+        def write_foxglove(until_ns: float) -> None:
+            """The Foxglove messages up to ``until_ns``, interleaved with the ticks in log time."""
+            nonlocal fox_next
+            while fox_next is not None and fox_next[0] <= until_ns:
+                f_ns, topic, data = fox_next
+                ch, seq = fox_channels[topic], fox_seq[topic]
+                w.add_message(ch, log_time=f_ns, data=data, publish_time=f_ns, sequence=seq)
+                fox_seq[topic] = seq + 1
+                fox_next = next(fox, None)
 
         k_event = 0
-        tf_seq = 0
         for i in range(len(frame)):
             ns = stamps[i]
             while k_event < len(events) and events_ns[k_event] <= ns:
@@ -243,36 +223,23 @@ def export_mcap(log: FlightLog, out: Path) -> Path:
                 k_event += 1
             msg = {name: col[i] for name, col in zip(tick_names, columns, strict=True)}
             msg["mode"] = modes[i]
-            w.add_message(ch_tick, log_time=ns, data=_json(msg), publish_time=ns, sequence=i)
-            if i % tf_every == 0:
-                stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-                qi = q[i]
-                if not np.isfinite(qi).all():
-                    continue
-                for child, pos in (("quad", qi[:3]), ("payload", payload_position(qi, params))):
-                    tf = {
-                        "timestamp": stamp,
-                        "parent_frame_id": "world",
-                        "child_frame_id": child,
-                        "translation": {"x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2])},
-                        "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-                    }
-                    w.add_message(ch_tf, log_time=ns, data=_json(tf), publish_time=ns, sequence=tf_seq)
-                    tf_seq += 1
+            w.add_message(ch_tick, log_time=ns, data=_TICK_JSON(msg), publish_time=ns, sequence=i)
+            write_foxglove(ns)
         for j in range(k_event, len(events)):
             e = events[j]
             w.add_message(
                 ch_event, log_time=events_ns[j], data=_json(e), publish_time=events_ns[j], sequence=j
             )
+        write_foxglove(math.inf)
         w.finish()
     tmp.replace(out)
     return out
 
 
-def export(log: FlightLog, fmt: str, out: Path) -> Path:
-    """Export ``log`` as ``fmt`` (``csv`` or ``mcap``) into ``out``."""
+def export(log: FlightLog, fmt: str, out: Path, vehicle: str | None = None) -> Path:
+    """Export ``log`` as ``fmt`` (``csv`` or ``mcap``; the MCAP's topics of ``vehicle``) into ``out``."""
     if fmt == "csv":
         return export_csv(log, out)
     if fmt == "mcap":
-        return export_mcap(log, out)
+        return export_mcap(log, out, vehicle)
     raise ValueError(f"unknown export format {fmt!r} (known: {', '.join(FORMATS)})")

@@ -59,10 +59,12 @@ def fly_mavlink(
     *,
     make_recorder: Callable[[Measurement], FlightRecorder] | None = None,
     zenoh: dict[str, Any] | None = None,
+    on_station: Callable[[Station], None] | None = None,
 ) -> MavlinkFlight:
     """Fly ``sc.duration`` s (flight time, from the first measurement after arming) through ``url``.
 
     Ctrl-C ends the flight early and keeps the record; ``on_end`` is asked of the autopilot either way.
+    ``on_station(station)``: called once before the loop runs (``fly --foxglove``).
     """
     ensure_log_handler()
     if not logging.getLogger().handlers and not log.handlers:
@@ -74,6 +76,8 @@ def fly_mavlink(
         sc, controller_name, url, settings, live, make_recorder=make_recorder, zenoh=zenoh
     ) as ml:
         loop, link = ml.loop, ml.link
+        if on_station is not None:
+            on_station(loop)
         try:
             loop.run(duration=sc.duration, wait_for_mocap=settings.wait_s)
         except NoMocapError:
@@ -97,8 +101,9 @@ def fly_mavlink(
         return MavlinkFlight(loop, ml.bridge, loop.recorder, link.counters(), link.status())
 
 
-def run_fly_mavlink(args: argparse.Namespace) -> int:
-    """``swingfree fly --mavlink URL [--mocap zenoh]``: one live flight through an autopilot."""
+def run_fly_mavlink(args: argparse.Namespace, on_station: Callable[[Station], None] | None = None) -> int:
+    """``swingfree fly --mavlink URL [--mocap zenoh]``: one live flight through an autopilot (``on_station``:
+    as ``fly_mavlink``'s)."""
     from app.config import scenario_from_args
     from app.recording.library import flight_folder, flights_root
     from app.recording.tables import metrics_table
@@ -130,8 +135,9 @@ def run_fly_mavlink(args: argparse.Namespace) -> int:
         return FlightRecorder(with_truth=False, journal=folder, metadata=meta)
 
     flight = fly_mavlink(
-        sc, args.controller, args.mavlink, settings, live, make_recorder=make_recorder, zenoh=zenoh
-    )
+        sc, args.controller, args.mavlink, settings, live, make_recorder=make_recorder, zenoh=zenoh,
+        on_station=on_station,
+    )  # fmt: skip
     rec = flight.recorder
     if rec is None:
         raise MavlinkLinkError("nothing was recorded")

@@ -257,14 +257,18 @@ def fly_station(
     pace: Callable[[float], None] | None = None,
     seed: int = 0,
     mocap: bool = False,
+    on_station: Callable[[Station], None] | None = None,
 ) -> Station:
     """Fly ``sc`` for ``sc.duration`` s of flight time on the simulated plant, supervised by the station.
 
     Simulated time: one tick per control period (``1 / sc.control_rate`` s), as fast as the machine allows
     unless ``pace(t)`` is given (called before the tick at station time ``t``, s; it may wait). ``mocap``:
-    measure through mocap samples and the estimator even without faults. Returns the station.
+    measure through mocap samples and the estimator even without faults. ``on_station(station)``: called
+    once before the first tick (``fly --foxglove`` watches it). Returns the station.
     """
     sim = SimStation(sc, controller_name, settings, recorder, mocap=mocap, seed=seed)
+    if on_station is not None:
+        on_station(sim.station)
     dt = 1.0 / sc.control_rate
     # Ticks are counted, not summed, so the flight time lands on the control grid exactly.
     start: int | None = None
@@ -298,13 +302,14 @@ def fly_supervised(
     recorder: FlightRecorder | None = None,
     pace: Callable[[float], None] | None = None,
     seed: int = 0,
+    on_station: Callable[[Station], None] | None = None,
 ) -> FlightResult:
     """``fly_station`` as a ``fly_sim`` (``seed``: a sweep row's per-flight seed of the wind and the noise):
     the flight's record and its metadata (with the supervision settings, the faults and the station's
     counters under ``live``). ``NoMocapError`` (a user's problem)
     when the faults leave the station nothing to measure before ``settings.wait_for_mocap_s``."""
     rec = recorder if recorder is not None else FlightRecorder(with_truth=True)
-    station = fly_station(sc, controller_name, settings, rec, pace, seed)
+    station = fly_station(sc, controller_name, settings, rec, pace, seed, on_station=on_station)
     if station.recorder is None:
         raise NoMocapError(f"no mocap reached the station within {settings.wait_for_mocap_s:g} s")
     meta = flight_metadata(sc, controller_name, "sim", None, seed)

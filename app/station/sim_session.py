@@ -18,13 +18,13 @@ time from ``clock``).
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import math
 import queue
 import threading
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +59,7 @@ from app.station.session_requests import (
     operator_takeoff,
 )
 from app.station.settings import LiveSettings
+from app.station.station import Station
 from app.station.views import (
     FlightSummary,
     FlightWriter,
@@ -76,13 +77,13 @@ Vec3 = tuple[float, float, float]
 
 
 class Session(OperatorRequests, OperatorGainRequests):
-    """The control loop thread behind its operator port (``OperatorRequests``). Thread-safe: every public
-    method.
+    """The control loop thread behind its operator port (``OperatorRequests``); public methods thread-safe.
 
     ``flights_root`` is the flight library; each finished flight goes into a new folder chosen by
     ``choose_folder`` and is written by ``write_flight`` on a background writer thread, so saving never stalls
     the loop. ``settings`` is the supervision of ``scenario.limits=vehicle`` flights. ``clock`` and ``sleep``
-    are injectable for tests.
+    are injectable for tests. ``on_station``: called in the loop's thread with each flight's ``Station``
+    before its first tick (``serve --foxglove`` chains its ``on_tick``).
     """
 
     def __init__(
@@ -112,12 +113,9 @@ class Session(OperatorRequests, OperatorGainRequests):
         self._samples = PlotSamples()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._writer = concurrent.futures.ThreadPoolExecutor(
-            max_workers=1, thread_name_prefix="flight-writer"
-        )
-        self._leg_pool = concurrent.futures.ThreadPoolExecutor(
-            max_workers=1, thread_name_prefix="leg-metrics"
-        )
+        self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flight-writer")
+        self._leg_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="leg-metrics")
+        self.on_station: Callable[[Station], None] | None = None
         # Loop-thread state below this line (written only by the loop thread once it runs).
         self._scenario = scenario
         self._plant: PlantParams = scenario.plant  # the plant the next flight flies (edited on the ground)
@@ -416,6 +414,8 @@ class Session(OperatorRequests, OperatorGainRequests):
         flight = new_flight(self._flight_count, sc, self._controller, self._settings, folder, self._leg_pool)
         self._start_gains = sc.gains
         self._desk.attach(flight.sim.station)
+        if self.on_station is not None:
+            self.on_station(flight.sim.station)
         self._flight, self._ended, self._phase = flight, None, "flying"
         self._anchor = (self._clock(), 0.0)
         self._notify(f"flight {flight.number} started: {sc.name}, {self._controller}")
