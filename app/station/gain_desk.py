@@ -30,7 +30,7 @@ from collections.abc import Callable, Mapping
 from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from core.gain_guard import FlightNow, GainPrediction, GuardConfig, predict_change
 from core.gain_sets import (
@@ -45,6 +45,7 @@ from core.gain_sets import (
     with_set,
 )
 from core.gain_watch import GainWatch, default_bounds, measured, start_watch, watch_step
+from core.mission import Leg
 from core.params import GAIN_NAMES, Gains, ParameterError, with_values
 from core.scenarios import Scenario, apply_overrides
 from transports.codec import encode_gains
@@ -440,9 +441,10 @@ class GainDesk:
         t_loop = self._clock() - self._origin
         phases, mission = loop.phases, self.scenario.mission
         if phases is not None and phases.leg > 0:  # a mission's leg: what is left of its hold
-            legs = phases.legs if phases.legs is not None else (mission.legs if mission is not None else ())
+            legs = phases.legs if phases.legs is not None else getattr(mission, "legs", ())
             if phases.leg <= len(legs):
-                remaining = legs[phases.leg - 1].hold_s - (t_loop - phases.leg_since)
+                leg = cast(Leg, legs[phases.leg - 1])
+                remaining = leg.hold_s - (t_loop - phases.leg_since)
         now = FlightNow(q, dq, est, target, remaining, airborne)  # type: ignore[arg-type]
         return GuardJob(
             seq, source, _floats(changes), base, proposed, now, t_loop, preview, time.perf_counter()

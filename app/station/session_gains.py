@@ -24,7 +24,7 @@ from typing import Any
 from app.station.gain_desk import GuardJob, GuardWorker, belief_scenario, tuned_gains
 from app.station.settings import LiveSettings
 from app.station.station import Station
-from core.gain_guard import FlightNow, GainPrediction, predict_change
+from core.gain_guard import AT_REST, FlightNow, GainPrediction, predict_change
 from core.gain_sets import (
     LAST_GOOD,
     STORABLE,
@@ -238,7 +238,8 @@ class SessionGains:
         self, seq: int, source: str, changes: Mapping[str, float], proposed: Gains, preview: bool
     ) -> GuardJob:
         sc = self.scenario
-        now = FlightNow((*sc.target, 0.0, 0.0), (0.0,) * 5, (0.0,) * 4, sc.target, sc.duration, False)
+        hover = (sc.target[0], sc.target[1], sc.target[2], 0.0, 0.0)
+        now = FlightNow(hover, AT_REST, (0.0, 0.0, 0.0, 0.0), sc.target, sc.duration, False)
         return GuardJob(
             seq, source, dict(changes), self.gains, proposed, now, 0.0, preview, time.perf_counter()
         )

@@ -288,7 +288,9 @@ def belief_overrides(value: object) -> tuple[tuple[str, object], ...]:
     if not out:
         raise ConfigError(f"[live] gain_belief {value}: no [plant] or [scenario] table")
     try:
-        apply_overrides(Scenario(name="belief", q0=(0.0,) * 5, target=(0.0, 0.0, -1.0)), dict(out))
+        apply_overrides(
+            Scenario(name="belief", q0=(0.0, 0.0, -1.0, 0.0, 0.0), target=(0.0, 0.0, -1.0)), dict(out)
+        )
     except ParameterError as exc:
         raise ConfigError(f"[live] gain_belief {value}: {exc}") from None
     return tuple(out)
