@@ -9,7 +9,6 @@ autopilot over MAVLink; both fly ``app.station.station.Station``), the flight li
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import signal
 import sys
 import threading
@@ -38,7 +37,7 @@ from core.gain_sets import Suggestion
 from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, validate
 from web.dashboard import Dashboard
-from web.operator_gate import OperatorGate, new_token, read_token
+from web.operator_gate import OperatorGate, is_loopback, new_token, read_token
 
 if TYPE_CHECKING:
     from app.lab.foxglove_live import FoxgloveLive
@@ -78,16 +77,6 @@ def suggest_gains(flights: list[Path], out: Path, progress: Callable[[float, str
         "done", 1.0, result.message, dict(result.gains) if result.proposed and result.gains else None,
         predicted, str(out),
     )  # fmt: skip
-
-
-def is_loopback(host: str) -> bool:
-    """True if ``host`` only accepts connections from this machine."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def start_ground_station(

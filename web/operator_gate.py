@@ -28,6 +28,7 @@ sent to another) and its ``Sign in`` button into each browser's page.
 from __future__ import annotations
 
 import hmac
+import ipaddress
 import logging
 import secrets
 import threading
@@ -66,6 +67,16 @@ def read_token(path: Path) -> str:
     if not token:
         raise ParameterError(f"--operator-token {path}: the token file is empty")
     return token
+
+
+def is_loopback(host: str) -> bool:
+    """True if ``host`` only accepts connections from this machine (operator mode is on for any other host)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 class OperatorGate:

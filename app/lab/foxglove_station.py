@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import ipaddress
 import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -18,7 +17,7 @@ from typing import Any, Protocol
 from app.station.session_gains import check_barrier
 from app.station.station import Station, StationTick
 from core.params import ParameterError, with_values
-from web.operator_gate import OperatorGate, new_token, read_token
+from web.operator_gate import OperatorGate, is_loopback, new_token, read_token
 
 #: The most ``state`` messages per second of the loop's clock.
 STATE_HZ = 200.0
@@ -107,16 +106,6 @@ def chain(first: Callable[[StationTick], None] | None, second: Callable[[Station
         second(tick)
 
     return both
-
-
-def is_loopback(host: str) -> bool:
-    """True if ``host`` only accepts connections from this machine."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def foxglove_gate(
