@@ -518,6 +518,9 @@ def test_live_loop_in_process_flights_gains_and_operator() -> None:
         loop.set_gains({"k_px": 1e9})  # out of range: refused like a slider would refuse it
         loop.set_target((0.5, -1.0, -1.6))
         feed(0.2)
+        end = time.monotonic() + 20.0  # the gain guard predicts the change off the loop's thread: its verdict
+        while loop.loop_state.gains.k_px != 6.0 and time.monotonic() < end:
+            feed(0.05)
         loop.kill()
         feed(0.1)
         assert loop.latest is not None and loop.latest.output.mode == "kill"

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.recording.recorder import FlightRecorder
+from app.station.gain_desk import warm_guard
 from app.station.mailbox import GatedMailbox
 from app.station.mavlink_bridge import MavlinkBridge
 from app.station.mavlink_mocap import MavlinkMocapSource, MocapForwarder
@@ -135,6 +136,8 @@ def open_mavlink_live(
     bridge's own handler, in the loop's thread.
     """
     validate(sc)
+    if live.gain_guard and controller_name == "adaptive":
+        warm_guard(sc)  # before any sample can queue: the Station built below would load them late
     mailbox = GatedMailbox()
     source = MavlinkMocapSource(mailbox) if zenoh is None else None
     link = open_link(url, settings, source)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.flight import make_controller
+from app.station.gain_desk import warm_guard
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
 from app.station.station import RecorderFactory, Station, StationTick
@@ -67,6 +68,10 @@ def open_live(
     warm_kernels(
         controller, initial_loop_state(controller, sc.gains, sc.target, config=settings.loop_config(sc))
     )
+    if settings.gain_guard and controller_name == "adaptive":
+        warm_guard(
+            sc
+        )  # the gain guard's kernels too: the Station built below would load them after subscribing
     session = open_session(connect, listen)
     mailbox = mailbox if mailbox is not None else Mailbox()
     holder: list[Station] = []
