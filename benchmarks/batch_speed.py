@@ -35,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from app.flight import FlightResult, flight_metadata, fly_engine
+from app.recording.flight_result import FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
+from app.sim.headless import fly_engine
 from core.controllers.adaptive import AdaptiveController, AdaptiveState
 from core.controllers.base import NO_ESTIMATES, ControlOutput, Estimates, Measurement
 from core.controllers.lqr import LQRController

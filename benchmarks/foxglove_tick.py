@@ -36,8 +36,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from app.ground.dashboard import GroundStation, start_ground_station  # noqa: E402
 from app.lab.foxglove_live import serve_foxglove  # noqa: E402
-from app.serve import GroundStation, start_ground_station  # noqa: E402
 from core.scenarios import case  # noqa: E402
 from web.operator_gate import OperatorGate  # noqa: E402
 

@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.serve import GroundStation, start_ground_station  # noqa: E402
+from app.ground.dashboard import GroundStation, start_ground_station  # noqa: E402
 from core.scenarios import case  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "tests"))

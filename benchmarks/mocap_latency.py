@@ -1,6 +1,6 @@
 """Mocap-to-command latency of live mode, measured at the sender through ``mocap_seq`` (issue 5).
 
-This process plays the mocap bridge: it runs the simulated vehicle (``app.mocap_sim.MocapSim``) at 240 Hz on
+This process plays the mocap bridge: it runs the simulated vehicle (``app.sim.mocap_sim.MocapSim``) at 240 Hz on
 zenoh, and a ``swingfree fly --mocap zenoh`` process flies it. For every mocap sample the time from handing
 it to zenoh to receiving the ``cmd`` that answers it (same ``mocap_seq``) is measured on this process's
 clock. In the same run, beside each sample, a bare ping goes to an echo process that republishes it from
@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
 
-from app.mocap_sim import MocapSim, MocapSimSettings  # noqa: E402
+from app.sim.mocap_sim import MocapSim, MocapSimSettings  # noqa: E402
 from core.scenarios import apply_overrides, case  # noqa: E402
 from transports.zenoh_link import VehicleLink, open_session  # noqa: E402
 

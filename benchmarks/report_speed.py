@@ -23,7 +23,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from app.flight import flight_metadata
+from app.recording.flight_result import flight_metadata
 from app.recording.journal import log_schema, write_parquet
 from app.recording.logfile import read_log
 from app.recording.report import render_report

@@ -1,7 +1,7 @@
 """Simulator speed: simulated seconds per wall second for case 1 (adaptive, 30 s, 1 kHz physics and control).
 
-Prints the step-by-step headless flight (``app.flight.fly_sim``: the compiled kernels called tick by tick
-through the dataclass API, recording included) and the compiled engine (``app.flight.fly_engine``, every
+Prints the step-by-step headless flight (``app.sim.headless.fly_sim``: the compiled kernels called tick by tick
+through the dataclass API, recording included) and the compiled engine (``app.sim.headless.fly_engine``, every
 tick kept) beside a straightforward implementation measured in the same run (``numpy.linalg.solve`` of
 ``M_c`` at every RK4 stage, no recording), their ratios, and microseconds per controller step. The paper's
 model (``scenario.limits=paper``). Target: at least 50x real time for fly_sim; see batch_speed.py for more.
@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from app.flight import fly_engine, fly_sim
+from app.sim.headless import fly_engine, fly_sim
 from core.controllers.adaptive import AdaptiveController, AdaptiveState
 from core.controllers.base import Measurement
 from core.model import accelerations_by_solve

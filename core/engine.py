@@ -3,7 +3,7 @@
 ``run_batch(specs)`` flies every ``FlightSpec`` in compiled code, in parallel over the cores, and returns one
 summary row per flight (the metrics of docs/interfaces.md 3.2 and more, computed in one pass without storing
 trajectories). ``run_flight(spec)`` flies one and returns every control tick as arrays, for writing a log.
-Both fly exactly what the step-by-step simulator (``app.flight.fly_sim``) flies: the same kernels in the
+Both fly exactly what the step-by-step simulator (``app.sim.headless.fly_sim``) flies: the same kernels in the
 same order. A flight's result depends on nothing but its own spec, so not on how a batch is split or on
 the thread count.
 

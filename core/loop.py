@@ -4,7 +4,7 @@ The drivers in ``app/`` decide where the measurement comes from (the simulated p
 and where the force goes; everything in between (mode logic, the control law, the command) is here, so the
 same code flies in both. Positions in m (world frame, z up), angles in rad, forces in N, times in s.
 
-Without a ``LoopConfig`` in the state (the simulated flights of ``app/flight.py``) a tick is the control law
+Without a ``LoopConfig`` in the state (the simulated flights of ``app/sim/headless.py``) a tick is the control law
 alone in the mode carried by the state. With one (live mode), every tick also runs the failsafes of
 ``core/safety.py`` on the ages and operator actions in ``LoopInput``, computes the force of the mode it
 decided, limits it to what the vehicle can produce and derives the attitude quaternion and normalised thrust

@@ -22,7 +22,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.flight import fly_sim
+from app.sim.headless import fly_sim
 from core.attitude import limit_force
 from core.metrics import AXES, compute_metrics
 from core.plant_attitude import default_limits

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from app.flight import fly_sim
+from app.sim.headless import fly_sim
 from core.controllers.lqr import DEFAULT_Q, DEFAULT_R, NOMINAL_M_P
 from core.metrics import AXES, TAIL_SECONDS, THRESHOLDS, compute_metrics
 from core.params import SWAPPED_GAMMA_Z, as_dict

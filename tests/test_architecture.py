@@ -212,3 +212,57 @@ def test_cycle_check_catches_a_planted_cycle(tmp_path: Path) -> None:
     (tmp_path / "app" / "c.py").write_text("import app.a\n")
     (tmp_path / "app" / "d.py").write_text("from app.a import x\n")  # on a path into the cycle, not in it
     assert import_cycles(import_graph(tmp_path)) == [["app.a", "app.b", "app.c"]]
+
+
+# The folders of app/, highest first (docs/architecture.md): a folder imports only folders after it, and every
+# folder may import the base modules. cli.py is the composition root; nothing else stays loose in app/.
+APP_FOLDERS = ("commands", "ground", "batch", "replay", "lab", "station", "sim", "recording")
+APP_BASE = {"config", "errors"}
+APP_ROOT = {"cli"}
+
+
+def folder_of(module: str) -> str:
+    """``app.station.station`` -> ``station``; ``app.config`` -> ``config``."""
+    return module.split(".")[1] if module.count(".") >= 1 else ""
+
+
+def folder_violations(root: Path = ROOT) -> list[str]:
+    """Every import in app/ that runs up the folder order, and every module loose at app/'s top."""
+    bad: list[str] = []
+    rank = {name: i for i, name in enumerate(APP_FOLDERS)}
+    for path in sorted((root / "app").iterdir()):
+        if path.is_dir() and (path / "__init__.py").exists() and path.name not in rank:
+            bad.append(f"app/{path.name}/ is not in the folder order")
+        elif path.suffix == ".py" and path.stem not in APP_BASE | APP_ROOT | {"__init__"}:
+            bad.append(f"app/{path.name} is loose at the top of app/")
+    for module, imports in sorted(import_graph(root).items()):
+        if not module.startswith("app.") or folder_of(module) in APP_ROOT:
+            continue
+        here = folder_of(module)
+        for target in sorted(imports):
+            there = folder_of(target) if target.startswith("app.") else ""
+            if not there or there == here or there in APP_BASE:
+                continue
+            if here in APP_BASE or there in APP_ROOT or rank.get(there, -1) <= rank.get(here, len(rank)):
+                bad.append(f"{module} imports {target}, above it")
+    return bad
+
+
+def test_app_folders_import_only_downwards() -> None:
+    assert folder_violations() == []
+
+
+def test_folder_check_catches_an_upward_import(tmp_path: Path) -> None:
+    for folder in ("station", "sim"):
+        (tmp_path / "app" / folder).mkdir(parents=True)
+        (tmp_path / "app" / folder / "__init__.py").write_text("")
+    (tmp_path / "app" / "__init__.py").write_text("")
+    (tmp_path / "app" / "config.py").write_text("from app.sim.plant import p\n")  # the base reaches up
+    (tmp_path / "app" / "station" / "loop.py").write_text("from app.sim.plant import p\n")  # downwards: fine
+    (tmp_path / "app" / "sim" / "plant.py").write_text("def p():\n    from app.station import loop\n")
+    (tmp_path / "app" / "loose.py").write_text("")
+    assert folder_violations(tmp_path) == [
+        "app/loose.py is loose at the top of app/",
+        "app.config imports app.sim.plant, above it",
+        "app.sim.plant imports app.station.loop, above it",
+    ]

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from app.flight import fly_sim
 from app.recording.library import flight_folder
+from app.sim.headless import fly_sim
 from app.station.sim_session import Session
 from app.station.views import Snapshot
 from core.scenarios import case

@@ -14,10 +14,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.flight import FlightResult, fly_sim
-from app.live_station import LiveStation
+from app.recording.flight_result import FlightResult
 from app.recording.library import flight_folder
 from app.recording.writing import write_flight
+from app.sim.headless import fly_sim
+from app.station.live_station import LiveStation
 from app.station.mailbox import GatedMailbox
 from app.station.settings import LiveSettings
 from app.station.sim_session import Session

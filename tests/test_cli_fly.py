@@ -12,7 +12,7 @@ import pytest
 from cli_process import run_cli, run_cli_in_process
 
 from app.cli import main
-from app.flight import fly_sim
+from app.sim.headless import fly_sim
 from core.log_schema import REQUIRED_COLUMNS, TRUE_COLUMNS
 from core.scenarios import apply_overrides, case
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from app.flight import fly_sim
+from app.sim.headless import fly_sim
 from core.controllers.adaptive import AdaptiveController, AdaptiveState, error_barrier, literal_barrier, rho
 from core.controllers.base import Measurement
 from core.controllers.lqr import LQRController, linearised_hover

@@ -19,7 +19,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from app.serve import GroundStation, start_ground_station
+from app.ground.dashboard import GroundStation, start_ground_station
 
 pytestmark = [pytest.mark.browser, pytest.mark.network]
 

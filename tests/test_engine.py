@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.flight import fly_engine, fly_sim
+from app.sim.headless import fly_engine, fly_sim
 from core.engine import (
     SUMMARY_COLUMNS,
     FlightSpec,

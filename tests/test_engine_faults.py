@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from app.flight import fly_engine
+from app.sim.headless import fly_engine
 from app.station.settings import LiveSettings
 from app.station.sim_port import fly_supervised
 from core.engine import FlightSpec, Supervision, run_batch, run_flight, summary_row

@@ -10,7 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 from cli_process import run_cli
 
-from app.flight import fly_sim
+from app.sim.headless import fly_sim
 from core.log_schema import METADATA_KEY, NUMERIC_COLUMNS, TRUE_COLUMNS
 from core.metrics import compute_metrics
 from core.scenarios import apply_overrides, case

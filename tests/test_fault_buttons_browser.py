@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 from test_dashboard_browser import open_page, wait_snapshot
 
-from app.serve import GroundStation, start_ground_station
+from app.ground.dashboard import GroundStation, start_ground_station
 
 pytestmark = [pytest.mark.browser, pytest.mark.network]
 

@@ -8,13 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from app.flight import fly_sim, make_plant
+from app.sim.headless import fly_sim
 from core.cable import CablePlant, CableState, cable_plant, floor_start, is_richer, on_floor, payload_point
 from core.engine import FlightSpec, run_flight
 from core.kernels import slack as ks
 from core.kernels.floor import FLOOR_FRICTION
 from core.params import ParameterError, PlantParams
 from core.plant_attitude_cable import AttitudeCablePlant
+from core.plants import simulated_plant
 from core.scenario_record import scenario_from_record, scenario_record
 from core.scenarios import apply_overrides, case, validate
 
@@ -158,7 +159,7 @@ def test_without_a_floor_nothing_changes() -> None:
     assert floor_start(P, (0.0, 0.0, -1.6, 0.1, 0.2), REST) == (
         0.0, 0.0, -1.6, 0.1, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, ks.TAUT,
     )  # fmt: skip
-    assert not is_richer(case(1)) and type(make_plant(case(1))).__name__ == "PayloadPlant"
+    assert not is_richer(case(1)) and type(simulated_plant(case(1))).__name__ == "PayloadPlant"
     # A floor far below, never touched, flies the same slack-cable flight (another code path: to rounding).
     sc = dataclasses.replace(case("slack"), duration=3.0)
     low = dataclasses.replace(sc, ground_z=-1e3)
@@ -177,7 +178,7 @@ def test_the_engine_flies_a_floor_as_the_step_by_step_simulator_does(model: str)
         {"scenario.ground_z": "-2.4", "scenario.duration": 3, "scenario.plant_model": model},
     )
     assert is_richer(sc) and sc.cable == "rigid"
-    plant = make_plant(sc)
+    plant = simulated_plant(sc)
     assert isinstance(plant, CablePlant) and plant.cable == "hybrid" and plant.ground_z == -2.4
     s0 = plant.initial_state(sc.q0, sc.dq0)
     assert s0.slack and payload_point(plant, s0)[2] == pytest.approx(sc.plant.l)

@@ -23,7 +23,7 @@ from typing import Any
 import pytest
 from test_dashboard_browser import choose, open_page, slider_box, slider_thumb, wait_snapshot
 
-from app.serve import GroundStation, start_ground_station
+from app.ground.dashboard import GroundStation, start_ground_station
 from core.gain_sets import GainDecision, GainPreview
 from core.params import Gains, with_values
 from core.scenarios import case

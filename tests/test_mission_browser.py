@@ -26,7 +26,7 @@ from test_dashboard_browser import choose, open_page, wait_snapshot
 from test_operator_browser import open_page as open_viewer
 from test_operator_browser import sign_in
 
-from app.serve import GroundStation, start_ground_station
+from app.ground.dashboard import GroundStation, start_ground_station
 from core.metrics import leg_metrics
 from core.scenarios import case
 from web.operator_gate import OperatorGate

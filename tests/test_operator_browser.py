@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from app.serve import GroundStation, start_ground_station
+from app.ground.dashboard import GroundStation, start_ground_station
 from core.params import Gains
 from web.operator_gate import TOKEN_LABEL, OperatorGate
 

@@ -26,7 +26,7 @@ import pytest
 import viser
 from cli_process import run_cli
 
-from app.serve import operator_gate
+from app.ground.dashboard import operator_gate
 from core.params import ParameterError
 from core.scenarios import case
 from web.dashboard import Dashboard

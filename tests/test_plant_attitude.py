@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.flight import fly_sim, make_plant
+from app.sim.headless import fly_sim
 from core.attitude import (
     AttitudeLimits,
     attitude_from_force,
@@ -23,6 +23,7 @@ from core.model import payload_velocity
 from core.params import ParameterError, PlantParams
 from core.plant import PayloadPlant
 from core.plant_attitude import AttitudeLagPlant, AttitudeState, default_limits
+from core.plants import simulated_plant
 from core.scenarios import apply_overrides, case
 
 P = PlantParams()
@@ -128,9 +129,9 @@ def test_protocol_extras() -> None:
 
 def test_scenario_selects_the_plant() -> None:
     sc = apply_overrides(case(1), {"scenario.plant_model": "attitude", "scenario.attitude_tau": "0.1"})
-    plant = make_plant(sc)
+    plant = simulated_plant(sc)
     assert isinstance(plant, AttitudeLagPlant) and plant.tau == 0.1
-    assert isinstance(make_plant(case(1)), PayloadPlant)
+    assert isinstance(simulated_plant(case(1)), PayloadPlant)
     with pytest.raises(ParameterError):
         apply_overrides(case(1), {"scenario.plant_model": "rigid"})
     with pytest.raises(ParameterError):
@@ -159,7 +160,7 @@ def test_wind_or_a_hybrid_cable_give_the_attitude_lag_plant_in_the_richer_plant(
         case(1),
         {"scenario.plant_model": "attitude", "scenario.attitude_tau": "0.1", "scenario.wind": "1,0,0"},
     )
-    plant = make_plant(sc)
+    plant = simulated_plant(sc)
     assert isinstance(plant, AttitudeCablePlant) and plant.tau == 0.1 and plant.cable == "rigid"
     hover = (0.0, 0.0, W)
     s0 = plant.initial_state((0.0, 0.0, -1.6, 0.0, 0.0), (0.0,) * 5)  # at rest, level

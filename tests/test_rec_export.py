@@ -14,8 +14,9 @@ from cli_process import run_cli, run_cli_in_process
 from mcap.reader import make_reader
 
 from app.commands.fly import start_recorder, write_flight
-from app.flight import flight_metadata, fly_sim
+from app.recording.flight_result import flight_metadata
 from app.recording.logfile import read_log
+from app.sim.headless import fly_sim
 from core.log_schema import GAIN_COLUMNS
 from core.scenarios import case
 

@@ -18,11 +18,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.commands.fly import start_recorder, write_flight
-from app.flight import flight_metadata, fly_sim
+from app.recording.flight_result import flight_metadata
 from app.recording.journal import recover
 from app.recording.logfile import read_log
 from app.recording.recorder import FlightRecorder
 from app.recording.report import decimate_minmax, render_report, write_report
+from app.sim.headless import fly_sim
 from core.metrics import AXES, compute_metrics
 from core.scenarios import case
 

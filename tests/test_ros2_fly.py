@@ -75,8 +75,8 @@ def test_serve_live_station_shows_the_vehicle_from_ros2_pose_stamped(tmp_path: P
     import json
     import time
 
+    from app.ground.dashboard import start_live_station
     from app.lab.ros2_in import mocap_source_from_args
-    from app.serve import start_live_station
     from app.station.settings import LiveSettings
     from core.scenarios import case
     from transports.ros2_cdr import encode_pose_stamped

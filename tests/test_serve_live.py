@@ -25,7 +25,7 @@ import pytest
 from test_dashboard_browser import VIEWPORT, slider_thumb
 from test_zenoh_live import NEAR_START, endpoint, free_port, spawn
 
-from app.serve import GroundStation, start_live_station
+from app.ground.dashboard import GroundStation, start_live_station
 from app.station.mavlink_settings import MavlinkSettings
 from app.station.settings import LiveSettings
 from core.scenarios import apply_overrides, case

@@ -15,10 +15,11 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from app.flight import FlightResult, fly_sim
+from app.recording.flight_result import FlightResult
 from app.recording.library import flight_folder
 from app.recording.recorder import FlightRecorder
 from app.recording.writing import write_flight
+from app.sim.headless import fly_sim
 from app.station.session_requests import KICK, SPEEDS
 from app.station.settings import LiveSettings
 from app.station.sim_port import fly_station

@@ -23,7 +23,7 @@ TUNED = tomllib.loads((Path(__file__).parents[1] / "docs" / "tuned-gains.toml").
 
 
 def quick_suggest(flights: list[Path], out: Path, progress: Callable[[float, str], None]) -> Suggestion:
-    """The dashboard's *Suggest gains* (``app.serve.suggest_gains``) with a short time limit, for a test."""
+    """The dashboard's *Suggest gains* (``app.ground.dashboard.suggest_gains``) with a short time limit, for a test."""
     r = suggest(flights, out, time_limit_s=8.0, samples=2, progress=progress)
     return Suggestion("done", 1.0, r.message, r.gains if r.proposed else None, dict(r.predicted), str(out))
 

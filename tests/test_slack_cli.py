@@ -37,7 +37,7 @@ def test_fly_with_an_unknown_case_is_a_one_line_error(tmp_path: Path) -> None:
 def test_a_supervised_flight_records_the_cable_too() -> None:
     """The station's path (``scenario.limits=vehicle``, what ``fly`` and the dashboard fly) logs the tension
     and the slack of the simulated plant as ``fly_sim`` does."""
-    from app.flight import fly_sim
+    from app.sim.headless import fly_sim
     from app.station.settings import LiveSettings
     from app.station.sim_port import fly_supervised
     from core.scenarios import apply_overrides, case

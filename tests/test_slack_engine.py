@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.flight import fly_sim
+from app.sim.headless import fly_sim
 from core.engine import FlightSpec, run_batch, run_flight
 from core.params import ParameterError
 from core.scenarios import apply_overrides, case
@@ -145,7 +145,7 @@ def test_the_attitude_lag_plant_drifts_downwind_as_the_point_plant_does() -> Non
 
 
 def test_the_log_columns_tension_and_slack_agree_between_the_engine_and_the_simulator() -> None:
-    from app.flight import fly_engine
+    from app.sim.headless import fly_engine
     from core.log_schema import CABLE_COLUMNS
 
     for sc in (case("slack"), apply_overrides(case(1), {"scenario.duration": 2})):

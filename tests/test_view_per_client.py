@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.serve import GroundStation, start_ground_station
+from app.ground.dashboard import GroundStation, start_ground_station
 from core.scenarios import case
 from web.scene import camera_pose, scene_center
 

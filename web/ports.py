@@ -3,7 +3,7 @@
 ``Operator`` is the command side: every method only hands a value to the control loop's mailbox and returns
 at once, so viser callbacks never touch loop state. ``SessionView`` is the read side, an immutable snapshot
 the loop publishes; ``SampleView`` one decimated row of the live plots. ``app.station.sim_session.Session``
-(the simulated plant) and ``app.live_station.LiveStation`` (a live vehicle: mocap over zenoh, MAVLink), with
+(the simulated plant) and ``app.station.live_station.LiveStation`` (a live vehicle: mocap over zenoh, MAVLink), with
 ``app.station.views.Snapshot`` and ``Sample``, satisfy these.
 
 Units: SI, world frame z up (docs/interfaces.md 1); angles in rad, times in s.

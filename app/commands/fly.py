@@ -14,12 +14,14 @@ from typing import Any
 
 from app.commands.mocap_bridge import add_ros2_arguments
 from app.config import load_config, scenario_from_args
-from app.flight import CONTROLLERS, EngineFlight, flight_metadata, fly_engine, fly_sim
+from app.recording.flight_result import flight_metadata
 from app.recording.library import finish_flight, flight_folder, flights_root, recover_folder
 from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
 from app.recording.writing import write_flight
+from app.sim.headless import EngineFlight, fly_engine, fly_sim
 from app.station.settings import check_mission, live_settings_from_config
+from core.engine import CONTROLLERS
 from core.params import ParameterError
 from core.scenarios import Scenario, validate
 
@@ -199,7 +201,7 @@ def _run(args: argparse.Namespace, on_station: Callable[[Any], None] | None) -> 
             "scenario.mocap_* and payload_loss faults need the simulated plant with scenario.limits=vehicle"
         )
     if args.mocap in ("zenoh", "ros2"):
-        from app.live import run_fly  # live mode: mocap in, cmd out over zenoh
+        from app.ground.live_flight import run_fly  # live mode: mocap in, cmd out over zenoh
 
         return run_fly(args, sc, on_station)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
@@ -261,7 +263,7 @@ def _run(args: argparse.Namespace, on_station: Callable[[Any], None] | None) -> 
 def fly_in_engine(
     folder: Path, sc: Scenario, controller: str, started_at: str, report: bool, seed: int = 0
 ) -> dict[str, Any]:
-    """Fly ``sc`` (the paper's model) in compiled code (``app.flight.fly_engine``; ``seed`` a sweep row's),
+    """Fly ``sc`` (the paper's model) in compiled code (``app.sim.headless.fly_engine``; ``seed`` a sweep row's),
     then write ``flight.parquet`` from its arrays (no journal: nothing is in the air while it computes),
     ``metrics.json`` and ``report.html``."""
     return save_engine_flight(folder, fly_engine(sc, controller, started_at, seed), report)

@@ -7,7 +7,7 @@ import sys
 import threading
 
 from app.config import load_config, overrides_from
-from app.mocap_sim import MocapSim, MocapSimSettings
+from app.sim.mocap_sim import MocapSim, MocapSimSettings
 from core.params import ParameterError
 from core.scenarios import apply_overrides, case
 from transports.codec import FRAMES

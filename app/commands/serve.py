@@ -52,6 +52,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.serve import serve
+    from app.ground.dashboard import serve
 
     return serve(args)

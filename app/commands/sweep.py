@@ -11,8 +11,8 @@ from app.batch.engines import ENGINES, make_engine
 from app.batch.progress import Progress
 from app.batch.spec import SweepSpec, parse_random, parse_vary
 from app.config import load_config, load_mission, overrides_from
-from app.flight import CONTROLLERS
 from app.station.settings import live_table
+from core.engine import CONTROLLERS
 from core.params import ParameterError
 
 NAME = "sweep"

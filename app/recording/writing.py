@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from app.flight import FlightResult
+from app.recording.flight_result import FlightResult
 from app.recording.library import finish_flight
 
 

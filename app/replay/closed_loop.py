@@ -31,14 +31,16 @@ from typing import Any
 import numpy as np
 
 from app.errors import ConfigError, LogError
-from app.flight import CONTROLLERS, FlightResult, fly_sim
+from app.recording.flight_result import FlightResult
 from app.recording.library import flight_folder
 from app.recording.logfile import FlightLog, read_log
 from app.recording.recorder import FlightRecorder
 from app.replay.identified import identified_plant, is_live
 from app.replay.identified_lag import identify_with_lag
 from app.replay.model_error import write_replay_report
+from app.sim.headless import fly_sim
 from app.station.settings import LiveSettings
+from core.engine import CONTROLLERS
 from core.identify_lag import LAG_NAME
 from core.log_schema import TARGET_COLUMNS
 from core.params import ParameterError, with_values

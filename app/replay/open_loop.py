@@ -25,19 +25,18 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from app.errors import LogError
-from app.flight import CONTROLLERS, make_controller
 from app.recording.logfile import FlightLog
 from app.replay.closed_loop import recorded_scenario, recorded_settings
 from core.attitude import attitude_from_force
 from core.command import limit_force
 from core.controllers.adaptive import AdaptiveController, AdaptiveState
-from core.controllers.base import Measurement
-from core.engine import vehicle_limits
+from core.controllers.base import Controller, Measurement
+from core.engine import CONTROLLERS, controller_for, vehicle_limits
 from core.log_schema import ESTIMATE_COLUMNS, FORCE_COLUMNS, GAIN_COLUMNS, STATE_COLUMNS, TARGET_COLUMNS
 from core.loop import without_swing
 from core.params import GAIN_NAMES, Gains, ParameterError, with_values
@@ -93,7 +92,7 @@ def open_loop(
         changes[gain] = float(value) if isinstance(value, int | float) else _number(key, value)
     sc = recorded_scenario(meta)
     sc = apply_overrides(sc, {})
-    law = make_controller(name, sc)
+    law = cast(Controller[Any], controller_for(sc, name))  # either law, through the one protocol
     frame = log.frame
     missing = [c for c in (*STATE_COLUMNS, *TARGET_COLUMNS, *FORCE_COLUMNS, *GAIN_COLUMNS) if c not in frame]
     if missing:

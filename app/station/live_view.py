@@ -1,7 +1,7 @@
 """What the dashboard shows of a live station: the ``Snapshot`` built from the loop's latest ``StationTick``
 and the operator side's state, and where mocap sees the vehicle while the mocap gate is still closed.
 
-Pure functions of the values handed in (``app.live_station.LiveStation.snapshot`` gathers them).
+Pure functions of the values handed in (``app.station.live_station.LiveStation.snapshot`` gathers them).
 Units: SI, world frame z up; times in s.
 """
 

@@ -18,8 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from app.config import load_config
-from app.flight import FlightResult, flight_metadata
-from app.live import ensure_log_handler
+from app.recording.flight_result import FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
 from app.station.mavlink_bridge import MavlinkBridge
 from app.station.mavlink_port import open_mavlink_live
@@ -29,6 +28,7 @@ from app.station.mavlink_settings import (
     settings_from,
     split_mavlink_assignments,
 )
+from app.station.process import ensure_log_handler
 from app.station.settings import LiveSettings, check_mission
 from app.station.station import NoMocapError, Station
 from core.autopilot import AutopilotStatus

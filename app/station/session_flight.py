@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from app.config import with_mission
-from app.flight import flight_metadata
+from app.recording.flight_result import flight_metadata
 from app.recording.recorder import FlightRecorder
 from app.station.operator_legs import check_operator_legs, go_to_legs, step_test_legs
 from app.station.session_requests import (
@@ -116,7 +116,7 @@ def new_flight(
 ) -> Flight:
     """Flight ``number`` of a session: ``sc`` (its gains and plant final) flown by ``controller`` into a
     crash-safe journal in ``folder``; supervised by ``settings`` under ``scenario.limits=vehicle`` (mocap and
-    estimator as live), the paper's model (the law alone, as ``app.flight.fly_sim``) under ``paper``.
+    estimator as live), the paper's model (the law alone, as ``app.sim.headless.fly_sim``) under ``paper``.
     ``pool``: where the legs' metrics are computed as each leg ends (None: not computed)."""
     metadata = flight_metadata(sc, controller, "sim")
     metadata["session_flight"] = number

@@ -311,7 +311,7 @@ class SuggestRunner:
 
 
 class LiveGainRequests:
-    """The gain half of ``app.live_station.LiveStation``'s operator port, over its running ``Station``'s
+    """The gain half of ``app.station.live_station.LiveStation``'s operator port, over its running ``Station``'s
     gain desk. Thread-safe."""
 
     loop: Station

@@ -238,7 +238,7 @@ class OperatorRequests:
 
 class StationLegRequests:
     """*Take off*, *Set down and land*, *Go to* and *Step test* for an operator port over a running
-    ``Station`` (``app.live_station.LiveStation``): each checked against the loop's latest state (the
+    ``Station`` (``app.station.live_station.LiveStation``): each checked against the loop's latest state (the
     notice says why not) and posted to the loop, which checks the legs again when it takes them."""
 
     loop: Station

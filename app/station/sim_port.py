@@ -1,6 +1,6 @@
 """The simulated plant as a vehicle port of the station, with the mocap faults of ``core.faults``.
 
-The port holds the plant (``app.flight.make_plant``: the scenario's model at its physics rate) and turns its
+The port holds the plant (``core.plants.simulated_plant``: the scenario's model at its physics rate) and turns its
 true state into what the station measures: without faults the true state itself (``TruthFeed``, age 0);
 with faults mocap samples (quadrotor and payload positions, noisy, late or missing as the scenario says)
 that go through the same gate, estimator and failsafes as live mocap (``MocapFeed``). The station's command
@@ -22,8 +22,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from app.flight import EngineFlight, FlightResult, flight_metadata, fly_engine, make_plant
+from app.recording.flight_result import FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
+from app.sim.headless import EngineFlight, fly_engine
 from app.station.feed import Feed, MocapFeed, TruthFeed
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
@@ -36,6 +37,7 @@ from core.faults import parse_amount, parse_window
 from core.kernels.supervision import mocap_gauss
 from core.model import payload_position
 from core.params import ParameterError, PlantParams
+from core.plants import simulated_plant
 from core.safety import TRACKING, Transition, failsafe_details
 from core.scenarios import FAULT_KEYS, Scenario
 
@@ -54,7 +56,7 @@ class SimPlantPort:
         self.mocap = mocap or sc.faults.any
         #: The faults in force; ``inject`` changes them while flying (windows on the plant's clock).
         self.faults = sc.faults
-        self._plant = make_plant(sc, seed)
+        self._plant = simulated_plant(sc, seed)
         self._state: Any = self._plant.initial_state(sc.q0, sc.dq0)
         self._noise_seed = mocap_seed(sc.seed, seed)
         self._pending: collections.deque[tuple[float, MocapSample]] = collections.deque()

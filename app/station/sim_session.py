@@ -4,7 +4,7 @@ Every flight is the station on the simulated plant (``app.station.sim_port.SimSt
 (limits, modes, failsafes, mocap and estimator as live) under ``scenario.limits=vehicle``, the paper's
 unlimited model under ``scenario.limits=paper``. This module only paces it against the wall clock at the
 chosen speed (real time, 2x, as fast as possible), applies the operator's requests and publishes what the
-dashboard shows. A live vehicle is flown by the same ``Station`` behind ``app.live_station.LiveStation``.
+dashboard shows. A live vehicle is flown by the same ``Station`` behind ``app.station.live_station.LiveStation``.
 
 Threads (docs/architecture.md "Threads"): the operator's commands (dashboard callbacks) only call the small
 methods of ``Session``, which put a message into a mailbox; the loop thread drains the mailbox at the start of
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.flight import CONTROLLERS, FlightResult
+from app.recording.flight_result import FlightResult
 from app.station.session_flight import Flight, mission_scenario, new_flight, operator_request, vehicle_fields
 from app.station.session_gains import (
     GainMessage,
@@ -70,6 +70,7 @@ from app.station.views import (
     TickStats,
     write_summary,
 )
+from core.engine import CONTROLLERS
 from core.params import Gains, ParameterError, PlantParams, as_dict, check_value, with_values
 from core.scenarios import CASES, Scenario, validate
 

@@ -22,7 +22,6 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
-from app.flight import make_controller
 from app.recording.recorder import FlightRecorder
 from app.station.feed import DropCounter, Feed, MocapFeed, Offer, TruthFeed, offer_events
 from app.station.gain_desk import GAIN_REQUESTS, GainDesk
@@ -48,6 +47,7 @@ from app.station.ticks import (
     warm_kernels,
 )
 from core.controllers.base import Measurement
+from core.engine import controller_for
 from core.estimation import MocapSample
 from core.loop import LoopState, initial_loop_state, loop_step
 from core.mission import Leg
@@ -81,7 +81,7 @@ class Station(StationRequests, GainDesk):
     ``autopilot_ok`` (optional) is asked at every tick whether the autopilot link is up (the MAVLink link's
     ``link_ok``); a lost link is a failsafe input (``core.safety``: hold, then land).
     ``supervised=False`` (only the simulated plant under ``scenario.limits=paper``): the law alone, without
-    limits, modes or failsafes, ticked one control period at a time, as ``app.flight.fly_sim`` flies it.
+    limits, modes or failsafes, ticked one control period at a time, as ``app.sim.headless.fly_sim`` flies it.
     ``steady_kernel=False``: every tick by ``loop_step`` (``tests/test_steady_tick.py`` compares the two).
     """
 
@@ -116,7 +116,7 @@ class Station(StationRequests, GainDesk):
         self._publish_cmd = publish_cmd
         self._publish_state = publish_state
         self._clock = clock
-        self._controller = make_controller(controller_name, sc)
+        self._controller = controller_for(sc, controller_name)
         config = self.settings.loop_config(sc) if supervised else None
         self._loop: LoopState = initial_loop_state(self._controller, sc.gains, sc.target, config=config)
         warm_kernels(self._controller, self._loop)
@@ -273,7 +273,7 @@ class Station(StationRequests, GainDesk):
             done.set_result("a flight is being recorded: end it first")
             return
         try:
-            controller = make_controller(controller_name, sc)
+            controller = controller_for(sc, controller_name)
             config = self.settings.loop_config(sc) if self.supervised else None
         except ParameterError as exc:
             done.set_result(str(exc))

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from app.flight import FlightResult
+from app.recording.flight_result import FlightResult
 from core.autopilot import AutopilotStatus
 from core.gain_sets import GainDecision, GainHistory, GainPreview, GainSets, Suggestion
 from core.metrics import MetricsError, leg_metrics

@@ -6,12 +6,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from app.flight import make_controller
 from app.station.gain_desk import warm_guard
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
 from app.station.station import RecorderFactory, Station, StationTick
 from app.station.ticks import warm_kernels
+from core.engine import controller_for
 from core.loop import initial_loop_state
 from core.scenarios import Scenario
 
@@ -63,7 +63,7 @@ def open_live(
     # ``direct_mocap``: each sample ticks in the zenoh callback thread (``Station.take_mocap``), no hop.
 
     check_vehicle_name(vehicle)
-    controller = make_controller(controller_name, sc)  # a bad name fails before any socket is opened
+    controller = controller_for(sc, controller_name)  # a bad name fails before any socket is opened
     # Load the compiled kernels before subscribing: mocap that queued up meanwhile would be answered late.
     warm_kernels(
         controller, initial_loop_state(controller, sc.gains, sc.target, config=settings.loop_config(sc))

@@ -1,4 +1,4 @@
-"""One simulated flight, compiled: the control tick loop of ``app.flight.fly_sim`` over the kernels.
+"""One simulated flight, compiled: the control tick loop of ``app.sim.headless.fly_sim`` over the kernels.
 
 Per control tick (``1 / control_rate`` s): the disturbance (a step in the swing rates) once its time has
 come, the law on the true state, the vehicle limits when asked for, the metrics of the tick, then the plant

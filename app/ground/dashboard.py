@@ -1,7 +1,7 @@
 """The ground station: a control loop wired to the browser dashboard (``web.dashboard``).
 
 This is the composition root of ``swingfree serve``: it picks the loop (``app.station.sim_session.Session``
-on the simulated plant; ``app.live_station.LiveStation`` for a live vehicle, with mocap over zenoh and/or an
+on the simulated plant; ``app.station.live_station.LiveStation`` for a live vehicle, with mocap over zenoh and/or an
 autopilot over MAVLink; both fly ``app.station.station.Station``), the flight library, the scenario
 (``--case``, ``--set``, config: target, gains, plant), and the viser server.
 """
@@ -21,18 +21,18 @@ from typing import TYPE_CHECKING, Any
 import viser
 
 from app.config import load_config, load_mission, overrides_from, with_mission
-from app.flight import CONTROLLERS
 from app.lab.ros2_in import mocap_source_from_args
-from app.live_station import AutopilotHooks, LiveStation
 from app.recording.library import flight_folder, flights_root
 from app.recording.library_port import FlightLibrary
 from app.recording.writing import write_flight
+from app.station.live_station import AutopilotHooks, LiveStation
 from app.station.mailbox import GatedMailbox
 from app.station.session_requests import SPEEDS
 from app.station.settings import LiveSettings, check_mission, live_settings_from_config
 from app.station.sim_session import Session
 from app.station.station import StationTick
 from app.station.zenoh_port import open_live
+from core.engine import CONTROLLERS
 from core.gain_sets import Suggestion
 from core.params import ParameterError
 from core.scenarios import Scenario, apply_overrides, case, validate

@@ -32,7 +32,7 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
 
-from app.flight import CONTROLLERS, FlightResult, flight_metadata
+from app.recording.flight_result import FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
 from app.station.live_view import LiveFacts, live_snapshot, mocap_preview
 from app.station.mailbox import GatedMailbox
@@ -53,6 +53,7 @@ from app.station.views import (
 )
 from core.autopilot import AutopilotStatus
 from core.controllers.base import Measurement
+from core.engine import CONTROLLERS
 from core.mission import Mission
 from core.params import Gains, ParameterError, as_dict, check_value, with_values
 from core.scenarios import Scenario

@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import sys
 from collections.abc import Callable
 from typing import Any
 
-from app.flight import FlightResult, flight_metadata
+from app.recording.flight_result import FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
+from app.station.process import ensure_log_handler, use_realtime_scheduler
 from app.station.settings import LiveSettings, live_settings_from_config
 from app.station.station import NoMocapError, RecorderFactory, Station
 from app.station.zenoh_port import open_live
@@ -23,27 +22,6 @@ from core.controllers.base import Measurement
 from core.scenarios import Scenario
 
 log = logging.getLogger("swingfree.live")
-
-
-def ensure_log_handler() -> None:
-    """Show this module's INFO and WARNING lines on stderr when nothing else configured logging."""
-    if not logging.getLogger().handlers and not log.handlers:
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("swingfree: %(message)s"))
-        log.addHandler(handler)
-        log.setLevel(logging.INFO)
-
-
-def use_realtime_scheduler(priority: int) -> bool:
-    """Put this process (and the threads it starts from now on, zenoh's included) under ``SCHED_FIFO`` at
-    ``priority``; a warning and False where the system refuses."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (AttributeError, OSError) as exc:
-        log.warning("real-time priority %d refused (%s): running under the normal scheduler", priority, exc)
-        return False
-    log.info("running under the real-time scheduler (SCHED_FIFO, priority %d)", priority)
-    return True
 
 
 def fly_live(

@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from app.flight import make_plant
 from core.cable import CablePlant, payload_point
 from core.estimation import MocapSample
 from core.model import payload_position
+from core.plants import simulated_plant
 from core.scenarios import Scenario
 from transports.codec import FRAMES, DecodeError, decode_cmd, encode_mocap
 
@@ -106,7 +106,7 @@ class MocapSim:
         self._publish = publish
         self._clock = clock
         self._on_sent = on_sent
-        self._plant = make_plant(sc)
+        self._plant = simulated_plant(sc)
         self._state: Any = self._plant.initial_state(sc.q0, sc.dq0)
         # The compiled plant loads on its first call (about a second in a new process): do it now, result
         # discarded, so the first command does not stall the mocap stream and read as stale at the station.

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -10,103 +9,19 @@ from typing import Any
 
 import numpy as np
 
+from app.recording.flight_result import FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
 from core.attitude import attitude_from_force
-from core.cable import cable_plant, cable_reading, is_richer
-from core.controllers.base import Controller, ControlOutput, Measurement
-from core.engine import (
-    CONTROLLERS,
-    FlightArrays,
-    FlightSpec,
-    Supervision,
-    controller_for,
-    run_flight,
-    vehicle_limits,
-)
-from core.log_schema import ESTIMATE_COLUMNS, FORCE_COLUMNS, LOG_VERSION, STATE_COLUMNS, TARGET_COLUMNS
+from core.cable import cable_reading
+from core.controllers.base import ControlOutput, Measurement
+from core.engine import FlightArrays, FlightSpec, Supervision, controller_for, run_flight, vehicle_limits
+from core.log_schema import ESTIMATE_COLUMNS, FORCE_COLUMNS, STATE_COLUMNS, TARGET_COLUMNS
 from core.loop import LoopInput, initial_loop_state, loop_step
-from core.metrics import THRESHOLDS
 from core.params import GAIN_NAMES, as_dict
-from core.plant import PayloadPlant, Plant
-from core.plant_attitude import AttitudeLagPlant, default_limits
-from core.plant_attitude_cable import attitude_cable_plant
-from core.scenario_record import scenario_record
+from core.plants import simulated_plant
 from core.scenarios import Disturbance, Scenario, validate
 
-__all__ = ["CONTROLLERS", "EngineFlight", "FlightResult", "flight_metadata", "fly_engine", "fly_sim"]
-
-
-def make_controller(name: str, sc: Scenario) -> Controller[Any]:
-    """The controller called ``name`` for scenario ``sc`` (the quad mass and g are known to it)."""
-    return controller_for(sc, name)
-
-
-def make_plant(sc: Scenario, flight_seed: int = 0) -> Plant[Any]:
-    """The simulated plant of ``sc`` (``sc.plant_model``: ``point`` or ``attitude``); ``flight_seed``: a
-    sweep row's per-flight seed, mixed with ``scenario.seed`` for the wind (``core.cable.wind_seed``).
-
-    The attitude plant tilts at most 35 deg, or ``sc.max_tilt_deg`` under ``scenario.limits=vehicle``.
-    Wind, ``scenario.cable=hybrid`` or a thrust cut give the richer plant (``core.cable.cable_plant``; behind
-    the attitude lag, ``core.plant_attitude_cable.attitude_cable_plant``).
-    """
-    tilt = vehicle_limits(sc).tilt_max if sc.limits == "vehicle" else None
-    if is_richer(sc):
-        if sc.plant_model == "attitude":
-            return attitude_cable_plant(sc, default_limits(sc.plant, tilt), flight_seed)
-        return cable_plant(sc, flight_seed)
-    if sc.plant_model == "attitude":
-        return AttitudeLagPlant(
-            params=sc.plant,
-            tau=sc.attitude_tau,
-            limits=default_limits(sc.plant, tilt),
-            physics_dt=1.0 / sc.physics_rate,
-        )
-    return PayloadPlant(params=sc.plant, physics_dt=1.0 / sc.physics_rate)
-
-
-@dataclass(frozen=True, slots=True)
-class FlightResult:
-    recorder: FlightRecorder
-    metadata: dict[str, Any]
-
-
-def flight_metadata(
-    sc: Scenario, controller: str, source: str, started_at: str | None = None, flight_seed: int = 0
-) -> dict[str, Any]:
-    """The ``swingfree`` Parquet metadata object of docs/interfaces.md 3.1 (``flight_seed``: a sweep row's
-    per-flight seed of the wind and the mocap noise, 0 for a flight of its own; ``replay`` re-flies it)."""
-    return {
-        "version": LOG_VERSION,
-        "controller": controller,
-        "scenario": sc.name,
-        "plant": as_dict(sc.plant),
-        "gains": as_dict(sc.gains),
-        "thresholds": dict(THRESHOLDS),
-        "t0": sc.t0,
-        "source": source,
-        "started_at": started_at or dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "target": list(sc.target),
-        "q0": list(sc.q0),
-        "barrier": sc.barrier,
-        "barrier_in_z": sc.barrier_in_z,
-        "control_rate": sc.control_rate,
-        "physics_rate": sc.physics_rate,
-        "plant_model": sc.plant_model,
-        "attitude_tau": sc.attitude_tau if sc.plant_model == "attitude" else None,
-        "limits": sc.limits,
-        "max_tilt_deg": sc.max_tilt_deg if sc.limits == "vehicle" else None,
-        "duration": sc.duration,
-        # Every field of the scenario (faults, wind, seeds, dq0 ...): what `swingfree replay` re-flies.
-        "scenario_record": scenario_record(sc),
-        "flight_seed": int(flight_seed),
-        "disturbance": None
-        if sc.disturbance is None
-        else {
-            "t": sc.disturbance.t,
-            "dgamma_x": sc.disturbance.dgamma_x,
-            "dgamma_y": sc.disturbance.dgamma_y,
-        },
-    }
+__all__ = ["EngineFlight", "fly_engine", "fly_sim"]
 
 
 def fly_sim(
@@ -125,8 +40,8 @@ def fly_sim(
     ``fly_engine`` flies the same flight in compiled code.
     """
     validate(sc)
-    controller = make_controller(controller_name, sc)
-    plant = make_plant(sc, flight_seed)
+    controller = controller_for(sc, controller_name)
+    plant = simulated_plant(sc, flight_seed)
     limits = vehicle_limits(sc) if sc.limits == "vehicle" else None
     rec = recorder if recorder is not None else FlightRecorder(with_truth=True)
     dt_ctrl = 1.0 / sc.control_rate
