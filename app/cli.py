@@ -71,9 +71,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "zenoh_config", None):
-        # every zenoh session this process opens reads it, whichever module opens it (zenoh's own variable)
-        os.environ["ZENOH_CONFIG"] = args.zenoh_config
     try:
         # Interrupted flights in the library become readable logs (one directory listing when none are).
         recover_on_start(args)

@@ -91,10 +91,10 @@ def session_config(
 ) -> zenoh.Config:
     """A peer configuration with multicast scouting off and the given endpoints.
 
-    ``config_file`` (default: the file named by zenoh's ``ZENOH_CONFIG`` variable, which the CLI's
-    ``--zenoh-config`` sets): zenoh's own JSON5 configuration (TLS certificates, user/password authentication,
-    access control, its own endpoints); ``connect`` and ``listen`` are added to its endpoints, and what it
-    leaves unset gets the defaults below. With a file and endpoints to connect to, a session that cannot
+    ``config_file`` (the CLI's ``--zenoh-config``, handed to each session; default: the file named by zenoh's
+    own ``ZENOH_CONFIG`` variable, when the user has set it): zenoh's own JSON5 configuration (TLS certificates,
+    user/password authentication, access control, its own endpoints); ``connect`` and ``listen`` are added to
+    its endpoints, and what it leaves unset gets the defaults below. With a file and endpoints to connect to, a session that cannot
     connect (a refused password or certificate) fails after ``connect/timeout_ms`` (default 10 s) instead of
     retrying silently in the background.
     """

@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     vehicle = args.vehicle or config.get("vehicle") or "quad1"
     connect = [*args.connect, *args.zenoh_connect]
     listen = [*args.listen, *args.zenoh_listen]
-    session = open_session(connect, listen)
+    session = open_session(connect, listen, getattr(args, "zenoh_config", None))
     holder: list[MocapSim] = []
     try:
         link = VehicleLink(session, vehicle, on_cmd=lambda t, b: holder[0].on_cmd(t, b) if holder else None)

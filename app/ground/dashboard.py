@@ -142,6 +142,7 @@ def start_live_station(
     vehicle: str,
     connect: list[str] | None = None,
     listen: list[str] | None = None,
+    zenoh_config: str | None = None,
     mocap_zenoh: bool = True,
     mavlink: tuple[str, Any] | None = None,
     gate: OperatorGate | None = None,
@@ -156,13 +157,18 @@ def start_live_station(
         if holder:
             holder[0].on_tick(tick)
 
-    zenoh = {"vehicle": vehicle, "connect": list(connect or []), "listen": list(listen or [])}
+    zenoh = {
+        "vehicle": vehicle,
+        "connect": list(connect or []),
+        "listen": list(listen or []),
+        "config": zenoh_config,
+    }
     meta: dict[str, Any] = {"vehicle": vehicle}
     if mavlink is None:
         mailbox = GatedMailbox()
         live = open_live(
             scenario, controller, settings, vehicle=vehicle, connect=zenoh["connect"], listen=zenoh["listen"],
-            on_tick=on_tick, mailbox=mailbox, mocap_source=mocap_source,
+            zenoh_config=zenoh_config, on_tick=on_tick, mailbox=mailbox, mocap_source=mocap_source,
         )  # fmt: skip
         station = LiveStation(
             live.loop, mailbox, settings=settings, source="zenoh", open_gate=True, flights_root=flights,
@@ -318,7 +324,7 @@ def serve(args: argparse.Namespace) -> int:
         def make() -> GroundStation:
             return start_live_station(
                 args.host, args.port, root, scenario, args.controller, settings, vehicle=vehicle,
-                connect=list(args.zenoh_connect), listen=list(args.zenoh_listen),
+                connect=list(args.zenoh_connect), listen=list(args.zenoh_listen), zenoh_config=args.zenoh_config,
                 mocap_zenoh=args.mocap in ("zenoh", "ros2"), mavlink=mavlink, gate=gate,
                 mocap_source=mocap_source_from_args(args),  # --mocap ros2
             )  # fmt: skip

@@ -31,6 +31,7 @@ def fly_live(
     vehicle: str,
     connect: list[str],
     listen: list[str],
+    zenoh_config: str | None = None,
     settings: LiveSettings,
     make_recorder: RecorderFactory,
     mocap_source: Any = None,
@@ -51,6 +52,7 @@ def fly_live(
         vehicle=vehicle,
         connect=connect,
         listen=listen,
+        zenoh_config=zenoh_config,
         make_recorder=make_recorder,
         mocap_source=mocap_source,
         # Through the mailbox: ticking in the zenoh callback thread (direct_mocap=True, Station.take_mocap)
@@ -117,6 +119,7 @@ def run_fly(args: Any, sc: Scenario, on_station: Callable[[Station], None] | Non
             vehicle=vehicle,
             connect=list(args.zenoh_connect),
             listen=list(args.zenoh_listen),
+            zenoh_config=getattr(args, "zenoh_config", None),
             settings=settings,
             make_recorder=make_recorder,
             mocap_source=mocap_source_from_args(args),  # --mocap ros2

@@ -120,7 +120,12 @@ def run_fly_mavlink(args: argparse.Namespace, on_station: Callable[[Station], No
     vehicle = args.vehicle or config.get("vehicle") or "quad1"
     zenoh = None
     if args.mocap == "zenoh":
-        zenoh = {"vehicle": vehicle, "connect": list(args.zenoh_connect), "listen": list(args.zenoh_listen)}
+        zenoh = {
+            "vehicle": vehicle,
+            "connect": list(args.zenoh_connect),
+            "listen": list(args.zenoh_listen),
+            "config": getattr(args, "zenoh_config", None),
+        }
     meta_extra = {
         "mavlink": {**settings.describe(), "url": args.mavlink},
         "live": {"settings": live.describe()},

@@ -155,7 +155,7 @@ def open_mavlink_live(
             from transports.zenoh_link import GroundLink, check_vehicle_name, open_session
 
             check_vehicle_name(zenoh["vehicle"])
-            session = open_session(zenoh.get("connect", []), zenoh.get("listen", []))
+            session = open_session(zenoh.get("connect", []), zenoh.get("listen", []), zenoh.get("config"))
             closers.append(session.close)
             ground = GroundLink(
                 session,

@@ -48,6 +48,7 @@ def open_live(
     vehicle: str,
     connect: list[str],
     listen: list[str],
+    zenoh_config: str | None = None,
     make_recorder: RecorderFactory | None = None,
     on_tick: Callable[[StationTick], None] | None = None,
     mailbox: Mailbox | None = None,
@@ -57,7 +58,8 @@ def open_live(
     """Open a zenoh session and wire a ``Station`` to the keys of ``vehicle``; run it with
     ``live.loop.run(...)`` in the thread of your choice, then ``close()``. ``mailbox``: the loop's mailbox
     (a ``GatedMailbox`` to hold mocap back until take-off; default a plain one). ``mocap_source(session,
-    sink)``: mocap from elsewhere on the same session (``--mocap ros2``) instead of ``swingfree/<vehicle>/mocap``."""
+    sink)``: mocap from elsewhere on the same session (``--mocap ros2``) instead of ``swingfree/<vehicle>/mocap``.
+    ``zenoh_config``: the session's zenoh JSON5 file (``--zenoh-config``; ``transports.zenoh_link.session_config``)."""
     from transports.zenoh_link import GroundLink, check_vehicle_name, open_session
 
     # ``direct_mocap``: each sample ticks in the zenoh callback thread (``Station.take_mocap``), no hop.
@@ -72,7 +74,7 @@ def open_live(
         warm_guard(
             sc
         )  # the gain guard's kernels too: the Station built below would load them after subscribing
-    session = open_session(connect, listen)
+    session = open_session(connect, listen, zenoh_config)
     mailbox = mailbox if mailbox is not None else Mailbox()
     holder: list[Station] = []
 
