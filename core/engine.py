@@ -53,11 +53,12 @@ MODE_NAMES = np.asarray(sv.MODE_NAMES, dtype=object)  # indexed by a record's mo
 
 @dataclass(frozen=True, slots=True)
 class Supervision:
-    """How the station supervises a flight with mocap faults (the ``[live]`` settings of ``app.station``,
-    whose ``supervision()`` gives this): the failsafe thresholds, the estimator and the gate
+    """How the station supervises a flight with mocap faults (the ``[live]`` settings of ``app.station`` hold
+    one, ``LiveSettings.supervision``): the failsafe thresholds, the estimator and the gate
     (``core.estimation``), the command limits (normalised ``hover_thrust``, ``max_tilt_rad`` rad), the open-loop
     ``land_fraction``, the closed-loop land's ``ground_z`` (m, world z) and ``land_speed`` (m/s), the
-    heading ``yaw`` (rad) and ``wait_for_mocap_s`` (s) for the first sample."""
+    heading ``yaw`` (rad), ``wait_for_mocap_s`` (s) for the first sample, and a mission's ``climb_mps`` (m/s)
+    and ``lift_swing_rad`` (rad)."""
 
     safety: SafetyConfig = SafetyConfig()
     estimator: EstimatorConfig = EstimatorConfig()

@@ -52,7 +52,7 @@ class GuardConfig:
     """How changes are predicted: the standard step ``step_m`` (m, on x and on y; at most 3/4 of each
     axis's barrier ``eps``) flown ``step_s`` s; the remaining flight flown at least ``remaining_min_s`` and
     at most ``remaining_max_s`` s; ``watch_s`` (s) of the remaining flight kept for ``core.gain_watch``;
-    ``supervision``: the station's failsafes and command limits (``LiveSettings.supervision()``)."""
+    ``supervision``: the station's failsafes and command limits (``LiveSettings.supervision``)."""
 
     step_m: float = 1.0
     step_s: float = 20.0

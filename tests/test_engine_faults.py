@@ -17,6 +17,7 @@ from core.kernels.supervision import mocap_gauss
 from core.log_schema import FORCE_COLUMNS, STATE_COLUMNS
 from core.metrics import AXES, compute_metrics
 from core.params import ParameterError
+from core.safety import SafetyConfig
 from core.scenarios import Disturbance, Scenario, apply_overrides, case
 
 FAULTS: dict[str, dict[str, object]] = {
@@ -134,11 +135,9 @@ def test_faults_on_the_attitude_plant_in_wind_match_the_station() -> None:
 
 def test_settings_reach_the_engine_and_faults_need_vehicle_limits() -> None:
     sc = faulty(FAULTS["short loss (hold)"])
-    strict = dataclasses.replace(
-        LiveSettings(), safety=dataclasses.replace(LiveSettings().safety, resume="confirm")
-    )
-    assert LiveSettings().supervision() == Supervision()  # the engine's defaults are the station's
-    arrays = run_flight(FlightSpec(sc, "adaptive", supervision=strict.supervision()))
+    strict = LiveSettings(supervision=Supervision(safety=SafetyConfig(resume="confirm")))
+    assert LiveSettings().supervision == Supervision()  # the engine's defaults are the station's
+    arrays = run_flight(FlightSpec(sc, "adaptive", supervision=strict.supervision))
     assert arrays.modes is not None and arrays.modes[-1] == "hold"  # no operator to confirm: it holds
     frame = fly_supervised(sc, "adaptive", strict).recorder.frame()
     assert list(arrays.modes) == list(frame["mode"])

@@ -88,7 +88,7 @@ def test_a_change_the_believed_plant_takes_but_the_real_one_does_not_is_reverted
     after = df[df["t"] > t_revert + 0.01]
     assert set(after["gain_eps_x"]) == {1.5} and set(df["mode"]) == {"track"}  # no failsafe acted
     swing = np.degrees(np.abs(df[["gamma_x", "gamma_y"]].to_numpy())).max()
-    assert swing < math.degrees(settings.safety.swing_limit_rad)
+    assert swing < math.degrees(settings.supervision.safety.swing_limit_rad)
     # the same change on the plant the guard believes in flies its watch and stays
     sc_point = tuned_case1(14.0)
     station, df, events = fly_with_change(sc_point, {"eps_x": 0.03, "eps_y": 0.03}, at, settings)

@@ -207,14 +207,14 @@ def test_the_stations_compiled_feed_gates_and_estimates_as_the_reference(
             payload_valid=pv,
         )
         offer = feed.offer_sample(now, sample)
-        result, gate = gate_sample(gate, sample, now, settings_.gate)
+        result, gate = gate_sample(gate, sample, now, settings_.supervision.gate)
         assert offer.reason == result.reason
         if result.reason is not None:
             continue
         assert offer.notes == result.notes
         if "reanchored" in result.notes or "payload_reanchored" in result.notes:
             est = estimator_restart(est, quad="reanchored" in result.notes)
-        est = estimator_update(est, result.sample, 1.085, settings_.estimator)
+        est = estimator_update(est, result.sample, 1.085, settings_.supervision.estimator)
         if result.sample.quad_valid:
             last_quad = now
         got = feed.estimate

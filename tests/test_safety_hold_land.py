@@ -14,6 +14,7 @@ from app.station.settings import LiveSettings
 from app.station.sim_port import SimStation
 from core.command import CommandLimits
 from core.controllers.base import Measurement
+from core.engine import Supervision
 from core.loop import LoopConfig, hold_force, land_setpoint
 from core.safety import SafetyConfig
 from core.scenarios import case
@@ -39,7 +40,9 @@ def _fly(
 
 def test_hold_keeps_the_quad_near_where_it_began_and_damps_the_swing() -> None:
     # A swing beyond the 60 deg limit: hold at once; resume only on the operator's word, never land.
-    settings = LiveSettings(safety=SafetyConfig(resume="confirm", violation_land_s=1e6))
+    settings = LiveSettings(
+        supervision=Supervision(safety=SafetyConfig(resume="confirm", violation_land_s=1e6))
+    )
     df = _fly(settings, 20.0, gamma0_deg=65.0)
     assert (df["mode"] == "hold").all()
     start = np.array(TARGET)
@@ -75,7 +78,7 @@ def _fly_without_damping(settings: LiveSettings, seconds: float) -> pd.DataFrame
 @pytest.mark.parametrize("speed", [0.3, 0.15])
 def test_land_descends_no_faster_than_the_limit_then_cuts_thrust(speed: float) -> None:
     ground = TARGET[2] - 0.6
-    settings = LiveSettings(ground_z=ground, land_speed=speed)
+    settings = LiveSettings(supervision=Supervision(ground_z=ground, land_speed=speed))
     df = _fly(settings, 3.0 + 0.6 / speed + 3.0, land_at=3.0)
     landing = df[df["mode"] == "land"]
     assert landing["t"].iloc[0] == pytest.approx(3.0, abs=2e-3)

@@ -78,7 +78,7 @@ def test_a_session_flight_is_the_reference_flight(session: Session) -> None:
             rec = FlightRecorder(with_truth=True)
             fly_station(flown, "adaptive", LiveSettings(), rec, mocap=True)
             ref = rec.frame()
-            assert meta["live"]["settings"]["max_tilt_rad"] == LiveSettings().max_tilt_rad
+            assert meta["live"]["settings"]["max_tilt_rad"] == LiveSettings().supervision.max_tilt_rad
         else:
             ref = fly_sim(flown, "adaptive").recorder.frame()
         assert len(df) == len(ref) == 2001

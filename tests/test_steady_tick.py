@@ -17,6 +17,7 @@ import pytest
 from app.recording.recorder import FlightRecorder
 from app.station.settings import LiveSettings
 from app.station.sim_port import SimStation
+from core.engine import Supervision
 from core.safety import SafetyConfig
 from core.scenarios import apply_overrides, case
 from transports.codec import encode_cmd
@@ -105,7 +106,9 @@ def test_a_swing_beyond_the_limit_leaves_the_steady_kernel_for_hold() -> None:
     # Started at rest with a 50 deg swing and a 45 deg limit: the kernel must hand the tick to loop_step,
     # which holds (and resumes once the swing is back inside 40 deg); at 60 deg the kernel flies that swing.
     start = {"scenario.limits": "vehicle", "scenario.gamma_x0": 50.0}  # deg
-    tight = LiveSettings(safety=SafetyConfig(swing_limit_rad=math.radians(45.0), swing_clear_rad=0.7))
+    tight = LiveSettings(
+        supervision=Supervision(safety=SafetyConfig(swing_limit_rad=math.radians(45.0), swing_clear_rad=0.7))
+    )
     _fast, _slow, df, _df = _fly_pair(start, "adaptive", 1.0, False, tight)
     assert df["mode"].iloc[1] == "hold"
     wide, _s, df_wide, _ = _fly_pair(start, "adaptive", 1.0, False, LiveSettings())

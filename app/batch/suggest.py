@@ -340,7 +340,7 @@ def suggest(
                 "a mission flies through the station: the flight needs scenario.limits=vehicle"
             )
         check_mission(sc, settings or LiveSettings())
-    supervision = settings.supervision() if settings is not None else Supervision()
+    supervision = settings.supervision if settings is not None else Supervision()
     holds = tuple(leg.hold_s for leg in sc.mission.legs) if sc.mission is not None else None
     plants = plant_draws(sc, ident, samples, seed)
     setup = TuneSetup(

@@ -79,7 +79,7 @@ def flight_specs(spec: SweepSpec) -> tuple[dict[str, list[Any]], list[FlightSpec
     values = flight_values(spec)
     names = list(values)
     settings = LiveSettings.from_table(spec.live)
-    sup = settings.supervision()
+    sup = settings.supervision
     specs: list[FlightSpec] = []
     for i in range(spec.n_flights):
         sc = scenario_of(spec, {name: values[name][i] for name in names})
@@ -256,7 +256,7 @@ def row_flight(folder: Path, row: int) -> tuple[FlightSpec, dict[str, Any], Live
     sc = scenario_of(spec, {name: record[name] for name in spec.names})
     settings = LiveSettings.from_table(spec.live)
     return (
-        FlightSpec(sc, spec.controller, flight_seed(spec.seed, row), settings.supervision(), station=True),
+        FlightSpec(sc, spec.controller, flight_seed(spec.seed, row), settings.supervision, station=True),
         record,
         settings,
     )

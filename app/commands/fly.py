@@ -163,7 +163,7 @@ def _start_foxglove(args: argparse.Namespace) -> tuple[Any, str]:
             file=sys.stderr,
             flush=True,
         )
-    ground_z = live_settings_from_config(config).ground_z if live else None
+    ground_z = live_settings_from_config(config).supervision.ground_z if live else None
     return FoxgloveLive(vehicle, gate, ground_z=ground_z).start(host, port), host
 
 

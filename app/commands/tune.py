@@ -158,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         objective=parse_objective(args.objective),
         require_conditions=args.require_conditions,
         seed=args.seed,
-        supervision=live_settings_from_config(config).supervision(),
+        supervision=live_settings_from_config(config).supervision,
     )
     out = Path(args.out) if args.out else Path("tunes") / dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
     out.mkdir(parents=True, exist_ok=True)
@@ -272,7 +272,7 @@ def run_mission(args: argparse.Namespace) -> int:
         box=search_box(names, flights),
         objective=parse_objective(args.objective),
         seed=args.seed,
-        supervision=settings.supervision(),
+        supervision=settings.supervision,
         mission_holds=holds,
     )
     out = Path(args.out) if args.out else Path("tunes") / dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")

@@ -39,7 +39,8 @@ def fly_live(
     """Fly ``sc.duration`` s of flight time (from the first accepted mocap sample) on live data.
 
     Ctrl-C ends the flight early and keeps what was recorded. ``NoMocapError`` if no valid mocap arrived
-    within ``settings.wait_for_mocap_s``. ``on_station(station)``: called once before the loop runs.
+    within ``settings.supervision.wait_for_mocap_s``. ``on_station(station)``: called once before the loop
+    runs.
     """
     ensure_log_handler()
     if settings.realtime_priority:
@@ -64,7 +65,7 @@ def fly_live(
             on_station(loop)
         log.info("live: waiting for mocap on swingfree/%s/mocap", vehicle)
         try:
-            loop.run(duration=sc.duration, wait_for_mocap=settings.wait_for_mocap_s)
+            loop.run(duration=sc.duration, wait_for_mocap=settings.supervision.wait_for_mocap_s)
         except KeyboardInterrupt:
             if loop.recorder is None:
                 raise

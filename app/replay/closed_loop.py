@@ -44,7 +44,7 @@ from core.engine import CONTROLLERS
 from core.identify_lag import LAG_NAME
 from core.log_schema import TARGET_COLUMNS
 from core.params import ParameterError, with_values
-from core.scenario_record import ScenarioRecordError, dataclass_from_record, scenario_from_record
+from core.scenario_record import ScenarioRecordError, scenario_from_record
 from core.scenarios import Scenario, apply_overrides, validate
 
 PLANT_SOURCES = ("identified", "logged")
@@ -71,11 +71,9 @@ def recorded_settings(meta: Mapping[str, Any]) -> LiveSettings | None:
     if not isinstance(settings, dict):
         return None
     try:
-        out = dataclass_from_record(LiveSettings, settings, "live.settings")
+        return LiveSettings.from_described(settings)
     except (ScenarioRecordError, TypeError, ValueError) as exc:
         raise LogError(f"the log's live settings cannot be rebuilt: {exc}") from None
-    assert isinstance(out, LiveSettings)
-    return out
 
 
 def read_plant_file(path: Path) -> dict[str, object]:

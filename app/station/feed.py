@@ -126,7 +126,7 @@ class MocapFeed:
     def __init__(self, cable_length: float, settings: LiveSettings) -> None:
         self.cable_length = cable_length
         self.settings = settings
-        self._record = estimation_record(settings.gate, settings.estimator)
+        self._record = estimation_record(settings.supervision.gate, settings.supervision.estimator)
         self._gate = np.zeros(sv.N_GATE)
         sv.gate_fresh(self._gate)
         self._estimate = sv.new_estimator()
@@ -220,7 +220,7 @@ class MocapFeed:
 
     def thresholds(self) -> list[float]:
         """Receiver times (s) at which a staleness threshold falls due."""
-        s = self.settings.safety
+        s = self.settings.supervision.safety
         return [
             self.last_quad + s.stale_hold_s,
             self.last_quad + s.stale_land_s,
@@ -302,7 +302,7 @@ class TruthFeed:
         )
 
     def thresholds(self) -> list[float]:
-        s = self.settings.safety
+        s = self.settings.supervision.safety
         return [self.last_quad + s.stale_hold_s, self.last_quad + s.stale_land_s]
 
 

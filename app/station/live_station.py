@@ -473,8 +473,9 @@ class LiveStation(StationLegRequests, LiveGainRequests):
         tracked = tick is not None and math.isfinite(tick.mocap_age)
         preview = mocap_preview(self.mailbox.latest)
         snap = live_snapshot(tick, facts, None if tracked else preview)
-        ground_z = facts.scenario.ground_z if facts.scenario.ground_z is not None else self.settings.ground_z
-        fields = mission_fields(self.loop.loop_state, facts.scenario, ground_z, self._legs, self._t_shown)
+        sc = facts.scenario
+        ground_z = sc.ground_z if sc.ground_z is not None else self.settings.supervision.ground_z
+        fields = mission_fields(self.loop.loop_state, sc, ground_z, self._legs, self._t_shown)
         if preview is not None and all(map(math.isfinite, preview[1])):  # the payload where mocap sees it
             fields["payload"] = tuple(float(v) for v in preview[1])
         return dataclasses.replace(snap, **fields, **self.gain_fields())

@@ -73,11 +73,11 @@ class MavlinkBridge:
         self.clock = clock
         p = sc.plant
         weight = (p.m_q + p.m_p) * p.g
-        self.hover = live.hover_thrust
+        self.hover = live.supervision.hover_thrust
         self.weight = weight
         kind = "quadratic" if settings.thrust_model == "quadratic" else "linear"
-        self.model = ThrustModel(kind, live.hover_thrust, weight)
-        self.yaw = live.yaw
+        self.model = ThrustModel(kind, live.supervision.hover_thrust, weight)
+        self.yaw = live.supervision.yaw
         self.loop: Station | None = None
         self.events: list[tuple[float, str, dict[str, Any]]] = []
         self.hover_samples = HoverSamples()

@@ -166,7 +166,7 @@ def run_fly_mavlink(args: argparse.Namespace, on_station: Callable[[Station], No
     if hover is not None:
         print(
             f"hover throttle implied by this flight: {hover['hover_throttle']:.3f} (configured hover_thrust "
-            f"{live.hover_thrust:.3f}; set [live] hover_thrust, and PX4 MPC_THR_HOVER / ArduPilot MOT_THST_HOVER)"
+            f"{live.supervision.hover_thrust:.3f}; set [live] hover_thrust, and PX4 MPC_THR_HOVER / ArduPilot MOT_THST_HOVER)"
         )
     print(f"log: {folder / 'flight.parquet'}")
     if (folder / "report.html").exists():

@@ -135,7 +135,7 @@ def live_settings_for_mavlink(config: Mapping[str, Any], settings: MavlinkSettin
     table = config.get("live", {})
     changes: dict[str, Any] = {"watchdog_s": min(live.watchdog_s, 1.0 / settings.min_rate_hz)}
     if "max_tilt_deg" not in table:
-        changes["max_tilt_rad"] = math.radians(35.0)
+        changes["supervision"] = dataclasses.replace(live.supervision, max_tilt_rad=math.radians(35.0))
     if "on_end" not in table:  # the autopilot ends the flight unless the station lands it itself
         changes["on_end"] = "land" if settings.on_end == "station" else "none"
     return dataclasses.replace(live, **changes)

@@ -22,6 +22,7 @@ from core.loop import LoopConfig
 from core.mission import validate_mission
 from core.params import ParameterError
 from core.safety import SafetyConfig
+from core.scenario_record import dataclass_from_record
 from core.scenarios import Scenario, apply_overrides
 
 Vec3 = tuple[float, float, float]
@@ -29,49 +30,42 @@ Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True, slots=True)
 class LiveSettings:
-    """Live-mode settings: the ``[live]`` table of the config file (keys as the field names, except the
-    degree-valued ``swing_limit_deg``, ``max_tilt_deg``, ``yaw_deg`` and the ``state_rate_hz``).
+    """Live-mode settings: the ``[live]`` table of the config file (keys as the field names of these settings
+    and of their ``supervision``, except the degree-valued ``swing_limit_deg``, ``max_tilt_deg``, ``yaw_deg``,
+    ``lift_swing_deg`` and the ``state_rate_hz``).
 
     ``watchdog_s``: longest time between two commands (s); ``state_period_s``: shortest time between two
-    ``state`` messages (s); ``wait_for_mocap_s``: how long ``fly`` waits for the first sample (s);
-    ``realtime_priority``: 1-99 runs ``fly`` under the Linux real-time scheduler (``SCHED_FIFO``) at that
-    priority, so a busy machine cannot delay a command by tens of ms (0, the default: the normal scheduler).
-    ``ground_z`` (m, world z up): where a closed-loop land ends and cuts the thrust (the paper's cases fly
-    at z = -1.6 to -1.7 m; set it to your floor); ``land_speed`` (m/s): the fastest closed-loop descent
-    (and a mission's set-down and landing); ``climb_mps`` (m/s): a mission's fastest climb and move in its
-    phases; ``lift_swing_rad``: the swing a lift waits for before it carries the payload (``lift_swing_deg``);
-    ``on_end``: what a live flight does at its end (``land``: the station's own set-down and landing, then
-    ``ground``; ``hold``: go on holding the last target; ``none``: stop commanding).
+    ``state`` messages (s); ``realtime_priority``: 1-99 runs ``fly`` under the Linux real-time scheduler
+    (``SCHED_FIFO``) at that priority, so a busy machine cannot delay a command by tens of ms (0, the default:
+    the normal scheduler). ``on_end``: what a live flight does at its end (``land``: the station's own
+    set-down and landing, then ``ground``; ``hold``: go on holding the last target; ``none``: stop
+    commanding). ``floor_known``: ``[live] ground_z`` was given. ``gain_guard``, ``gain_watch_s`` (s),
+    ``gain_step_m`` (m), ``gain_belief``: how a gain change is predicted and watched (``core.gain_guard``).
+    ``supervision`` (``core.engine.Supervision``): how the station supervises every flight, as the compiled
+    engine flies it too: the failsafes, the estimator and the gate, the command limits, ``wait_for_mocap_s``
+    (s, how long ``fly`` waits for the first sample), the closed-loop land's ``ground_z`` (m, world z up; the
+    paper's cases fly at z = -1.6 to -1.7 m: set it to your floor) and ``land_speed`` (m/s, the fastest
+    descent, and a mission's set-down and landing), a mission's ``climb_mps`` (m/s) and ``lift_swing_rad``
+    (rad, the swing a lift waits for before it carries the payload).
     """
 
     watchdog_s: float = 0.04
     state_period_s: float = 0.02
-    wait_for_mocap_s: float = 10.0
     realtime_priority: int = 0
-    hover_thrust: float = 0.5
-    max_tilt_rad: float = math.radians(35.0)
-    land_fraction: float = 0.9
-    yaw: float = 0.0
-    ground_z: float = -2.0
-    land_speed: float = 0.3
-    climb_mps: float = 0.5
-    lift_swing_rad: float = math.radians(5.0)
     on_end: str = "land"
     floor_known: bool = False
     gain_guard: bool = True
     gain_watch_s: float = 4.0
     gain_step_m: float = 1.0
     gain_belief: tuple[tuple[str, object], ...] = ()
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
-    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
-    gate: GateConfig = field(default_factory=GateConfig)
+    supervision: Supervision = field(default_factory=Supervision)
 
     @staticmethod
     def from_table(table: Mapping[str, Any]) -> LiveSettings:
         """Settings from a ``[live]`` config table; ``ConfigError`` (one line) on an unknown key or bad value."""
         if not isinstance(table, Mapping):
             raise ConfigError("[live] in the config file must be a table")
-        top: dict[str, Any] = {}
+        top: dict[str, Any] = {}  # the top-level keys: the station's own and the supervision's
         safety: dict[str, Any] = {}
         est: dict[str, Any] = {}
         gate: dict[str, Any] = {}
@@ -161,39 +155,35 @@ class LiveSettings:
             raise ConfigError("[live] stale_land_s must exceed stale_hold_s")
         if any(lo >= hi for lo, hi in zip(s.geofence_min, s.geofence_max, strict=True)):
             raise ConfigError("[live] geofence_min must lie below geofence_max on every axis")
-        return LiveSettings(safety=s, estimator=EstimatorConfig(**est), gate=GateConfig(**gate), **top)
+        sup = {key: top.pop(key) for key in _SUPERVISION_KEYS & top.keys()}
+        supervision = Supervision(safety=s, estimator=EstimatorConfig(**est), gate=GateConfig(**gate), **sup)
+        return LiveSettings(supervision=supervision, **top)
 
     def loop_config(self, sc: Scenario) -> LoopConfig:
         """The supervision of ``core.loop`` for scenario ``sc`` (its plant is what the controller knows)."""
-        return self.supervision().loop_config(sc)
-
-    def supervision(self) -> Supervision:
-        """What the compiled engine needs of these settings to fly a flight with mocap faults as the
-        station does (``core.engine.Supervision``)."""
-        return Supervision(
-            safety=self.safety,
-            estimator=self.estimator,
-            gate=self.gate,
-            hover_thrust=self.hover_thrust,
-            max_tilt_rad=self.max_tilt_rad,
-            land_fraction=self.land_fraction,
-            yaw=self.yaw,
-            ground_z=self.ground_z,
-            land_speed=self.land_speed,
-            wait_for_mocap_s=self.wait_for_mocap_s,
-            climb_mps=self.climb_mps,
-            lift_swing_rad=self.lift_swing_rad,
-        )
+        return self.supervision.loop_config(sc)
 
     def guard_config(self) -> GuardConfig:
         """How the gain guard predicts a change under these settings (``core.gain_guard``)."""
-        return GuardConfig(step_m=self.gain_step_m, watch_s=self.gain_watch_s, supervision=self.supervision())
+        return GuardConfig(step_m=self.gain_step_m, watch_s=self.gain_watch_s, supervision=self.supervision)
 
     def describe(self) -> dict[str, Any]:
-        """A JSON-friendly description for the flight metadata."""
-        return _plain(dataclasses.asdict(self))
+        """A JSON-friendly description for the flight metadata (``live.settings``): one flat object, the
+        supervision's fields beside the station's own (``from_described`` reads it back)."""
+        own = dataclasses.asdict(self)
+        supervision = own.pop("supervision")
+        return _plain(own | supervision)
+
+    @staticmethod
+    def from_described(record: Mapping[str, Any], where: str = "live.settings") -> LiveSettings:
+        """The settings ``describe`` wrote (fields it lacks keep their defaults); ``ScenarioRecordError``,
+        ``TypeError`` or ``ValueError`` when a value does not fit."""
+        own = dataclass_from_record(LiveSettings, dict(record), where)
+        return dataclasses.replace(own, supervision=dataclass_from_record(Supervision, dict(record), where))
 
 
+#: The ``[live]`` settings that are the supervision's (the rest are the station's own).
+_SUPERVISION_KEYS = frozenset(f.name for f in dataclasses.fields(Supervision))
 _POSITIVE_TOP = ("watchdog_s", "state_period_s", "wait_for_mocap_s")
 _SAFETY_SECONDS = (
     "stale_hold_s",
@@ -310,8 +300,9 @@ def check_mission(sc: Scenario, settings: LiveSettings, guard: bool = False) -> 
         return
     m = sc.mission
     floor_needed = m.takeoff is not None or m.setdown is not None
-    ground_z = sc.ground_z if sc.ground_z is not None else (settings.ground_z if floor_needed else None)
-    s = settings.safety
+    sup = settings.supervision
+    ground_z = sc.ground_z if sc.ground_z is not None else (sup.ground_z if floor_needed else None)
+    s = sup.safety
     validate_mission(
         sc.mission, sc.gains, sc.barrier, ground_z, sc.plant.l, (s.geofence_min, s.geofence_max), sc.q0[:3]
     )

@@ -290,7 +290,7 @@ def fly_station(
             done_at = i if done_at is None else done_at
             if i - done_at >= round(sc.control_rate):
                 break
-        if start is None and now > settings.wait_for_mocap_s + sc.faults.mocap_latency:
+        if start is None and now > settings.supervision.wait_for_mocap_s + sc.faults.mocap_latency:
             break  # never measured anything: the caller finds no recorder
         sim.actuate(dt)
         i += 1
@@ -309,11 +309,11 @@ def fly_supervised(
     """``fly_station`` as a ``fly_sim`` (``seed``: a sweep row's per-flight seed of the wind and the noise):
     the flight's record and its metadata (with the supervision settings, the faults and the station's
     counters under ``live``). ``NoMocapError`` (a user's problem)
-    when the faults leave the station nothing to measure before ``settings.wait_for_mocap_s``."""
+    when the faults leave the station nothing to measure before ``settings.supervision.wait_for_mocap_s``."""
     rec = recorder if recorder is not None else FlightRecorder(with_truth=True)
     station = fly_station(sc, controller_name, settings, rec, pace, seed, on_station=on_station)
     if station.recorder is None:
-        raise NoMocapError(f"no mocap reached the station within {settings.wait_for_mocap_s:g} s")
+        raise NoMocapError(f"no mocap reached the station within {settings.supervision.wait_for_mocap_s:g} s")
     meta = flight_metadata(sc, controller_name, "sim", None, seed)
     meta["live"] = {
         "settings": settings.describe(),
@@ -337,7 +337,7 @@ def fly_supervised_compiled(
     replaced force, whose events carry the station's reasons); ``swingfree fly`` then flies the station."""
     if sc.faults.any or sc.limits != "vehicle" or sc.mission is not None:
         return None  # a mission's phases and legs are the Python station's alone (so far)
-    flight = fly_engine(sc, controller_name, started_at, seed, settings.supervision(), station=True)
+    flight = fly_engine(sc, controller_name, started_at, seed, settings.supervision, station=True)
     a = flight.arrays
     if a.modes is None or any(m != "track" for m in a.modes) or a.sanitized_ticks:
         return None

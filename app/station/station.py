@@ -369,9 +369,8 @@ class Station(StationRequests, GainDesk):
 
     def _cable_warning(self) -> None:
         l_conf, est = self.scenario.plant.l, self.feed.estimate
-        log.warning(
-            cable_length_line(est.length, est.length_ok, l_conf, self.settings.estimator.length_tolerance)
-        )
+        tolerance = self.settings.supervision.estimator.length_tolerance
+        log.warning(cable_length_line(est.length, est.length_ok, l_conf, tolerance))
         self._event("cable_length", {"measured": est.length, "configured": l_conf, "ok": est.length_ok})
 
     def _start_flight(self, now: float) -> None:

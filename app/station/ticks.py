@@ -130,7 +130,7 @@ def next_deadline(
     staleness threshold of the feed (``thresholds``) or a failsafe timer falls due (``origin``: receiver
     time of loop time 0)."""
     deadline = last_tick + settings.watchdog_s
-    s = settings.safety
+    s = settings.supervision.safety
     candidates = list(thresholds)
     if safety is not None:
         if safety.violation_since is not None:
