@@ -1,9 +1,11 @@
 """Where batches of flights run: here (``local``) or on an existing Dask cluster (``dask``), one interface.
 
 ``submit(specs)`` hands one chunk of flights over and returns a job; ``completed(jobs)`` yields
-``(job, BatchSummary)`` as chunks finish. Both engines run the same compiled batch (``core.engine.run_batch``)
-with per-flight seeds fixed by the caller, so the rows do not depend on the engine or on how the flights are
-chunked. The local engine needs no server; the Dask one connects to a running scheduler
+``(job, BatchSummary)`` as chunks finish; ``stream(chunks)`` takes ``(key, specs)`` chunks from an iterator
+only as it needs them (a few ahead on a cluster, one locally) and yields ``(key, BatchSummary)``, so that a
+sweep of any number of flights holds a few chunks at a time. Both engines run the same compiled batch
+(``core.engine.run_batch``) with per-flight seeds fixed by the caller, so the rows do not depend on the
+engine, on how the flights are chunked or on the order they are dealt to the threads in. The local engine needs no server; the Dask one connects to a running scheduler
 (``dask scheduler`` / ``dask worker tcp://HOST:8786``) through ``distributed.Client``.
 """
 
@@ -11,9 +13,12 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
 
 from app.errors import ConfigError
 
@@ -25,6 +30,11 @@ ENGINES = ("local", "dask")
 #: few thousand so that each task is worth shipping.
 LOCAL_CHUNK = 256
 DASK_CHUNK = 2000
+#: Chunks a cluster holds per worker: one running and one queued, so that no worker waits between tasks.
+DASK_AHEAD_PER_WORKER = 2
+
+K = TypeVar("K")
+Stream = Generator[tuple[K, "BatchSummary"], None, None]
 
 
 def cpu_count() -> int:
@@ -40,12 +50,34 @@ def cpu_count() -> int:
 _BATCH_LOCK = threading.Lock()
 
 
+def dealt(n: int, threads: int) -> NDArray[np.intp]:
+    """The order in which ``n`` flights go to a batch on ``threads`` threads: flight ``r``, ``r + threads``,
+    ``r + 2 threads``, ... for each thread ``r`` in turn.
+
+    Why: the compiled batch hands each thread one contiguous block of its rows, and the flights of a sweep
+    come in grid order, so neighbours cost alike and one block may cost more than the other (5 % lost in
+    chunks of 256 on 2 threads, measured from single-flight timings). Dealt in turn, every block is a sample
+    of the whole chunk (0.4 % lost).
+    """
+    return np.concatenate([np.arange(r, n, threads) for r in range(max(1, threads))]) if n else np.arange(0)
+
+
+def run_balanced(specs: Sequence[FlightSpec], threads: int | None = None) -> BatchSummary:
+    """``core.engine.run_batch`` of ``specs`` with the flights dealt to the threads (``dealt``); the rows come
+    back in the order of ``specs`` (each flight's seed is its own, so its row does not depend on the order)."""
+    from core.engine import BatchSummary, run_batch
+
+    order = dealt(len(specs), threads or cpu_count())
+    summary = run_batch([specs[i] for i in order], threads=threads)
+    back = np.empty_like(order)
+    back[order] = np.arange(order.size)
+    return BatchSummary(columns={name: np.asarray(col)[back] for name, col in summary.columns.items()})
+
+
 def run_chunk(specs: Sequence[FlightSpec]) -> BatchSummary:
     """One chunk on this machine's cores: what a Dask worker runs (numba threads = the worker's CPUs)."""
-    from core.engine import run_batch
-
     with _BATCH_LOCK:
-        return run_batch(list(specs), threads=cpu_count())
+        return run_balanced(list(specs), threads=cpu_count())
 
 
 class Engine(Protocol):
@@ -55,6 +87,8 @@ class Engine(Protocol):
     def submit(self, specs: Sequence[FlightSpec]) -> Any: ...
 
     def completed(self, jobs: Sequence[Any]) -> Iterator[tuple[Any, BatchSummary]]: ...
+
+    def stream(self, chunks: Iterable[tuple[K, Sequence[FlightSpec]]]) -> Stream[K]: ...
 
     def describe(self) -> dict[str, Any]: ...
 
@@ -78,10 +112,13 @@ class LocalEngine:
         return LocalJob(specs)
 
     def completed(self, jobs: Sequence[LocalJob]) -> Iterator[tuple[LocalJob, BatchSummary]]:
-        from core.engine import run_batch
-
         for job in jobs:
-            yield job, run_batch(list(job.specs), threads=self.threads)
+            yield job, run_balanced(job.specs, threads=self.threads)
+
+    def stream(self, chunks: Iterable[tuple[K, Sequence[FlightSpec]]]) -> Stream[K]:
+        for key, specs in chunks:  # one chunk at a time: the next is built after this one has flown
+            for _, summary in self.completed([LocalJob(specs)]):
+                yield key, summary
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "threads": self.threads or cpu_count(), "chunk": self.chunk}
@@ -128,6 +165,37 @@ class DaskEngine:
             if pending:
                 self.client.cancel(pending)
 
+    def stream(self, chunks: Iterable[tuple[K, Sequence[FlightSpec]]]) -> Stream[K]:
+        from distributed import as_completed
+
+        source = iter(chunks)
+        keys: dict[str, K] = {}
+        live: list[Any] = []
+        with self.client.as_current():  # as_completed looks for the client of this context
+            finished = as_completed()
+        workers = len(self.client.scheduler_info().get("workers", {}))
+
+        def submit_next() -> None:
+            item = next(source, None)
+            if item is not None:
+                future = self.submit(item[1])
+                keys[future.key] = item[0]
+                live.append(future)
+                finished.add(future)
+
+        try:
+            for _ in range(DASK_AHEAD_PER_WORKER * max(1, workers)):
+                submit_next()
+            for future in finished:
+                summary = future.result()
+                live.remove(future)
+                submit_next()  # before the caller writes the rows: the cluster keeps working meanwhile
+                yield keys.pop(future.key), summary
+        finally:  # interrupted or failed: the cluster need not finish the rest
+            pending = [f for f in live if not f.done()]
+            if pending:
+                self.client.cancel(pending)
+
     def describe(self) -> dict[str, Any]:
         workers = self.client.scheduler_info().get("workers", {})
         return {
@@ -162,12 +230,9 @@ def run_all(
     as chunks finish. ``on_chunk(n_done)`` is called after each chunk (progress).
     """
     size = max(1, chunk or engine.chunk)
-    ranges = [range(i, min(i + size, len(specs))) for i in range(0, len(specs), size)]
-    jobs = [engine.submit([specs[i] for i in r]) for r in ranges]
-    by_job = {id(job): r for job, r in zip(jobs, ranges, strict=True)}
+    ranges = (range(i, min(i + size, len(specs))) for i in range(0, len(specs), size))
     done = 0
-    for job, summary in engine.completed(jobs):
-        r = by_job[id(job)]
+    for r, summary in engine.stream((r, [specs[i] for i in r]) for r in ranges):
         done += len(r)
         yield r, summary
         if on_chunk is not None:

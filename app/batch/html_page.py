@@ -45,6 +45,8 @@ def fmt(v: Any, digits: int = 4) -> str:
         return "–"
     if isinstance(v, bool):
         return "yes" if v else "no"
+    if isinstance(v, int):  # counts and flight numbers: every digit (fly --from-sweep DIR --row N)
+        return str(v)
     if isinstance(v, int | float):
         return f"{v:.{digits}g}"
     return html.escape(str(v))

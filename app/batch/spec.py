@@ -10,9 +10,10 @@ table.
 
 from __future__ import annotations
 
-import itertools
+import copy
 import math
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +28,8 @@ Value = float | str
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _DIST = re.compile(rf"^\s*(U|LogU|N)\s*\(\s*({_NUMBER})\s*,\s*({_NUMBER})\s*\)\s*$")
 DIST_KINDS = ("U", "LogU", "N")
+#: Draws made in one call when the draws are streamed (bounded memory whatever the number of flights).
+DRAW_BLOCK = 65536
 
 
 @dataclass(frozen=True, slots=True)
@@ -171,12 +174,19 @@ def check_spec(spec: SweepSpec) -> None:
                 scenario_of(spec, {v.name: value})
             except ParameterError as exc:
                 raise ParameterError(f"--vary {v.name}={value}: {exc}") from None
-    for r in spec.random:  # the name must exist; each draw is checked when its flight is built
+    for r in spec.random:  # the name must exist, and its smallest and largest draws must be admissible
         probe = r.a if r.kind == "N" else 0.5 * (r.a + r.b)
         try:
             scenario_of(spec, {r.name: probe})
         except ParameterError as exc:
             raise ParameterError(f"--random {r.name}: {exc}") from None
+    # Up front, so that a bad draw is one line before any flight (a range is an interval: its ends suffice).
+    for r, (lo, hi) in zip(spec.random, draw_ranges(spec), strict=True):
+        for value in (lo, hi):
+            try:
+                scenario_of(spec, {r.name: value})
+            except ParameterError as exc:
+                raise ParameterError(f"--random {r.name}={r.text} drew {value:g}: {exc}") from None
 
 
 def scenario_of(spec: SweepSpec, values: dict[str, Value]) -> Scenario:
@@ -213,23 +223,76 @@ def flight_seed(seed: int, flight: int) -> int:
     return int(np.random.SeedSequence([seed, flight]).generate_state(1, dtype=np.uint32)[0])
 
 
+def _generator(spec: SweepSpec) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([spec.seed, 0x5EED]))
+
+
 def random_draws(spec: SweepSpec) -> dict[str, np.ndarray]:
-    """Every random name's ``n_flights`` values (grid point-major), drawn from ``spec.seed``."""
+    """Every random name's ``n_flights`` values (grid point-major), drawn from ``spec.seed``: one name's
+    draws after the other's from one generator (``DrawStreams`` gives the same values a block at a time)."""
     if not spec.random:
         return {}
-    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, 0x5EED]))
+    rng = _generator(spec)
     return {r.name: r.draw(rng, spec.n_flights) for r in spec.random}
+
+
+class DrawStreams:
+    """The random names' draws, flight after flight, equal to ``random_draws`` without holding them all.
+
+    Each name gets its own copy of the generator, advanced past the draws of the names before it (a
+    generator's draws do not depend on how they are split into calls)."""
+
+    def __init__(self, spec: SweepSpec) -> None:
+        rng = _generator(spec)
+        self.streams: list[tuple[RandomName, np.random.Generator]] = []
+        for r in spec.random:
+            self.streams.append((r, copy.deepcopy(rng)))
+            for start in range(0, spec.n_flights, DRAW_BLOCK):  # skip this name's draws, a block at a time
+                r.draw(rng, min(DRAW_BLOCK, spec.n_flights - start))
+
+    def take(self, n: int) -> dict[str, np.ndarray]:
+        """The next ``n`` draws of every random name."""
+        return {r.name: r.draw(rng, n) for r, rng in self.streams}
+
+
+def draw_ranges(spec: SweepSpec) -> list[tuple[float, float]]:
+    """The smallest and largest draw of each random name over the whole sweep (one pass, a block at a time)."""
+    streams = DrawStreams(spec)
+    lo = np.full(len(spec.random), np.inf)
+    hi = np.full(len(spec.random), -np.inf)
+    for start in range(0, spec.n_flights, DRAW_BLOCK):
+        block = streams.take(min(DRAW_BLOCK, spec.n_flights - start))
+        for k, r in enumerate(spec.random):
+            lo[k] = min(lo[k], float(block[r.name].min()))
+            hi[k] = max(hi[k], float(block[r.name].max()))
+    return [(float(a), float(b)) for a, b in zip(lo, hi, strict=True)]
+
+
+def value_chunks(spec: SweepSpec, size: int) -> Iterator[tuple[range, dict[str, list[Value]]]]:
+    """The flights in chunks of ``size``: each chunk's flight numbers and the value of every varied and
+    random name for each of its flights (the table's name columns), in flight order. Only one chunk is
+    held at a time, so any number of flights fits in memory."""
+    per_point = spec.samples if spec.random else 1
+    shape = tuple(len(v.values) for v in spec.vary)
+    draws = DrawStreams(spec)
+    for start in range(0, spec.n_flights, max(1, size)):
+        flights = range(start, min(start + max(1, size), spec.n_flights))
+        points = np.arange(flights.start, flights.stop) // per_point  # row-major: the first --vary slowest
+        index = np.unravel_index(points, shape) if shape else ()
+        out: dict[str, list[Value]] = {
+            v.name: [v.values[k] for k in index[j].tolist()] for j, v in enumerate(spec.vary)
+        }
+        for name, block in draws.take(len(flights)).items():
+            out[name] = block.tolist()
+        yield flights, out
 
 
 def flight_values(spec: SweepSpec) -> dict[str, list[Value]]:
     """The value of each varied and random name for every flight, in flight order (the table's columns)."""
-    per_point = spec.samples if spec.random else 1
-    grid = list(itertools.product(*(v.values for v in spec.vary)))
-    out: dict[str, list[Value]] = {}
-    for j, v in enumerate(spec.vary):
-        out[v.name] = [point[j] for point in grid for _ in range(per_point)]
-    for name, draws in random_draws(spec).items():
-        out[name] = [float(x) for x in draws]
+    out: dict[str, list[Value]] = {name: [] for name in spec.names}
+    for _, chunk in value_chunks(spec, DRAW_BLOCK):
+        for name, values in chunk.items():
+            out[name].extend(values)
     return out
 
 

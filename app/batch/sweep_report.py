@@ -4,7 +4,9 @@ A heat map over the first two numeric varied names (the mean over the other name
 for a single varied name, metric distributions for Monte Carlo (``--random``), the best and the worst rows by
 the sum of the five ``T_a`` (an unsettled axis counts as the duration), and the base configuration. A diverged
 row (``diverged_at`` set: its state left the model) is left out of the distributions, counted in their title
-and marked in the tables: its numbers would measure nothing real.
+and marked in the tables: its numbers would measure nothing real (``app.batch.diverged``). Everything is
+gathered from ``sweep.parquet`` a batch of rows at a time (``app.batch.sweep_summary``), so the page costs
+the same memory for a million rows as for a thousand.
 """
 
 from __future__ import annotations
@@ -16,54 +18,30 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 from matplotlib.figure import Figure
 
+from app.batch import diverged
 from app.batch.html_page import figure_html, page, table_html
-from app.batch.score import T_A_COLUMNS, t_a_total
+from app.batch.score import T_A_COLUMNS
+from app.batch.sweep_summary import (
+    HEAT_METRICS,
+    HIST_METRICS,
+    GridMean,
+    Histogram,
+    Source,
+    SweepSummary,
+    numeric_names,
+    summarise,
+)
 from core.metrics import AXES
 
-RANKED_ROWS = 5
 MAX_TICKS = 12  # labelled ticks per heat-map axis
 MAX_LISTED = 8  # values of a varied name listed in full
-HEAT_METRICS = (("score", "sum of the five T_a (s)"), ("max_swing_deg", "maximum swing (deg)"))
-HIST_METRICS = (*T_A_COLUMNS, "max_swing_deg", "max_tilt_deg", "mp_hat_final")
 
 
-def _numeric(table: pa.Table, name: str) -> bool:
-    return pa.types.is_floating(table.schema.field(name).type)
-
-
-def _array(table: pa.Table, name: str) -> np.ndarray:
-    col = table.column(name)
-    if pa.types.is_boolean(col.type):
-        return np.asarray(col.to_pylist(), dtype=bool)
-    return np.asarray(col.to_numpy(zero_copy_only=False), dtype=float)
-
-
-def diverged_rows(table: pa.Table) -> np.ndarray:
-    """Which rows diverged (bool per row; none for a table written before ``diverged_at`` existed)."""
-    if "diverged_at" not in table.column_names:
-        return np.zeros(table.num_rows, dtype=bool)
-    return np.isfinite(_array(table, "diverged_at"))
-
-
-def scores(table: pa.Table, duration: float) -> np.ndarray:
-    """Sum of the five ``T_a`` per row in s (unsettled axes and not-ok rows count as ``duration``)."""
-    cols: dict[str, Any] = {c: _array(table, c) for c in (*T_A_COLUMNS, "ok")}
-    return t_a_total(cols, np.full(table.num_rows, duration))
-
-
-def heat_map(table: pa.Table, x_name: str, y_name: str, metric: np.ndarray, label: str) -> Figure:
-    """Mean of ``metric`` on the grid of two varied names (x across, y up)."""
-    xs, ys = _array(table, x_name), _array(table, y_name)
-    ux, uy = np.unique(xs), np.unique(ys)
-    grid = np.full((uy.size, ux.size), np.nan)
-    for j, yv in enumerate(uy):
-        for i, xv in enumerate(ux):
-            sel = (xs == xv) & (ys == yv) & np.isfinite(metric)
-            if sel.any():
-                grid[j, i] = float(np.mean(metric[sel]))
+def heat_map(mean: GridMean, x_name: str, y_name: str, label: str) -> Figure:
+    """Mean of a metric on the grid of two varied names (x across, y up)."""
+    ux, uy, grid = mean.means()
     fig = Figure(figsize=(6.4, 4.8))
     ax = fig.add_subplot()
     im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis_r")
@@ -81,15 +59,13 @@ def heat_map(table: pa.Table, x_name: str, y_name: str, metric: np.ndarray, labe
     return fig
 
 
-def curve(table: pa.Table, name: str, metrics: Mapping[str, np.ndarray]) -> Figure:
+def curve(name: str, means: Mapping[str, GridMean]) -> Figure:
     """Each metric's mean against one varied name."""
-    xs = _array(table, name)
-    ux = np.unique(xs)
     fig = Figure(figsize=(7.0, 4.0))
     ax = fig.add_subplot()
-    for label, m in metrics.items():
-        means = [float(np.nanmean(m[xs == v])) if np.isfinite(m[xs == v]).any() else math.nan for v in ux]
-        ax.plot(ux, means, marker="o", label=label)
+    for label, mean in means.items():
+        ux, _, grid = mean.means()
+        ax.plot(ux, grid[0], marker="o", label=label)
     ax.set_xlabel(name)
     ax.set_ylabel("s")
     ax.grid(alpha=0.3)
@@ -97,66 +73,48 @@ def curve(table: pa.Table, name: str, metrics: Mapping[str, np.ndarray]) -> Figu
     return fig
 
 
-def distributions(table: pa.Table, score: np.ndarray) -> Figure:
+def distributions(hist: Mapping[str, Histogram], n_diverged: int) -> Figure:
     """Histograms of the ``T_a`` of each axis, the score and the largest swing and tilt, over the rows that
     did not diverge (how many did is in each title)."""
-    names = [*HIST_METRICS, "score"]
     fig = Figure(figsize=(10.0, 6.5))
     axes = fig.subplots(3, 3).ravel()
-    kept = ~diverged_rows(table)
-    n_diverged = int(np.sum(~kept))
-    for ax, name in zip(axes, names, strict=False):
-        v = (score if name == "score" else _array(table, name))[kept]
-        finite = v[np.isfinite(v)]
-        missing = v.size - finite.size
-        if finite.size:
-            lo, hi = float(finite.min()), float(finite.max())
-            # Values that differ only in rounding (every flight at the tilt limit): one bar, not 30 empty bins.
-            bins = min(30, max(5, finite.size // 4)) if hi - lo > 1e-9 * max(1.0, abs(hi)) else 1
-            ax.hist(finite, bins=bins, color="#1f4fd8", alpha=0.8)
+    for ax, name in zip(axes, [*HIST_METRICS, "score"], strict=False):
+        h = hist[name]
+        if h.counts is not None and h.edges is not None:
+            ax.hist(h.edges[:-1], bins=h.edges, weights=h.counts, color="#1f4fd8", alpha=0.8)
         title = "sum of T_a (s)" if name == "score" else name
-        notes = [f"{missing} not settled"] if missing and name.startswith("T_a") else []
-        notes += [f"{n_diverged} diverged left out"] if n_diverged else []
+        notes = [f"{h.missing} not settled"] if h.missing and name.startswith("T_a") else []
+        notes += [n for n in [diverged.left_out(n_diverged)] if n]
         ax.set_title(title + (f" ({'; '.join(notes)})" if notes else ""), fontsize=9)
         ax.tick_params(labelsize=7)
     fig.tight_layout()
     return fig
 
 
-def ranked_rows(table: pa.Table, score: np.ndarray, names: list[str]) -> str:
-    order = np.argsort(score, kind="stable")
+def ranked_rows(summary: SweepSummary, names: list[str]) -> str:
     header = ["flight", *names, *(f"T_a.{a}" for a in AXES), "sum T_a", "max_swing_deg", "ok"]
-    diverged_at = (
-        _array(table, "diverged_at")
-        if "diverged_at" in table.column_names
-        else np.full(table.num_rows, np.nan)
-    )
 
-    def rows(idx: np.ndarray) -> list[list[Any]]:
+    def rows(ranked: list[tuple[float, int, dict[str, Any]]]) -> list[list[Any]]:
         out = []
-        for i in idx:
-            rec = {
-                c: table.column(c)[int(i)].as_py()
-                for c in ["flight", *names, *T_A_COLUMNS, "max_swing_deg", "ok"]
-            }
+        for score, _, rec in ranked:
+            gone = diverged.label(rec["diverged_at"])
             out.append(
                 [
                     rec["flight"],
                     *(rec[n] for n in names),
                     *(rec[c] for c in T_A_COLUMNS),
-                    float(score[i]),
-                    rec["max_swing_deg"] if math.isnan(diverged_at[i]) else "diverged",
-                    rec["ok"] if math.isnan(diverged_at[i]) else f"diverged at {diverged_at[i]:.2f} s",
+                    score,
+                    rec["max_swing_deg"] if gone is None else "diverged",
+                    rec["ok"] if gone is None else gone,
                 ]
             )
         return out
 
-    k = min(RANKED_ROWS, table.num_rows)
     return (
         "<h2>Best rows</h2>"
-        + table_html(header, rows(order[:k]))
+        + table_html(header, rows(summary.ranked.best))
         + "<h2>Worst rows</h2>"
-        + table_html(header, rows(order[::-1][:k]))
+        + table_html(header, rows(summary.ranked.worst))
         + '<p class="note">Ranked by the sum of the five T_a; an unsettled axis (–) counts as the duration. '
         "Fly a row again as a full logged flight: <code>swingfree fly --from-sweep DIR --row N</code>.</p>"
     )
@@ -185,12 +143,13 @@ def _values_text(values: list[Any]) -> str:
     return f"{text[0]}, {text[1]}, ..., {text[-1]} ({len(text)} values)"
 
 
-def render_sweep_report(table: pa.Table, info: Mapping[str, Any]) -> str:
+def render_sweep_report(source: Source, info: Mapping[str, Any]) -> str:
+    """The page of the sweep whose table is ``source`` (``sweep.parquet``, or that table in memory)."""
     names = [v["name"] for v in info["vary"]] + [r["name"] for r in info["random"]]
-    score = scores(table, float(info["duration"]))
+    summary = summarise(source, info)
     engine = info.get("engine", {})
-    head = [
-        f"<p>{table.num_rows} of {info['flights']} flights"
+    body = [
+        f"<p>{summary.rows} of {info['flights']} flights"
         + (' <b class="bad">(partial: interrupted)</b>' if info.get("partial") else "")
         + f", engine {html.escape(str(engine.get('name')))}, {info.get('flights_per_s')} flights/s, "
         f"{info.get('simulated_s_per_wall_s')} simulated s per wall s, seed {info['seed']}.</p>",
@@ -199,45 +158,41 @@ def render_sweep_report(table: pa.Table, info: Mapping[str, Any]) -> str:
             [[v["name"], _values_text(v["values"])] for v in info["vary"]]
             + [[r["name"], f"{r['dist']}, {info['samples']} samples per grid point"] for r in info["random"]],
         ),
-        f"<p>Rows ok: {int(np.sum(_array(table, 'ok')))} of {table.num_rows}; diverged (the state left the "
-        f"model; no metrics): {int(np.sum(diverged_rows(table)))}.</p>",
+        f"<p>Rows ok: {summary.ok} of {summary.rows}; diverged (the state left the "
+        f"model; no metrics): {summary.diverged}.</p>",
     ]
-    numeric_vary = [v["name"] for v in info["vary"] if _numeric(table, v["name"]) and len(v["values"]) > 1]
-    body = list(head)
-    if len(numeric_vary) >= 2:
-        x_name, y_name = numeric_vary[0], numeric_vary[1]
+    axes = numeric_names(source, info)
+    if summary.heat:
         body.append("<h2>Heat maps</h2>")
         for key, label in HEAT_METRICS:
-            metric = score if key == "score" else _array(table, key)
             body.append(
                 figure_html(
-                    heat_map(table, x_name, y_name, metric, label),
+                    heat_map(summary.heat[key], axes[0], axes[1], label),
                     f"heat map of {label}",
-                    f"{label}: mean over the other names and samples at each ({x_name}, {y_name})",
+                    f"{label}: mean over the other names and samples at each ({axes[0]}, {axes[1]})",
                 )
             )
-    elif len(numeric_vary) == 1:
-        metrics = {c: _array(table, c) for c in T_A_COLUMNS}
-        body.append("<h2>Adjusting time against " + html.escape(numeric_vary[0]) + "</h2>")
+    elif summary.curve:
+        body.append("<h2>Adjusting time against " + html.escape(axes[0]) + "</h2>")
         body.append(
-            figure_html(
-                curve(table, numeric_vary[0], metrics), "T_a curves", "mean T_a per axis (unsettled omitted)"
-            )
+            figure_html(curve(axes[0], summary.curve), "T_a curves", "mean T_a per axis (unsettled omitted)")
         )
-    if info["random"]:
+    if summary.hist:
         body.append("<h2>Distributions (Monte Carlo)</h2>")
         body.append(
             figure_html(
-                distributions(table, score), "metric histograms", "metric distributions over all rows"
+                distributions(summary.hist, summary.diverged),
+                "metric histograms",
+                "metric distributions over all rows",
             )
         )
-    body.append(ranked_rows(table, score, names))
+    body.append(ranked_rows(summary, names))
     body.append(base_section(info))
     return page(f"Sweep: case {info['case']}, {info['controller']}", "".join(body))
 
 
-def write_sweep_report(path: Path, table: pa.Table, info: Mapping[str, Any]) -> Path:
+def write_sweep_report(path: Path, source: Source, info: Mapping[str, Any]) -> Path:
     tmp = path.with_suffix(".html.tmp")
-    tmp.write_text(render_sweep_report(table, info))
+    tmp.write_text(render_sweep_report(source, info))
     tmp.replace(path)
     return path
