@@ -5,7 +5,8 @@ sample 0 being the configured plant itself and the others drawn with ``m_p`` x L
 U[0.9, 1.1] and every drag coefficient x LogU[0.5, 2] (one factor per plant). All candidates of a run face the
 same plants. A flight's score is the sum of its five ``T_a`` in s (``app.batch.score``: an unsettled axis
 counts as the duration); a candidate's objective is the ``mean``, the ``worst`` or ``cvar:Q`` (the mean of the
-worst fraction Q) of its flights' scores.
+worst fraction Q) of its flights' scores. A flight whose state left the model (``diverged_at``) scores as
+unsettled on every axis; a candidate with such a flight is the best only when every candidate has one.
 
 The search runs over the log of each tuned gain, inside a box within the gain's safe range
 (``core.params`` field metadata) and, for ``eps``, above the largest ``|e(0)|`` of the flights (eq 17). CMA-ES
@@ -19,10 +20,11 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from app.batch.diverged import diverged as diverged_flights
 from app.batch.engines import Engine, run_all
 from app.batch.score import flight_score, mission_penalty, mission_score
 from core.conditions import evaluate
@@ -143,6 +145,13 @@ class Trial:
     worst_score: float
     passes_conditions: bool | None
     wall_s: float
+    #: Its flights whose state left the model (``app.batch.diverged``): scored as unsettled, but such a
+    #: candidate is the best only when every candidate has one.
+    diverged: int = 0
+
+    def ranks_before(self, other: Trial) -> bool:
+        """Whether this candidate is better than ``other``: no diverged flight first, then the objective."""
+        return (self.diverged > 0, self.objective) < (other.diverged > 0, other.objective)
 
 
 @dataclass
@@ -175,10 +184,21 @@ def flight_seed(setup: TuneSetup, flight: int) -> int:
     return int(np.random.SeedSequence([setup.seed, 0x7E, flight]).generate_state(1, dtype=np.uint32)[0])
 
 
+class Evaluation(NamedTuple):
+    """One candidate's result: its objective, mean and worst flight score (s), whether it passes the
+    paper's conditions (None: not asked) and how many of its flights diverged."""
+
+    objective: float
+    mean_score: float
+    worst_score: float
+    passes: bool | None
+    diverged: int
+
+
 def evaluate_generation(
     setup: TuneSetup, engine: Engine, candidates: Sequence[dict[str, float]]
-) -> list[tuple[float, float, float, bool | None]]:
-    """``(objective, mean score, worst score, passes)`` of each candidate: all flown in one engine batch."""
+) -> list[Evaluation]:
+    """The ``Evaluation`` of each candidate: all flown in one engine batch."""
     passes: list[bool | None] = []
     gains_list: list[Gains] = []
     for cand in candidates:
@@ -213,15 +233,20 @@ def evaluate_generation(
         scores = flight_score(columns, np.tile(durations, len(fly))).reshape(len(fly), n)
     # worse than any flown candidate
     penalty = 5.0 * float(durations.max()) * 2.0 if holds is None else 2.0 * mission_penalty(holds)
-    out: list[tuple[float, float, float, bool | None]] = []
+    gone = diverged_flights(columns, len(specs)).reshape(len(fly), n) if fly else np.zeros((0, n), dtype=bool)
+    out: list[Evaluation] = []
     row = 0
     for ok in passes:
         if ok is False:
-            out.append((penalty, math.nan, math.nan, False))
+            out.append(Evaluation(penalty, math.nan, math.nan, False, 0))
             continue
         s = scores[row]
+        out.append(
+            Evaluation(
+                aggregate(s, setup.objective), float(np.mean(s)), float(np.max(s)), ok, int(gone[row].sum())
+            )
+        )
         row += 1
-        out.append((aggregate(s, setup.objective), float(np.mean(s)), float(np.max(s)), ok))
     return out
 
 
@@ -310,15 +335,18 @@ def tune(
             gen_start = time.monotonic()
             candidates = search.ask()
             results = evaluate_generation(setup, engine, candidates)
-            search.tell([r[0] for r in results])
+            search.tell([r.objective for r in results])
             last_gen_s = time.monotonic() - gen_start
             now = time.monotonic() - start
-            for cand, (obj, mean_s, worst_s, ok) in zip(candidates, results, strict=True):
-                trial = Trial(len(run.trials), generation, cand, obj, mean_s, worst_s, ok, round(now, 3))
+            for cand, r in zip(candidates, results, strict=True):
+                trial = Trial(
+                    len(run.trials), generation, cand, r.objective, r.mean_score, r.worst_score, r.passes,
+                    round(now, 3), r.diverged,
+                )  # fmt: skip
                 run.trials.append(trial)
-                if run.best is None or obj < run.best.objective:
+                if run.best is None or trial.ranks_before(run.best):
                     run.best = trial
-            run.flights_flown += sum(1 for r in results if r[3] is not False) * len(setup.flights)
+            run.flights_flown += sum(1 for r in results if r.passes is not False) * len(setup.flights)
             generation += 1
             run.wall_s = now
             if on_generation is not None:

@@ -2,13 +2,16 @@
 
 ``evaluate_cases`` flies each case on its configured plant with both sets of adaptive gains (and the LQR on
 each case for reference) in one engine batch; ``tune.html`` shows the convergence, the gains side by side,
-the metrics of every case for both, the target verdicts and the paper's gain-condition verdicts.
+the metrics of every case for both, the target verdicts and the paper's gain-condition verdicts. A flight
+whose state left the model (``app.batch.diverged``) is marked ``diverged`` in the tables and counted in the
+titles, and a candidate with one is left out of the convergence plot (counted in its title).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import html
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -18,6 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from matplotlib.figure import Figure
 
+from app.batch import diverged
 from app.batch.engines import Engine, run_all
 from app.batch.html_page import RawHtml, figure_html, fmt, page, table_html
 from app.batch.tune import TuneRun, TuneSetup
@@ -89,6 +93,7 @@ def target_rows(results: Mapping[int, Mapping[str, Mapping[str, float]]]) -> lis
         for ref_name, ref in refs:
             if ref is None:
                 continue
+            at = res["tuned"].get(diverged.COLUMN, math.nan)
             for axis, target in zip(AXES, ref, strict=True):
                 v = res["tuned"][f"T_a.{axis}"]
                 rows.append(
@@ -100,6 +105,7 @@ def target_rows(results: Mapping[int, Mapping[str, Mapping[str, float]]]) -> lis
                         "tuned": v,
                         "margin": target - v if np.isfinite(v) else float("nan"),
                         "met": beats(v, target),
+                        "diverged_at": float(at) if math.isfinite(at) else None,
                     }
                 )
     return rows
@@ -118,6 +124,7 @@ def trials_table(run: TuneRun, names: Sequence[str]) -> pa.Table:
     cols["mean_score"] = pa.array([x.mean_score for x in t], pa.float64())
     cols["worst_score"] = pa.array([x.worst_score for x in t], pa.float64())
     cols["passes_conditions"] = pa.array([x.passes_conditions for x in t], pa.bool_())
+    cols["diverged"] = pa.array([x.diverged for x in t], pa.int64())
     cols["wall_s"] = pa.array([x.wall_s for x in t], pa.float64())
     return pa.table(cols)
 
@@ -127,24 +134,40 @@ def write_trials(path: Path, run: TuneRun, names: Sequence[str]) -> None:
 
 
 def convergence_figure(run: TuneRun) -> Figure:
+    """The objective of each candidate and the best so far, over the candidates none of whose flights
+    diverged (how many had one is in the title: their objective scores no real flight)."""
     obj = np.array([x.objective for x in run.trials])
+    kept = np.array([x.diverged == 0 for x in run.trials], dtype=bool)
     fig = Figure(figsize=(7.5, 4.0))
     ax = fig.add_subplot()
-    if obj.size:
-        ax.scatter(np.arange(obj.size), obj, s=4, alpha=0.35, color="#7f7f7f", label="candidate")
-        ax.plot(np.minimum.accumulate(obj), color="#1f4fd8", label="best so far")
-        finite = obj[np.isfinite(obj)]
+    if kept.any():
+        trial = np.arange(obj.size)
+        ax.scatter(trial[kept], obj[kept], s=4, alpha=0.35, color="#7f7f7f", label="candidate")
+        ax.plot(trial[kept], np.minimum.accumulate(obj[kept]), color="#1f4fd8", label="best so far")
+        finite = obj[kept & np.isfinite(obj)]
         if finite.size:
             ax.set_ylim(0.9 * float(finite.min()), float(np.percentile(finite, 90)) * 1.1)
+        ax.legend()
+    note = diverged.left_out(int(np.sum(~kept)), "candidates with a diverged flight")
+    if note:
+        ax.set_title(note, fontsize=9)
     ax.set_xlabel("trial")
     ax.set_ylabel("objective (s)")
     ax.grid(alpha=0.3)
-    ax.legend()
     return fig
 
 
 def _metric_value(res: Mapping[str, float], row: str, axis: str) -> float:
     return res[f"{row}.{axis}"]
+
+
+def _diverged_at(res: Mapping[str, float]) -> str | None:
+    """``diverged at T s`` for a flight whose state left the model, else None."""
+    return diverged.label(res.get(diverged.COLUMN))
+
+
+def _bad(text: str) -> RawHtml:
+    return RawHtml(f'<span class="bad">{html.escape(text)}</span>')
 
 
 def case_tables(results: Mapping[int, Mapping[str, Mapping[str, float]]]) -> str:
@@ -155,10 +178,13 @@ def case_tables(results: Mapping[int, Mapping[str, Mapping[str, float]]]) -> str
         for row in METRIC_ROWS:
             for who in ("default", "tuned", "lqr"):
                 label = {"default": "adaptive, default", "tuned": "adaptive, tuned", "lqr": "LQR"}[who]
+                gone = _diverged_at(res[who])
                 cells: list[Any] = []
                 for axis in AXES:
                     v = _metric_value(res[who], row, axis)
-                    if row == "T_a" and who == "tuned" and n in PAPER_ADAPTIVE_T_A:
+                    if gone is not None:  # no metric measures a flight that left the model
+                        cells.append(_bad("diverged"))
+                    elif row == "T_a" and who == "tuned" and n in PAPER_ADAPTIVE_T_A:
                         target = PAPER_ADAPTIVE_T_A[n][AXES.index(axis)]
                         cls = "good" if beats(v, target) else "bad"
                         cells.append(RawHtml(f'<span class="{cls}">{fmt(v)}</span>'))
@@ -169,10 +195,19 @@ def case_tables(results: Mapping[int, Mapping[str, Mapping[str, float]]]) -> str
             rows.append(["T_a", "paper, adaptive", *PAPER_ADAPTIVE_T_A[n]])
         if n == 1:
             rows.append(["T_a", "our LQR (issue 9)", *OUR_LQR_CASE1_T_A])
-        ok = " ".join(f"{w}: {'ok' if res[w]['ok'] else 'NOT ok'}" for w in ("default", "tuned", "lqr"))
+        ok = " ".join(
+            f"{w}: {_diverged_at(res[w]) or ('ok' if res[w]['ok'] else 'NOT ok')}"
+            for w in ("default", "tuned", "lqr")
+        )
+        swing = (
+            "the tuned flight diverged"
+            if _diverged_at(res["tuned"])
+            else f"max swing tuned {res['tuned']['max_swing_deg']:.3g} deg, max tilt {res['tuned']['max_tilt_deg']:.3g} deg"
+        )
+        n_gone = sum(_diverged_at(res[w]) is not None for w in ("default", "tuned", "lqr"))
+        title = f"Case {n}" + (f" ({n_gone} of 3 flights diverged)" if n_gone else "")
         parts.append(
-            f"<h3>Case {n}</h3>" + table_html(header, rows, left=2) + f'<p class="note">{ok}; '
-            f"max swing tuned {res['tuned']['max_swing_deg']:.3g} deg, max tilt {res['tuned']['max_tilt_deg']:.3g} deg.</p>"
+            f"<h3>{title}</h3>" + table_html(header, rows, left=2) + f'<p class="note">{ok}; {swing}.</p>'
         )
     return "".join(parts)
 
@@ -210,12 +245,17 @@ def render_tune_report(
     tuned = Gains(**{**as_dict(setup.base_gains), **(run.best.gains if run.best else {})})
     targets = target_rows(results)
     met = sum(r["met"] for r in targets)
+    n_gone = sum(t.diverged > 0 for t in run.trials)
     body = [
         f"<p>{len(run.trials)} candidates ({html.escape(str(info['sampler']))}, objective "
         f"{html.escape(str(info['objective']))}) in {run.wall_s:.1f} s, {run.flights_flown} flights of "
         f"{len(setup.flights)} per candidate (cases {', '.join(map(str, cases))}, {info['samples']} plants each, "
         f"limits {html.escape(str(info['limits']))}), seed {info['seed']}"
         + (' <b class="bad">(interrupted)</b>' if run.interrupted else "")
+        + ".</p>",
+        f"<p>Candidates with a diverged flight (the state left the model; scored as unsettled, left out of the "
+        f"plot): {n_gone} of {len(run.trials)}"
+        + (f'; the best has <b class="bad">{run.best.diverged}</b>' if run.best and run.best.diverged else "")
         + ".</p>",
         f"<p>Best objective {fmt(run.best.objective if run.best else None)} s. Targets met: <b>{met} of {len(targets)}</b> "
         "(tuned T_a below the paper's adaptive T_a on every axis of each case, and below our LQR on case 1).</p>",
@@ -236,7 +276,15 @@ def render_tune_report(
         table_html(
             ["case", "reference", "axis", "target T_a (s)", "tuned T_a (s)", "margin (s)", "met"],
             [
-                [r["case"], r["reference"], r["axis"], r["target"], r["tuned"], r["margin"], r["met"]]
+                [
+                    r["case"],
+                    r["reference"],
+                    r["axis"],
+                    r["target"],
+                    r["tuned"] if r["diverged_at"] is None else _bad(str(diverged.label(r["diverged_at"]))),
+                    r["margin"],
+                    r["met"],
+                ]
                 for r in targets
             ],
             left=3,

@@ -121,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         return run_mission(args)
     import numpy as np
 
+    from app.batch.diverged import label
     from app.batch.engines import make_engine
     from app.batch.tune import (
         TuneSetup,
@@ -216,8 +217,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"targets met: {len(met)} of {len(info['targets'])}")
     for r in info["targets"]:
         mark = "ok " if r["met"] else "MISS"
+        tuned_t_a = label(r["diverged_at"]) or f"{r['tuned']:7.3f} s"
         print(
-            f"  {mark} case {r['case']} {r['reference']:<14} {r['axis']:<8} tuned {r['tuned']:7.3f} s  target {r['target']:7.3f} s"
+            f"  {mark} case {r['case']} {r['reference']:<14} {r['axis']:<8} tuned {tuned_t_a}  target {r['target']:7.3f} s"
         )
     print(f"gains: {out / 'tuned.toml'}")
     print(f"trials: {out / 'trials.parquet'}")
