@@ -11,11 +11,13 @@ Prints, in simulated seconds per wall second (``x real time`` for one flight):
   Python station (``fly_supervised``) it replaces;
 - batches of 100, 1000 and 10,000 flights (``core.engine.run_batch``, case 1 with varied gains), and of 1000
   under vehicle limits: the law alone under the limits, and as the station flies them (sweeps and tune);
+- ``swingfree sweep`` of N flights beside the bare batch of the same N specs, turn about (``sweep_speed.py``);
 - the compile time cold (an empty ``NUMBA_CACHE_DIR``) and from the cache (a second process);
 - one adaptive step through the public API (``AdaptiveController.step``) beside the baseline's.
 
 Targets (2-core machine): one flight >= 2000x; fly of 120 s >= 300x including the log; batch of 1000
->= 15,000 simulated s per wall s; from the cache, a second run starts in < 2 s.
+>= 15,000 simulated s per wall s, as the station too (issue 27); a sweep >= 0.9 of the batch it flies;
+from the cache, a second run starts in < 2 s.
 Usage: .venv/bin/python benchmarks/batch_speed.py [--quick]   (the machine is shared: the load is printed)
 """
 
@@ -34,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import sweep_speed  # benchmarks/sweep_speed.py, beside this file
 
 from app.recording.flight_result import FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
@@ -484,9 +487,13 @@ def main() -> None:
     )
     specs = batch_specs(1000, limits="vehicle", station=True)
     wall = best_of(2, lambda: run_batch(specs))
+    rate = 30_000.0 / wall
+    verdict = "met" if rate >= 15_000 else f"NOT met ({rate / 15_000:.2f} of it)"
     print(
-        f"batch of   1000 flights, as the station (sweeps):   {30_000.0 / wall:9.0f} simulated s per wall s"
+        f"batch of   1000 flights, as the station (sweeps):   {rate:9.0f} simulated s per wall s   target >= 15,000: {verdict}"
     )
+    rounds, costs = sweep_speed.measure(500 if args.quick else 2000, 10.0, 3)
+    print("\n".join(sweep_speed.report(rounds, costs, 500 if args.quick else 2000, 10.0)))
     one_thread = best_of(1, lambda: run_batch(batch_specs(200), threads=1))
     print(
         f"batch of    200 flights on one thread:              {6_000.0 / one_thread:9.0f} simulated s per wall s"
