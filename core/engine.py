@@ -413,7 +413,8 @@ def _sanitized(summary: Array, supervised: bool) -> int:
 
 
 def run_flight(spec: FlightSpec) -> FlightArrays:
-    """Fly one spec in compiled code and return every control tick (``ParameterError`` if invalid)."""
+    """Fly one spec in compiled code and return every control tick (``ParameterError`` if invalid); in
+    bounded memory, chunk by chunk: ``core.compiled_flight.CompiledFlight``."""
     rec = flight_records([spec])
     sc = spec.scenario
     n = flight_ticks(sc.duration, sc.control_rate) + 1
@@ -432,6 +433,18 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
             ticks = ticks[: int(mission_out[MO_ROWS])]
     else:
         fly(rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], metric_bands(), summary[0], ticks)
+    return flight_arrays(ticks, spec, on, summary, mission_out, rec.n_legs)
+
+
+def flight_arrays(
+    ticks: Array, spec: FlightSpec, on: bool, summary: Array | None, mission_out: Array, n_legs: int
+) -> FlightArrays:
+    """The record rows ``ticks`` (``C_*``) of a flight of ``spec`` (``on``: supervised) as ``FlightArrays``,
+    with the flight's summary record (a row of ``R_*``; None: not flown to its end yet, an empty summary)
+    and, for a mission, its outcome from ``mission_out``."""
+    sc = spec.scenario
+    flies = sc.mission is not None
+    row = summary_row(BatchSummary(columns=_columns(summary)), 0) if summary is not None else {}
     return FlightArrays(
         t=ticks[:, lay.C_T].copy(),
         q=ticks[:, lay.C_Q : lay.C_Q + 5].copy(),
@@ -446,10 +459,10 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
         true_q=ticks[:, lay.C_TRUE : lay.C_TRUE + 5].copy() if on else None,
         true_dq=ticks[:, lay.C_TRUE + 5 : lay.C_TRUE + 10].copy() if on else None,
         gains=sc.gains,
-        summary=summary_row(BatchSummary(columns=_columns(summary)), 0),
+        summary=row,
         tension=ticks[:, lay.C_TENSION].copy(),
         slack=ticks[:, lay.C_SLACK] != 0.0,
-        sanitized_ticks=_sanitized(summary[0], on),
+        sanitized_ticks=_sanitized(summary[0], on) if summary is not None else 0,
         leg=ticks[:, lay.C_LEG].astype(np.int64) if flies else None,
-        mission=mission_outcome(mission_out, rec.n_legs) if flies else None,
+        mission=mission_outcome(mission_out, n_legs) if flies and summary is not None else None,
     )

@@ -3,7 +3,9 @@
 Per control tick (``1 / control_rate`` s): the disturbance (a step in the swing rates) once its time has
 come, the law on the true state, the vehicle limits when asked for, the metrics of the tick, then the plant
 over the tick (RK4 substeps at ``physics_rate``). The same order as the step-by-step simulator, so both fly
-the same trajectory. Optionally every tick is written to a record array (``core.engine.run_flight``).
+the same trajectory. Optionally every tick is written to a record array (``core.engine.run_flight``), in
+chunks: the loop's state lives in a record of its own (``core.kernels.flight_state``), so the flight can
+stop when the record is full and fly on from there.
 """
 
 from __future__ import annotations
@@ -13,22 +15,39 @@ import math
 import numpy as np
 
 from core.kernels.attitude import limit_force
+from core.kernels.flight_state import (
+    FS_ACC,
+    FS_AT_LIMIT_TICKS,
+    FS_ATTITUDE,
+    FS_DIVERGED_AT,
+    FS_DONE,
+    FS_EST,
+    FS_I,
+    FS_KICKED,
+    FS_MAX_SWING,
+    FS_MAX_TILT,
+    FS_MIN_TILT_COS,
+    FS_MP_FINAL,
+    FS_OK,
+    FS_SLACK_TICKS,
+    FS_T_END,
+    FS_X,
+    FS_XH,
+    N_ACC,
+    N_FLIGHT_STATE,
+    WIND_RATE,
+    flight_wind,
+    get4,
+    get10,
+    new_flight_state,
+    put,
+)
 from core.kernels.integrate import (
     substeps,
 )
 from core.kernels.jit import inline_kernel, kernel, parallel_kernel, prange
 from core.kernels.laws import adaptive_step, lqr_force
 from core.kernels.layout import (
-    C_AT_LIMIT,
-    C_DQ,
-    C_EST,
-    C_FORCE,
-    C_Q,
-    C_SLACK,
-    C_T,
-    C_TARGET,
-    C_TENSION,
-    C_TILT,
     CONTROLLER_ADAPTIVE,
     N_AXES,
     N_RECORD,
@@ -47,11 +66,8 @@ from core.kernels.layout import (
     S_CONTROLLER,
     S_DIST_DGX,
     S_DIST_DGY,
-    S_DIST_ON,
     S_DIST_T,
-    S_DQ0,
     S_DURATION,
-    S_EST0,
     S_HYBRID,
     S_LAW_G,
     S_LAW_M_Q,
@@ -59,33 +75,24 @@ from core.kernels.layout import (
     S_LQR_WEIGHT,
     S_PHYSICS_RATE,
     S_PLANT_MODEL,
-    S_Q0,
     S_RICH,
-    S_SEED,
     S_T0,
     S_TARGET,
     S_THRUST_MAX,
     S_TILT_MAX,
     S_VEHICLE_LIMITS,
-    S_WIND,
-    S_XH0,
-    S_XH0_ON,
-    S_YAW,
 )
-from core.kernels.metrics import add_tick, finish, new_accumulators
+from core.kernels.metrics import N_ACCUMULATORS, add_tick, finish
 from core.kernels.plant_tick import plant_advance, plant_inputs
-from core.kernels.quat import level_attitude
+from core.kernels.record import write_row
 from core.kernels.slack import (
     N_HYBRID,
     hybrid_coordinates,
     hybrid_kick,
 )
-from core.kernels.wind import N_WIND, wind_series
 from core.metrics import TAIL_SECONDS
 
 DEG = 180.0 / math.pi
-#: The rate the wind is drawn at (Hz), as ``core.wind.WIND_RATE``.
-WIND_RATE = 100.0
 #: Swing angle (deg) beyond which a flight is not ``ok``: the model is singular at 90 deg.
 SWING_LIMIT_DEG = 89.0
 
@@ -128,23 +135,29 @@ def plant_values(plant: np.ndarray) -> tuple[float, ...]:
 
 
 @kernel
-def fly(
+def fly_chunk(
     setup: np.ndarray,
     plant: np.ndarray,
     gains: np.ndarray,
     lqr_gain: np.ndarray,
     bands: np.ndarray,
+    series: np.ndarray,
+    state: np.ndarray,
     summary: np.ndarray,
     record: np.ndarray,
-) -> None:
-    """Fly one flight of the set-up record ``setup`` (``S_*``) on the plant record ``plant`` (``P_*``) with the
-    gain record ``gains`` (``G_*``) or the flattened LQR ``lqr_gain``; write its summary (``R_*``) into
-    ``summary``. ``bands``: the metric thresholds per axis (m, m, m, deg, deg). ``record``: one row per tick
-    (``C_*``) to fill, or an array with no rows to keep nothing."""
+) -> int:
+    """Fly the flight of the set-up record ``setup`` (``S_*``) on the plant record ``plant`` (``P_*``) with the
+    gain record ``gains`` (``G_*``) or the flattened LQR ``lqr_gain``, through the wind ``series``
+    (``core.kernels.flight_state.flight_wind``), from the loop state ``state`` (``FS_*``; ``new_flight_state``
+    at the start) on: until ``record`` (one row per tick, ``C_*``) is full or the flight ends. Returns the
+    rows written; ``state`` holds where it stopped, so the next call flies on from there. At the end
+    (``state[FS_DONE]``) the summary (``R_*``) is written into ``summary``. ``bands``: the metric thresholds
+    per axis (m, m, m, deg, deg). A ``record`` with no rows keeps nothing and flies the whole flight."""
     dt = 1.0 / setup[S_CONTROL_RATE]
     physics_dt = 1.0 / setup[S_PHYSICS_RATE]
     n_ticks = flight_ticks(setup[S_DURATION], setup[S_CONTROL_RATE])
-    keep = record.shape[0] > 0
+    room = record.shape[0]
+    keep = room > 0
     t0 = setup[S_T0]
     t_end = n_ticks * dt
     tail_start = t_end - TAIL_SECONDS
@@ -155,55 +168,29 @@ def fly(
     vehicle = setup[S_VEHICLE_LIMITS] != 0.0
     tilt_max, thrust_max = setup[S_TILT_MAX], setup[S_THRUST_MAX]
     lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
-    yaw = setup[S_YAW]
     target = (setup[S_TARGET], setup[S_TARGET + 1], setup[S_TARGET + 2])
-    x = (
-        setup[S_Q0],
-        setup[S_Q0 + 1],
-        setup[S_Q0 + 2],
-        setup[S_Q0 + 3],
-        setup[S_Q0 + 4],
-        setup[S_DQ0],
-        setup[S_DQ0 + 1],
-        setup[S_DQ0 + 2],
-        setup[S_DQ0 + 3],
-        setup[S_DQ0 + 4],
-    )
-    attitude = level_attitude(yaw)
     nan = math.nan
-    est = (setup[S_EST0], setup[S_EST0 + 1], setup[S_EST0 + 2], setup[S_EST0 + 3])
-    kicked = setup[S_DIST_ON] == 0.0
-    acc = new_accumulators()
-    ok = True
-    max_swing = 0.0
-    diverged_at = nan
-    max_tilt = 0.0  # rad, of the attitude plant's tilts
-    min_tilt_cos = 1.0  # of the commanded force's tilts (without the attitude plant)
     # tilt > tilt_max (1 + 1e-12), in cosines (tilt_max in [0, pi]).
     tilt_cos_limit = math.cos(min(math.pi, tilt_max * (1.0 + 1e-12)))
-    at_limit_ticks = 0
-    mp_final = nan
-    # The richer plant (wind, a cable that can go slack): its own state, the wind drawn for the whole flight.
     rich, hybrid = setup[S_RICH] != 0.0, setup[S_HYBRID] != 0.0
     wind_dt = 1.0 / WIND_RATE
-    if rich:
-        n_wind = int(setup[S_DURATION] / wind_dt) + 2
-        series = wind_series(setup[S_WIND : S_WIND + N_WIND], int(setup[S_SEED]), n_wind, wind_dt)
-    else:
-        series = np.zeros((1, 3))
-    xh = np.zeros(N_HYBRID)
-    for j in range(10):
-        xh[j] = x[j]
-    if rich and setup[S_XH0_ON] != 0.0:  # a floor: the start of ``core.cable.floor_start``
-        for j in range(N_HYBRID):
-            xh[j] = setup[S_XH0 + j]
-        x = hybrid_coordinates(xh)
     n_sub = substeps(dt, physics_dt)
-    slack_ticks = 0
     # The plant's constants as values, not loads from an array that the loop's stores might alias: the
     # compiler can then keep them (and their reciprocals in the model) out of the tick.
     pl = plant_values(plant)
-    for i in range(n_ticks + 1):
+    # The loop state (``core.kernels.flight_state``), into locals and fresh arrays for the loop.
+    i = int(state[FS_I])
+    x, attitude, est = get10(state, FS_X), get4(state, FS_ATTITUDE), get4(state, FS_EST)
+    xh = state[FS_XH : FS_XH + N_HYBRID].copy()
+    acc = state[FS_ACC : FS_ACC + N_ACC].copy().reshape((N_AXES, N_ACCUMULATORS))
+    kicked, ok = state[FS_KICKED] != 0.0, state[FS_OK] != 0.0
+    max_swing, diverged_at, max_tilt = state[FS_MAX_SWING], state[FS_DIVERGED_AT], state[FS_MAX_TILT]
+    min_tilt_cos, mp_final = state[FS_MIN_TILT_COS], state[FS_MP_FINAL]
+    at_limit_ticks, slack_ticks = int(state[FS_AT_LIMIT_TICKS]), int(state[FS_SLACK_TICKS])
+    r = 0
+    while i <= n_ticks:
+        if keep and r == room:
+            break  # the record is full: the caller takes it and calls again
         t = i * dt
         if rich and not kicked and t >= setup[S_DIST_T] - 1e-12:
             hybrid_kick(xh, setup[S_DIST_DGX], setup[S_DIST_DGY])
@@ -275,20 +262,12 @@ def fly(
             for axis in range(3, 5):
                 deg = x[axis] * DEG
                 add_tick(acc, axis, t, deg, deg, bands[axis], in_tail)
-        if keep:  # indexed in 2-D: a row view per tick would cost two atomic reference counts
-            record[i, C_T] = t
-            for j in range(5):
-                record[i, C_Q + j] = x[j]
-                record[i, C_DQ + j] = x[5 + j]
-            for j in range(3):
-                record[i, C_TARGET + j] = target[j]
-                record[i, C_FORCE + j] = force[j]
-            for j in range(4):
-                record[i, C_EST + j] = shown[j]
-            record[i, C_TILT] = tilt if lag else math.acos(tilt_cos)
-            record[i, C_AT_LIMIT] = 1.0 if at_limit else 0.0
-            record[i, C_TENSION] = tension
-            record[i, C_SLACK] = 1.0 if slack else 0.0
+        if keep:
+            tilt_row = tilt if lag else math.acos(tilt_cos)
+            write_row(
+                record, r, t, q, dq, target, force, shown, tilt_row, at_limit, tension, slack, 0.0, 0, x
+            )
+            r += 1
         if i < n_ticks:
             x, xh, attitude = plant_advance(
                 x,
@@ -311,6 +290,20 @@ def fly(
                 physics_dt,
                 n_sub,
             )
+        i += 1
+    state[FS_I] = i
+    put(state, FS_X, x)
+    put(state, FS_ATTITUDE, attitude)
+    put(state, FS_EST, est)
+    state[FS_XH : FS_XH + N_HYBRID] = xh
+    state[FS_ACC : FS_ACC + N_ACC] = acc.ravel()
+    state[FS_KICKED], state[FS_OK] = 1.0 if kicked else 0.0, 1.0 if ok else 0.0
+    state[FS_MAX_SWING], state[FS_DIVERGED_AT], state[FS_MAX_TILT] = max_swing, diverged_at, max_tilt
+    state[FS_MIN_TILT_COS], state[FS_MP_FINAL] = min_tilt_cos, mp_final
+    state[FS_AT_LIMIT_TICKS], state[FS_SLACK_TICKS] = at_limit_ticks, slack_ticks
+    if i <= n_ticks:
+        return r
+    state[FS_DONE], state[FS_T_END] = 1.0, t_end
     finish(acc, t0, t_end, summary)
     diverged(summary, diverged_at)
     summary[R_MP_HAT_FINAL] = mp_final
@@ -319,6 +312,23 @@ def fly(
     summary[R_LIMIT_FRACTION] = at_limit_ticks / (n_ticks + 1)
     summary[R_OK] = 1.0 if ok and max_swing < SWING_LIMIT_DEG else 0.0
     summary[R_SLACK_FRACTION] = slack_ticks / (n_ticks + 1)
+    return r
+
+
+@kernel
+def fly(
+    setup: np.ndarray,
+    plant: np.ndarray,
+    gains: np.ndarray,
+    lqr_gain: np.ndarray,
+    bands: np.ndarray,
+    summary: np.ndarray,
+    record: np.ndarray,
+) -> None:
+    """``fly_chunk`` over the whole flight in one call: its summary into ``summary`` and, if ``record`` has
+    rows (one per tick, ``n_ticks + 1``), every tick; an array with no rows keeps nothing."""
+    state = new_flight_state(setup, N_FLIGHT_STATE)
+    fly_chunk(setup, plant, gains, lqr_gain, bands, flight_wind(setup), state, summary, record)
 
 
 @inline_kernel

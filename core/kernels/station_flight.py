@@ -15,7 +15,9 @@ the record starts at the first tick; step 1 is then only that):
    control period (``core.kernels.plant_tick``); the scenario's disturbance falls on its clock.
 
 The record ends ``n_ticks`` control periods after the first accepted frame (``n_ticks + 1`` rows). Its
-metrics (the summary) are those ``swingfree fly`` writes: on the measurement the controller used.
+metrics (the summary) are those ``swingfree fly`` writes: on the measurement the controller used. The loop's
+state lives in a record (``core.kernels.flight_state``): the flight stops when its record buffer is full and
+flies on from there when called again (``core.compiled_flight``), the very same ticks.
 """
 
 from __future__ import annotations
@@ -24,25 +26,16 @@ import math
 
 import numpy as np
 
+from core.kernels import flight_state as fs
 from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, diverged, flight_ticks, plant_values
+from core.kernels.flight_state import F_ARRIVAL, F_PAYLOAD, F_PAYLOAD_VALID, F_QUAD, F_SEQ, F_T
 from core.kernels.integrate import substeps
 from core.kernels.jit import inline_kernel, kernel
 from core.kernels.laws import adaptive_step, lqr_force
 from core.kernels.layout import (
-    C_AT_LIMIT,
-    C_DQ,
-    C_EST,
-    C_FORCE,
-    C_LEG,
-    C_MODE,
-    C_Q,
-    C_SLACK,
-    C_T,
-    C_TARGET,
-    C_TENSION,
-    C_TILT,
-    C_TRUE,
     CONTROLLER_ADAPTIVE,
+    N_AXES,
+    N_GAINS,
     P_FLOOR,
     P_L,
     PLANT_ATTITUDE,
@@ -58,11 +51,8 @@ from core.kernels.layout import (
     S_CONTROLLER,
     S_DIST_DGX,
     S_DIST_DGY,
-    S_DIST_ON,
     S_DIST_T,
-    S_DQ0,
     S_DURATION,
-    S_EST0,
     S_HYBRID,
     S_LAW_G,
     S_LAW_M_Q,
@@ -70,33 +60,26 @@ from core.kernels.layout import (
     S_LQR_WEIGHT,
     S_PHYSICS_RATE,
     S_PLANT_MODEL,
-    S_Q0,
     S_RICH,
-    S_SEED,
     S_T0,
-    S_TARGET,
-    S_WIND,
-    S_XH0,
-    S_XH0_ON,
-    S_YAW,
 )
-from core.kernels.metrics import add_tick, finish, new_accumulators
-from core.kernels.mission import M_LEGS, M_N_LEGS, PS_DONE, PS_FORCE_Z, PS_PHASE, initial_phase_state
+from core.kernels.metrics import N_ACCUMULATORS, add_tick, finish
+from core.kernels.mission import M_LEGS, M_N_LEGS, N_PHASE_STATE, PS_DONE, PS_FORCE_Z, PS_PHASE
 from core.kernels.mission_tick import (
     MO_DONE,
     MO_DONE_T,
     MO_PHASE,
     MO_ROWS,
+    N_RUN,
     close_run,
     count_failsafe,
     exempt_swing,
     leg_tick,
     mission_out_start,
     mission_tick,
-    new_run,
 )
 from core.kernels.plant_tick import plant_advance, plant_inputs
-from core.kernels.quat import level_attitude
+from core.kernels.record import write_row
 from core.kernels.slack import N_HYBRID, TAUT, X_MODE, hybrid_coordinates, hybrid_kick
 from core.kernels.supervision import (
     GATE_ACCEPTED,
@@ -105,6 +88,7 @@ from core.kernels.supervision import (
     MODE_IDLE,
     MODE_LAND,
     MODE_TRACK,
+    N_ESTIMATOR,
     N_GATE,
     N_SAFETY,
     SF_HOLD_ON,
@@ -128,17 +112,14 @@ from core.kernels.supervision import (
     command_limit,
     estimator_restart,
     estimator_update,
-    gate_fresh,
     gate_sample,
     hold_or_land_force,
     hover_weight,
     in_window,
     measurement,
     mocap_gauss,
-    new_estimator,
     safety_step,
 )
-from core.kernels.wind import N_WIND, wind_series
 from core.metrics import TAIL_SECONDS
 
 
@@ -155,126 +136,100 @@ def _payload_at(
     return x[0] + length * sx * cy, x[1] + length * sy, x[2] - length * cx * cy
 
 
-# A queued frame: arrival (s), sender time (s), seq, quadrotor x, y, z, payload x, y, z (m), payload valid.
-F_ARRIVAL, F_T, F_SEQ, F_QUAD, F_PAYLOAD, F_PAYLOAD_VALID = 0, 1, 2, 3, 6, 9
-N_FRAME = 10
-
-
 @kernel
-def fly_supervised(
+def fly_supervised_chunk(
     setup: np.ndarray,
     plant: np.ndarray,
     gains: np.ndarray,
     lqr_gain: np.ndarray,
     sup: np.ndarray,
     bands: np.ndarray,
+    series: np.ndarray,
+    state: np.ndarray,
     summary: np.ndarray,
     record: np.ndarray,
     mission: np.ndarray,
     mission_out: np.ndarray,
-) -> None:
+) -> int:
     """Fly one supervised flight (the module docstring) of ``setup`` (``S_*``) on ``plant`` (``P_*``) with
-    ``gains`` (``G_*``) or ``lqr_gain``, supervised as the record ``sup`` (``V_*``) says; write its summary
-    (``R_*``) into ``summary`` and, if ``record`` has rows, every recorded tick (``C_*``).
+    ``gains`` (``G_*``) or ``lqr_gain``, supervised as the record ``sup`` (``V_*``) says, through the wind
+    ``series`` (``core.kernels.flight_state.flight_wind``), from the loop state ``state`` on
+    (``core.kernels.flight_state.new_station_state`` at the start): until ``record`` (one row per recorded
+    tick, ``C_*``) is full or the flight ends. Returns the rows written; ``state`` holds where it stopped, so
+    the next call flies on. At the end (``FS_DONE``) the summary (``R_*``) is written into ``summary``.
+    A ``record`` with no rows keeps nothing and flies the whole flight.
 
     With a mission (``mission``, ``core.kernels.mission.M_*``; an empty or leg-less record: none) the
     flight goes through its phases as ``core.loop`` does (``core.kernels.mission_tick``), writes the
-    mission's output (``MO_*``) into ``mission_out`` and ends as ``fly_station`` does: at the duration, or
-    ``control_rate`` ticks after the mission is done. The payload the phases measure: its true position
-    (``V_TRUTH``), else that of the last accepted frame."""
+    mission's output (``MO_*``) into ``mission_out`` (the same array from call to call) and ends as
+    ``fly_station`` does: at the duration, or ``control_rate`` ticks after the mission is done. The payload
+    the phases measure: its true position (``V_TRUTH``), else that of the last accepted frame."""
     dt = 1.0 / setup[S_CONTROL_RATE]
     physics_dt = 1.0 / setup[S_PHYSICS_RATE]
     n_ticks = flight_ticks(setup[S_DURATION], setup[S_CONTROL_RATE])
     n_sub = substeps(dt, physics_dt)
-    keep = record.shape[0] > 0
+    room = record.shape[0]
+    keep = room > 0
     t0 = setup[S_T0]
     adaptive = setup[S_CONTROLLER] == CONTROLLER_ADAPTIVE
     literal = setup[S_LITERAL_BARRIER] != 0.0
     in_z = setup[S_BARRIER_IN_Z] != 0.0
     m_q, g, weight_lqr = setup[S_LAW_M_Q], setup[S_LAW_G], setup[S_LQR_WEIGHT]
     lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
-    target = (setup[S_TARGET], setup[S_TARGET + 1], setup[S_TARGET + 2])
     length = plant[P_L]
     pl = plant_values(plant)  # values the compiler can keep out of the tick (``core.kernels.flight.fly``)
     nan = math.nan
     flies_mission = mission.shape[0] > M_LEGS and mission[M_N_LEGS] > 0.0
-    law_gains = gains.copy()
-    ps = initial_phase_state(mission) if flies_mission else np.zeros(1)
-    run, leg_acc = new_run()
-    if flies_mission:
-        mission_out_start(mission_out)
-    p_meas = (nan, nan, nan)
-    done_at = -1
-    t_last = 0.0
-    out_mode = MODE_IDLE
-    # The plant, on its stand until the first command that is not idle.
-    x = (
-        setup[S_Q0],
-        setup[S_Q0 + 1],
-        setup[S_Q0 + 2],
-        setup[S_Q0 + 3],
-        setup[S_Q0 + 4],
-        setup[S_DQ0],
-        setup[S_DQ0 + 1],
-        setup[S_DQ0 + 2],
-        setup[S_DQ0 + 3],
-        setup[S_DQ0 + 4],
-    )
-    attitude = level_attitude(setup[S_YAW])
     rich, hybrid = setup[S_RICH] != 0.0, setup[S_HYBRID] != 0.0
     floor = rich and plant[P_FLOOR] != 0.0
     wind_dt = 1.0 / WIND_RATE
-    if rich:
-        n_wind = int(setup[S_DURATION] / wind_dt) + 2
-        series = wind_series(setup[S_WIND : S_WIND + N_WIND], int(setup[S_SEED]), n_wind, wind_dt)
-    else:
-        series = np.zeros((1, 3))
-    xh = np.zeros(N_HYBRID)
-    for j in range(10):
-        xh[j] = x[j]
-    if rich and setup[S_XH0_ON] != 0.0:  # a floor: the start of ``core.cable.floor_start``
-        for j in range(N_HYBRID):
-            xh[j] = setup[S_XH0 + j]
-        x = hybrid_coordinates(xh)
-    active = False
-    steps = 0
-    t_plant = 0.0
-    kicked = setup[S_DIST_ON] == 0.0
-    # The mocap: frames in flight, the gate, the estimator and the ages' receiver times.
     truth = sup[V_TRUTH] != 0.0
     latency, sigma, seed = sup[V_LATENCY], sup[V_NOISE], int(sup[V_NOISE_SEED])
-    capacity = int(latency * setup[S_CONTROL_RATE]) + 4
-    queue = np.zeros((capacity, N_FRAME))
-    head = 0
-    queued = 0
-    seq = 0
-    gate = np.zeros(N_GATE)
-    gate_fresh(gate)
-    est_state = new_estimator()
-    last_quad = -math.inf
-    last_payload = -math.inf
-    # The station: the law's estimates, the failsafes, the tick clock; the record's start.
-    est = (setup[S_EST0], setup[S_EST0 + 1], setup[S_EST0 + 2], setup[S_EST0 + 3])
-    sf = np.zeros(N_SAFETY)
-    sf[SF_MODE] = MODE_IDLE
-    last_tick = -math.inf
-    flight_t0 = nan
-    started = False
-    start = -1
-    t_end = 0.0
-    tail_start = 0.0
-    acc = new_accumulators()
-    ok = True
-    max_swing = 0.0
-    diverged_at = nan
-    max_tilt = 0.0
-    at_limit_ticks = 0
-    slack_ticks = 0
-    rows = 0
-    mp_final = nan
-    sanitized = 0
-    i = 0
+    capacity = fs.queue_capacity(setup, sup)
+    # The loop state (``core.kernels.flight_state``), into locals and fresh arrays for the loop: the plant
+    # (on its stand until the first command that is not idle), the mocap (frames in flight, the gate, the
+    # estimator, the ages' receiver times), the station (the law's estimates, the failsafes, the tick clock),
+    # the record's start, the metrics and counters, the mission's phases.
+    i = int(state[fs.FS_I])
+    if i == 0 and flies_mission:
+        mission_out_start(mission_out)
+    x, attitude, est = fs.get10(state, fs.FS_X), fs.get4(state, fs.FS_ATTITUDE), fs.get4(state, fs.FS_EST)
+    target, p_meas = fs.get3(state, fs.ST_TARGET), fs.get3(state, fs.ST_P_MEAS)
+    xh = state[fs.FS_XH : fs.FS_XH + N_HYBRID].copy()
+    acc = state[fs.FS_ACC : fs.FS_ACC + fs.N_ACC].copy().reshape((N_AXES, N_ACCUMULATORS))
+    queue = state[fs.ST_QUEUE : fs.ST_QUEUE + capacity * fs.N_FRAME].copy().reshape((capacity, fs.N_FRAME))
+    gate = state[fs.ST_GATE : fs.ST_GATE + N_GATE].copy()
+    est_state = state[fs.ST_ESTIMATOR : fs.ST_ESTIMATOR + N_ESTIMATOR].copy()
+    sf = state[fs.ST_SAFETY : fs.ST_SAFETY + N_SAFETY].copy()
+    law_gains = state[fs.ST_LAW_GAINS : fs.ST_LAW_GAINS + N_GAINS].copy()
+    ps = state[fs.ST_PHASE : fs.ST_PHASE + N_PHASE_STATE].copy()
+    run = state[fs.ST_RUN : fs.ST_RUN + N_RUN].copy()
+    leg_acc = state[fs.ST_LEG_ACC : fs.ST_LEG_ACC + fs.N_ACC].copy().reshape((N_AXES, N_ACCUMULATORS))
+    kicked, active, started = (
+        state[fs.FS_KICKED] != 0.0,
+        state[fs.ST_ACTIVE] != 0.0,
+        state[fs.ST_STARTED] != 0.0,
+    )
+    ok = state[fs.FS_OK] != 0.0
+    steps, head, queued, seq = (
+        int(state[fs.ST_STEPS]),
+        int(state[fs.ST_HEAD]),
+        int(state[fs.ST_QUEUED]),
+        int(state[fs.ST_SEQ]),
+    )
+    start, rows, done_at = int(state[fs.ST_START]), int(state[fs.ST_ROWS]), int(state[fs.ST_DONE_AT])
+    sanitized, at_limit_ticks = int(state[fs.ST_SANITIZED]), int(state[fs.FS_AT_LIMIT_TICKS])
+    slack_ticks = int(state[fs.FS_SLACK_TICKS])
+    t_plant, last_quad, last_payload = state[fs.ST_T_PLANT], state[fs.ST_LAST_QUAD], state[fs.ST_LAST_PAYLOAD]
+    last_tick, flight_t0, t_end = state[fs.ST_LAST_TICK], state[fs.ST_FLIGHT_T0], state[fs.ST_T_END]
+    tail_start, t_last, out_mode = state[fs.ST_TAIL_START], state[fs.ST_T_LAST], state[fs.ST_OUT_MODE]
+    max_swing, diverged_at, max_tilt = state[fs.FS_MAX_SWING], state[fs.FS_DIVERGED_AT], state[fs.FS_MAX_TILT]
+    mp_final = state[fs.FS_MP_FINAL]
+    r = 0
+    ended = False
     while True:
+        if keep and r == room:
+            break  # the record is full: the caller takes it and calls again
         now = i * dt
         # 1. The vehicle measures.
         if truth:  # the true state, age 0; the first tick starts the record
@@ -426,34 +381,25 @@ def fly_supervised(
                     deg = q[axis] * DEG
                     add_tick(acc, axis, t, deg, deg, bands[axis], in_tail)
             if keep:
-                record[rows, C_T] = t
-                for j in range(5):
-                    record[rows, C_Q + j] = q[j]
-                    record[rows, C_DQ + j] = dq[j]
-                for j in range(3):
-                    record[rows, C_TARGET + j] = target[j]
-                    record[rows, C_FORCE + j] = force[j]
-                for j in range(4):
-                    record[rows, C_EST + j] = shown[j]
-                record[rows, C_TILT] = tilt if lag else cmd_tilt
-                record[rows, C_AT_LIMIT] = 1.0 if at_limit else 0.0
-                record[rows, C_TENSION] = tension
-                record[rows, C_SLACK] = 1.0 if slack else 0.0
-                record[rows, C_MODE] = out_mode
-                record[rows, C_LEG] = leg
-                for j in range(10):
-                    record[rows, C_TRUE + j] = x[j]
+                tilt_row = tilt if lag else cmd_tilt
+                write_row(
+                    record, r, t, q, dq, target, force, shown, tilt_row, at_limit, tension, slack, out_mode, leg, x
+                )  # fmt: skip
+                r += 1
             rows += 1
             if i - start >= n_ticks:
+                ended = True
                 break
             if flies_mission and ps[PS_DONE] != 0.0:  # a second more on the record, then stop
                 if done_at < 0:
                     done_at = i
                     mission_out[MO_DONE], mission_out[MO_DONE_T] = 1.0, t
                 if i - done_at >= round(setup[S_CONTROL_RATE]):
+                    ended = True
                     break
         elif now > sup[V_WAIT_FOR_MOCAP] + latency:
             ok = False  # never measured anything: no flight
+            ended = True
             break
         # 3. The plant flies the command for one control period.
         if out_mode != MODE_IDLE:
@@ -474,10 +420,41 @@ def fly_supervised(
                     x = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], dgx, dgy)
                 kicked = True
         i += 1
+    state[fs.FS_I] = i
+    fs.put(state, fs.FS_X, x)
+    fs.put(state, fs.FS_ATTITUDE, attitude)
+    fs.put(state, fs.FS_EST, est)
+    fs.put(state, fs.ST_TARGET, target)
+    fs.put(state, fs.ST_P_MEAS, p_meas)
+    state[fs.FS_XH : fs.FS_XH + N_HYBRID] = xh
+    state[fs.FS_ACC : fs.FS_ACC + fs.N_ACC] = acc.ravel()
+    state[fs.ST_QUEUE : fs.ST_QUEUE + capacity * fs.N_FRAME] = queue.ravel()
+    state[fs.ST_GATE : fs.ST_GATE + N_GATE] = gate
+    state[fs.ST_ESTIMATOR : fs.ST_ESTIMATOR + N_ESTIMATOR] = est_state
+    state[fs.ST_SAFETY : fs.ST_SAFETY + N_SAFETY] = sf
+    state[fs.ST_LAW_GAINS : fs.ST_LAW_GAINS + N_GAINS] = law_gains
+    state[fs.ST_PHASE : fs.ST_PHASE + N_PHASE_STATE] = ps
+    state[fs.ST_RUN : fs.ST_RUN + N_RUN] = run
+    state[fs.ST_LEG_ACC : fs.ST_LEG_ACC + fs.N_ACC] = leg_acc.ravel()
+    state[fs.FS_KICKED], state[fs.ST_ACTIVE] = 1.0 if kicked else 0.0, 1.0 if active else 0.0
+    state[fs.ST_STARTED], state[fs.FS_OK] = 1.0 if started else 0.0, 1.0 if ok else 0.0
+    state[fs.ST_STEPS], state[fs.ST_HEAD], state[fs.ST_QUEUED], state[fs.ST_SEQ] = steps, head, queued, seq
+    state[fs.ST_START], state[fs.ST_ROWS], state[fs.ST_DONE_AT] = start, rows, done_at
+    state[fs.ST_SANITIZED], state[fs.FS_AT_LIMIT_TICKS] = sanitized, at_limit_ticks
+    state[fs.FS_SLACK_TICKS] = slack_ticks
+    state[fs.ST_T_PLANT], state[fs.ST_LAST_QUAD], state[fs.ST_LAST_PAYLOAD] = t_plant, last_quad, last_payload
+    state[fs.ST_LAST_TICK], state[fs.ST_FLIGHT_T0], state[fs.ST_T_END] = last_tick, flight_t0, t_end
+    state[fs.ST_TAIL_START], state[fs.ST_T_LAST], state[fs.ST_OUT_MODE] = tail_start, t_last, out_mode
+    state[fs.FS_MAX_SWING], state[fs.FS_DIVERGED_AT], state[fs.FS_MAX_TILT] = max_swing, diverged_at, max_tilt
+    state[fs.FS_MP_FINAL] = mp_final
+    if not ended:
+        return r
+    state[fs.FS_DONE] = 1.0
     if flies_mission:
         close_run(run, leg_acc, mission_out)
         mission_out[MO_ROWS], mission_out[MO_PHASE] = rows, ps[PS_PHASE]
         t_end = t_last if started else t_end  # the last tick's: the mission may end early
+    state[fs.FS_T_END] = t_end
     if not started:
         for k in range(summary.shape[0]):
             summary[k] = nan
@@ -491,3 +468,26 @@ def fly_supervised(
         summary[R_SLACK_FRACTION] = slack_ticks / rows
     summary[R_OK] = 1.0 if ok and started and max_swing < SWING_LIMIT_DEG else 0.0
     summary[R_SANITIZED] = sanitized
+    return r
+
+
+@kernel
+def fly_supervised(
+    setup: np.ndarray,
+    plant: np.ndarray,
+    gains: np.ndarray,
+    lqr_gain: np.ndarray,
+    sup: np.ndarray,
+    bands: np.ndarray,
+    summary: np.ndarray,
+    record: np.ndarray,
+    mission: np.ndarray,
+    mission_out: np.ndarray,
+) -> None:
+    """``fly_supervised_chunk`` over the whole flight in one call: its summary into ``summary`` and, if
+    ``record`` has rows (``n_ticks + 1``: enough for any), every recorded tick; no rows: nothing kept."""
+    state = fs.new_station_state(setup, gains, sup, mission)
+    fly_supervised_chunk(
+        setup, plant, gains, lqr_gain, sup, bands, fs.flight_wind(setup), state, summary, record, mission,
+        mission_out,
+    )  # fmt: skip

@@ -1,0 +1,139 @@
+"""One compiled flight flown chunk by chunk: a log of any length in memory bounded by the chunk.
+
+``CompiledFlight(spec, chunk_ticks)`` flies what ``core.engine.run_flight(spec)`` flies, but hands its
+recorded ticks out a chunk at a time (at most ``chunk_ticks`` rows, the ``C_*`` columns of
+``core.kernels.layout``): the kernel (``core.kernels.flight.fly_chunk`` or
+``core.kernels.station_flight.fly_supervised_chunk``) runs until its record buffer is full, returns, and
+resumes from its state record (``core.kernels.flight_state``) at the next call. The ticks, the summary and
+the metrics are therefore those of the flight flown in one go, bit for bit; the caller writes each chunk
+away (``app.sim.long_flight``) before asking for the next. Nothing here does I/O.
+
+The metrics of ``metrics.json`` come from the kernel's one-pass accumulators (``metrics``), in the form
+``core.metrics.compute_metrics`` gives them from a whole log.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import numpy as np
+
+from core.engine import FlightSpec, flight_arrays, flight_records, metric_bands
+from core.flight_arrays import FlightArrays
+from core.kernels import flight_state as fs
+from core.kernels import layout as lay
+from core.kernels import supervision as sv
+from core.kernels.flight import flight_ticks, fly_chunk
+from core.kernels.metrics import N_ACCUMULATORS, finish
+from core.kernels.mission_tick import mission_out_width
+from core.kernels.station_flight import fly_supervised_chunk
+from core.metrics import AXES, MetricsError
+from core.params import ParameterError
+
+Array = np.ndarray
+
+
+class CompiledFlight:
+    """The flight of ``spec`` in compiled code, ``chunk_ticks`` recorded ticks at a time (None: all at once).
+    ``ParameterError`` for an invalid spec or a chunk of fewer than one tick."""
+
+    def __init__(self, spec: FlightSpec, chunk_ticks: int | None = None) -> None:
+        rec = flight_records([spec])
+        sc = spec.scenario
+        most = flight_ticks(sc.duration, sc.control_rate) + 1
+        if chunk_ticks is not None and chunk_ticks < 1:
+            raise ParameterError(f"a chunk holds at least one tick, got {chunk_ticks}")
+        self.spec = spec
+        #: Flown as the station flies it (modes, failsafes; the log's q is the station's estimate).
+        self.supervised = bool(rec.supervision[0, sv.V_ON] != 0.0)
+        #: The most ticks the record can hold (a mission may end earlier).
+        self.planned_ticks = most
+        self._rec = rec
+        self._bands = metric_bands()
+        self._buffer = np.zeros((most if chunk_ticks is None else min(chunk_ticks, most), lay.N_RECORD))
+        self._summary = np.zeros(lay.N_SUMMARY)
+        self._mission_out = np.zeros(mission_out_width(rec.n_legs) if sc.mission is not None else 0)
+        self._series = fs.flight_wind(rec.setup[0])  # drawn once, read by every chunk
+        if self.supervised:
+            self.state = fs.new_station_state(rec.setup[0], rec.gains[0], rec.supervision[0], rec.mission[0])
+        else:
+            self.state = fs.new_flight_state(rec.setup[0], fs.N_FLIGHT_STATE)
+
+    @property
+    def done(self) -> bool:
+        """The flight has ended (its summary is known)."""
+        return bool(self.state[fs.FS_DONE] != 0.0)
+
+    @property
+    def sanitized_ticks(self) -> int:
+        """Ticks so far whose law force the station replaced by the hold force (0 for a plain flight)."""
+        return int(self.state[fs.ST_SANITIZED]) if self.supervised else 0
+
+    def next_chunk(self) -> Array:
+        """Fly on until the record buffer is full or the flight ends: the ticks recorded (``C_*`` rows; a
+        view of the buffer, overwritten by the next call; no rows once the flight is done)."""
+        if self.done:
+            return self._buffer[:0]
+        r, s = self._rec, self.state
+        if self.supervised:
+            n = fly_supervised_chunk(
+                r.setup[0], r.plant[0], r.gains[0], r.lqr_gain[0], r.supervision[0], self._bands, self._series,
+                s, self._summary, self._buffer, r.mission[0], self._mission_out,
+            )  # fmt: skip
+        else:
+            n = fly_chunk(
+                r.setup[0], r.plant[0], r.gains[0], r.lqr_gain[0], self._bands, self._series, s, self._summary,
+                self._buffer,
+            )  # fmt: skip
+        return self._buffer[:n]
+
+    def chunks(self) -> Iterator[Array]:
+        """Every chunk of recorded ticks until the flight ends (each valid until the next is asked for)."""
+        while not self.done:
+            ticks = self.next_chunk()
+            if ticks.shape[0]:
+                yield ticks
+
+    def arrays(self, ticks: Array) -> FlightArrays:
+        """``ticks`` as ``FlightArrays``; their summary and mission outcome are the flight's once it is done
+        (empty before)."""
+        summary = self._summary.reshape(1, -1) if self.done else None
+        return flight_arrays(ticks, self.spec, self.supervised, summary, self._mission_out, self._rec.n_legs)
+
+    def metrics(self, thresholds: Mapping[str, float]) -> dict[str, Any]:
+        """The metrics of the flown flight (docs/interfaces.md 3.2) as ``core.metrics.compute_metrics``
+        gives them from its whole log (to rounding: one pass, Welford's update): from the accumulators at
+        the last tick, without the blanking of a diverged flight (the sweep table's, not the log's).
+        ``thresholds``: the bands per axis (m, deg) of the log's metadata. ``MetricsError`` when no
+        tick follows ``t0`` (s)."""
+        if not self.done:
+            raise MetricsError("the flight has not ended")
+        t0 = float(self.spec.scenario.t0)
+        acc = self.state[fs.FS_ACC : fs.FS_ACC + fs.N_ACC].reshape(lay.N_AXES, N_ACCUMULATORS).copy()
+        t_end = float(self.state[fs.FS_T_END])
+        if not t_end >= t0:
+            raise MetricsError(f"no samples at or after t0={t0:g} s (flight ends at {t_end:g} s)")
+        out = np.full(lay.N_SUMMARY, math.nan)
+        finish(acc, t0, t_end, out)
+        axes: dict[str, Any] = {}
+        for k, axis in enumerate(AXES):
+            settled = not math.isnan(out[lay.R_T_A + k])
+            entry: dict[str, Any] = {"T_a": float(out[lay.R_T_A + k]) if settled else None}
+            for key, o in (("sigma_d", lay.R_SIGMA_D), ("M_r", lay.R_M_R), ("mean", lay.R_MEAN)):
+                entry[key] = float(out[o + k]) if settled else None  # NaN signals stay NaN, as in numpy
+            entry["tail"] = {
+                "sigma_d": float(out[lay.R_TAIL_SIGMA_D + k]),
+                "M_r": float(out[lay.R_TAIL_M_R + k]),
+                "mean": float(out[lay.R_TAIL_MEAN + k]),
+            }
+            axes[axis] = entry
+        mp = float(self.state[fs.FS_MP_FINAL])
+        return {
+            "t0": t0,
+            "window": "steady",
+            "thresholds": dict(thresholds),
+            "axes": axes,
+            "mp_hat_final": mp if math.isfinite(mp) else None,
+        }
