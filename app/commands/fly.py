@@ -6,20 +6,25 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime as dt
+import math
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
+
 from app.commands.mocap_bridge import add_ros2_arguments
 from app.config import load_config, scenario_from_args
 from app.recording.flight_result import flight_metadata
 from app.recording.library import finish_flight, flight_folder, flights_root, recover_folder
+from app.recording.log_writer import check_space
 from app.recording.recorder import FlightRecorder, save_columns
 from app.recording.tables import metrics_table
 from app.recording.writing import write_flight
 from app.sim.headless import EngineFlight, fly_engine, fly_sim
+from app.sim.long_flight import write_compiled_flight
 from app.station.settings import check_mission, live_settings_from_config
 from core.engine import CONTROLLERS
 from core.params import ParameterError
@@ -206,37 +211,35 @@ def _run(args: argparse.Namespace, on_station: Callable[[Any], None] | None) -> 
         return run_fly(args, sc, on_station)
     folder = Path(args.out) if args.out else flight_folder(flights_root(args), sc.name, args.controller)
     seed = getattr(args, "flight_seed", 0)  # a sweep row's per-flight seed (wind, mocap noise)
+    # A log the disk cannot hold is refused before the flight, not found out an hour into it (a journaled
+    # flight may need its journal beside the log: the compiled one does not).
+    ticks = math.floor(sc.duration * sc.control_rate + 1e-9) + 1
+    check_space(folder, ticks, journaled=args.realtime or sc.faults.any or sc.mission is not None)
     started_at = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
+    if (
+        not args.realtime
+    ):  # the chunks' Arrow memory back to the system as each is written (mimalloc keeps it)
+        pa.set_memory_pool(pa.system_memory_pool())
     # the paper's model, unpaced: one compiled run (a sweep's row too, as the sweep flew it)
     if sc.limits == "paper" and not args.realtime:
         return _report(
-            args,
-            sc,
-            folder,
-            fly_in_engine(
-                folder,
-                sc,
-                args.controller,
-                started_at,
-                not args.no_report,
-                seed,
-            ),
+            args, sc, folder, fly_in_engine(folder, sc, args.controller, started_at, not args.no_report, seed)
         )
     settings = None
     if sc.limits == "vehicle":  # supervised: the station's limits, modes, failsafes and command
-        from app.station.sim_port import fly_supervised, fly_supervised_compiled
+        from app.station.sim_port import fly_supervised, write_supervised_compiled
 
         settings = getattr(args, "flight_settings", None)  # a sweep row's: the sweep's [live] settings
         if settings is None:
             settings = live_settings_from_config(load_config(args.config, args.assignments))
-        # Unpaced, the compiled station flies it, unless only the station can write its log.
-        compiled = (
-            None
-            if args.realtime
-            else fly_supervised_compiled(sc, args.controller, settings, started_at, seed)
-        )
-        if compiled is not None:
-            return _report(args, sc, folder, save_engine_flight(folder, compiled, not args.no_report))
+        # Unpaced, the compiled station flies it (its log written as it flies), unless only the station
+        # can write its log.
+        if not args.realtime:
+            written = write_supervised_compiled(
+                folder, sc, args.controller, settings, started_at, seed, not args.no_report
+            )
+            if written is not None:
+                return _report(args, sc, folder, written.metrics)
         if args.realtime:  # load the compiled kernels first (seconds in a new process): t = 0 is started_at
             warm = dataclasses.replace(sc, duration=2.0 / sc.control_rate, disturbance=None, t0=0.0)
             fly_supervised(warm, args.controller, settings, FlightRecorder(with_truth=True), None)
@@ -263,10 +266,14 @@ def _run(args: argparse.Namespace, on_station: Callable[[Any], None] | None) -> 
 def fly_in_engine(
     folder: Path, sc: Scenario, controller: str, started_at: str, report: bool, seed: int = 0
 ) -> dict[str, Any]:
-    """Fly ``sc`` (the paper's model) in compiled code (``app.sim.headless.fly_engine``; ``seed`` a sweep row's),
-    then write ``flight.parquet`` from its arrays (no journal: nothing is in the air while it computes),
-    ``metrics.json`` and ``report.html``."""
-    return save_engine_flight(folder, fly_engine(sc, controller, started_at, seed), report)
+    """Fly ``sc`` (the paper's model) in compiled code (``app.sim.long_flight``; ``seed`` a sweep row's),
+    writing ``flight.parquet`` as it flies (no journal: nothing is in the air while it computes), then
+    ``metrics.json`` and ``report.html``; returns the metrics. A mission's log from its whole record."""
+    if sc.mission is not None:
+        return save_engine_flight(folder, fly_engine(sc, controller, started_at, seed), report)
+    written = write_compiled_flight(folder, sc, controller, started_at=started_at, seed=seed, report=report)
+    assert written is not None  # nothing to refuse without accept
+    return written.metrics
 
 
 def save_engine_flight(folder: Path, flight: EngineFlight, report: bool) -> dict[str, Any]:

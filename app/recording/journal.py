@@ -15,9 +15,9 @@ While flying, the recorder writes three files into the flight folder:
     Holds the recording process's id. The process keeps an exclusive ``flock`` on it; the kernel drops the lock
     when the process dies, however it dies, so "journal present and lock free" means "interrupted flight".
 
-When the flight ends, ``journal_to_parquet`` streams the journal into ``flight.parquet`` (row groups of
-``ROW_GROUP_ROWS`` rows, metadata with the ``events`` list, ``recovered``, ``rows`` and ``t_end``), and the
-journal files are removed. ``recover`` does the same for an interrupted flight and sets ``recovered: true``.
+When the flight ends, ``write_parquet`` (``app.recording.log_writer``) streams the journal into
+``flight.parquet`` (row groups of ``ROW_GROUP_ROWS`` rows, metadata with the ``events`` list, ``recovered``,
+``rows`` and ``t_end``), and the journal files are removed. ``recover`` does the same for an interrupted flight and sets ``recovered: true``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import fcntl
 import json
 import math
 import os
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -38,9 +38,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from app.errors import LogError
+from app.recording.log_writer import write_parquet
 from core.log_schema import (
     CABLE_COLUMNS,
-    DICTIONARY_COLUMNS,
     LEG_COLUMN,
     METADATA_KEY,
     NUMERIC_COLUMNS,
@@ -53,7 +53,6 @@ LOCK_FILE = "journal.lock"
 LOG_FILE = "flight.parquet"
 #: Longest stretch of flight (s of flight time, and s of wall-clock time) kept only in memory.
 FLUSH_INTERVAL = 0.25
-ROW_GROUP_ROWS = 131_072
 
 
 def log_schema(with_truth: bool, metadata: Mapping[str, Any] | None = None) -> pa.Schema:
@@ -251,63 +250,6 @@ def read_table(folder: Path) -> pa.Table:
     """The whole journal as one table (intact batches only)."""
     header = read_header(folder)
     return pa.Table.from_batches(list(iter_batches(folder)), schema=header.schema)
-
-
-@dataclass(frozen=True)
-class WrittenLog:
-    """What ``write_parquet`` wrote: rows and the last tick's ``t`` (s)."""
-
-    path: Path
-    rows: int
-    t_end: float
-
-
-def write_parquet(
-    path: Path,
-    batches: Callable[[], Iterable[pa.RecordBatch]],
-    schema: pa.Schema,
-    metadata: Mapping[str, Any],
-    events: list[dict[str, Any]],
-    recovered: bool,
-) -> WrittenLog:
-    """Stream the record batches that ``batches()`` yields into ``path`` (atomically, through a temporary file).
-
-    ``batches`` is called twice: a first pass counts the rows and finds ``t_end``, because the ``swingfree``
-    metadata object (with ``events``, ``recovered``, ``rows`` and ``t_end`` in s added) is part of the schema
-    the Parquet writer starts with. ``LogError`` if there is no row at all (an empty flight is not a log).
-    """
-    rows = 0
-    t_end = math.nan
-    for batch in batches():
-        if batch.num_rows:
-            rows += batch.num_rows
-            t_end = float(batch.column(0)[-1].as_py())
-    if rows == 0:
-        raise LogError(f"{path.parent}: the flight is empty (no control ticks recorded)")
-    meta = {**metadata, "events": events, "recovered": recovered, "rows": rows, "t_end": t_end}
-    base = schema.remove_metadata()
-    target = base.with_metadata({METADATA_KEY: json.dumps(meta, default=str)})
-    tmp = path.with_name(path.name + ".tmp")
-    pending: list[pa.RecordBatch] = []
-    pending_rows = 0
-    try:
-        dictionary = [name for name in base.names if name in DICTIONARY_COLUMNS]
-        # pyarrow takes a list of column names here (its stubs say only bool)
-        with pq.ParquetWriter(tmp, target, use_dictionary=dictionary) as writer:  # pyright: ignore[reportArgumentType]
-            for batch in batches():
-                pending.append(batch.replace_schema_metadata(None))
-                pending_rows += batch.num_rows
-                if pending_rows >= ROW_GROUP_ROWS:
-                    writer.write_table(
-                        pa.Table.from_batches(pending, schema=base), row_group_size=ROW_GROUP_ROWS
-                    )
-                    pending, pending_rows = [], 0
-            if pending:
-                writer.write_table(pa.Table.from_batches(pending, schema=base), row_group_size=ROW_GROUP_ROWS)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return WrittenLog(path=path, rows=rows, t_end=t_end)
 
 
 def _finished_log_matches(folder: Path, header: JournalHeader) -> bool:

@@ -25,11 +25,15 @@ import pyarrow.parquet as pq
 from app.config import load_config
 from app.errors import USER_ERRORS, ConfigError
 from app.recording.journal import JOURNAL_FILE, LOG_FILE, JournalState, journal_state, read_header, recover
-from app.recording.logfile import read_log, read_metadata
+from app.recording.logfile import FlightLog, read_log, read_log_decimated, read_metadata
 from core.log_schema import GAIN_COLUMNS, STATE_COLUMNS, TARGET_COLUMNS
 from core.metrics import AXES, MetricsError, compute_metrics, leg_metrics
 
 DEFAULT_ROOT = "flights"
+#: The most ticks the report reads of a log: a longer one is drawn from every k-th tick (bounded memory).
+REPORT_ROWS = 200_000
+#: The columns the report of a long log does not read: it draws neither the rates nor the true state.
+REPORT_SKIPS = (*STATE_COLUMNS[5:], *(f"true_{c}" for c in STATE_COLUMNS), "tension")
 
 
 def flights_root(args: argparse.Namespace, config: Mapping[str, Any] | None = None) -> Path:
@@ -54,20 +58,60 @@ def flight_folder(root: Path, scenario: str, controller: str, now: dt.datetime |
     return folder
 
 
-def finish_flight(folder: Path, metadata: Mapping[str, Any], report: bool = True) -> dict[str, Any]:
+def finish_flight(
+    folder: Path,
+    metadata: Mapping[str, Any],
+    report: bool = True,
+    metrics: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """Write ``metrics.json`` (and ``report.html``) for the ``flight.parquet`` in ``folder``; returns the metrics.
 
     The log is already safely written when this runs. ``MetricsError`` when no sample follows ``t0`` (a case-4
     flight interrupted before its disturbance): then neither file is written. A report that cannot be made
-    (a flight too short to settle) is skipped with a note on stderr.
+    (a flight too short to settle) is skipped with a note on stderr. A log of more than ``REPORT_ROWS`` ticks
+    is not read whole: its report is drawn from a decimated copy and, when they are given, its ``metrics``
+    are those of every tick already known (``core.compiled_flight.CompiledFlight.metrics``, with
+    ``true_m_p``; equal to the log's to rounding). A shorter log's metrics are computed from it, exactly.
     """
-    # Without a report only the columns the metrics read (half the time of reading the whole log).
-    wanted = (
-        None
-        if report
-        else ("t", *STATE_COLUMNS[:5], *TARGET_COLUMNS, "mp_hat", "true_m_p", "leg", *GAIN_COLUMNS)
-    )
-    log = read_log(folder / "flight.parquet", columns=wanted)
+    path = folder / "flight.parquet"
+    rows = read_metadata(path).get("rows")
+    long = isinstance(rows, int) and rows > REPORT_ROWS
+    log: FlightLog | None = None
+    if metrics is None or not long:
+        # Without a report only the columns the metrics read (half the time of reading the whole log).
+        whole = report and not long
+        wanted = (
+            None
+            if whole
+            else ("t", *STATE_COLUMNS[:5], *TARGET_COLUMNS, "mp_hat", "true_m_p", "leg", *GAIN_COLUMNS)
+        )
+        log = read_log(path, columns=wanted)
+        found = _log_metrics(log, metadata)
+        if not whole:
+            log = None
+    else:
+        found = {k: v for k, v in metrics.items() if k != "true_m_p"}
+        found["controller"] = metadata.get("controller")
+        found["scenario"] = metadata.get("scenario")
+        if "true_m_p" in metrics:
+            found["true_m_p"] = metrics["true_m_p"]
+    tmp = folder / "metrics.json.tmp"
+    tmp.write_text(json.dumps(found, indent=2) + "\n")
+    tmp.replace(folder / "metrics.json")
+    if report:
+        from app.recording.report import write_report
+
+        try:
+            if log is None:
+                log = read_log_decimated(path, REPORT_ROWS, REPORT_SKIPS if long else ())
+            write_report([log], folder / "report.html", metrics=[found] if long else None)
+        except USER_ERRORS as exc:
+            print(f"swingfree: no report for {folder}: {exc}", file=sys.stderr)
+    return found
+
+
+def _log_metrics(log: FlightLog, metadata: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``metrics.json`` object of ``log`` (every tick it holds) flown as ``metadata`` says."""
     thresholds = log.metadata.get("thresholds")
     metrics = compute_metrics(
         log.measured,  # a live flight's own landing at its end is not part of the step response
@@ -80,16 +124,6 @@ def finish_flight(folder: Path, metadata: Mapping[str, Any], report: bool = True
         metrics["true_m_p"] = float(log.frame["true_m_p"].iloc[-1])
     if "leg" in log.frame and bool((log.frame["leg"] > 0).any()):
         metrics["legs"] = leg_metrics(log.frame, thresholds if isinstance(thresholds, dict) else None)
-    tmp = folder / "metrics.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=2) + "\n")
-    tmp.replace(folder / "metrics.json")
-    if report:
-        from app.recording.report import write_report
-
-        try:
-            write_report([log], folder / "report.html")
-        except USER_ERRORS as exc:
-            print(f"swingfree: no report for {folder}: {exc}", file=sys.stderr)
     return metrics
 
 

@@ -19,11 +19,21 @@ from core.metrics import SETTLE_MARGIN
 
 @dataclass(frozen=True)
 class FlightLog:
-    """A flight log: the per-tick table and the ``swingfree`` metadata object."""
+    """A flight log: the per-tick table and the ``swingfree`` metadata object. ``stride``: the table holds
+    every ``stride``-th tick of the log and its last (``read_log_decimated``); 1: every tick."""
 
     path: Path
     frame: pd.DataFrame
     metadata: dict[str, Any]
+    stride: int = 1
+
+    @property
+    def rows(self) -> int:
+        """Ticks in the log (more than in ``frame`` when it is decimated)."""
+        rows = self.metadata.get("rows")
+        if self.stride > 1 and isinstance(rows, int) and not isinstance(rows, bool):
+            return rows
+        return len(self.frame)
 
     @property
     def measured(self) -> pd.DataFrame:
@@ -89,16 +99,7 @@ def read_log(path: str | Path, columns: Sequence[str] | None = None) -> FlightLo
     """
     p = resolve_log_path(path)
     schema = _read_schema(p)
-    meta = _parse_metadata(p, schema)
-    missing = [c for c in REQUIRED_COLUMNS if c not in schema.names]
-    if missing:
-        shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
-        raise LogError(f"{p}: missing columns {shown}")
-    for name in (*NUMERIC_COLUMNS, *TRUE_COLUMNS):
-        if name in schema.names:
-            kind = schema.field(name).type
-            if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
-                raise LogError(f"{p}: column {name} holds {kind}, not numbers")
+    meta = _checked_metadata(p, schema)
     wanted = None if columns is None else [c for c in dict.fromkeys(columns) if c in schema.names]
     try:
         table = pq.read_table(p, columns=wanted)
@@ -110,6 +111,59 @@ def read_log(path: str | Path, columns: Sequence[str] | None = None) -> FlightLo
     if len(frame) == 0:
         raise LogError(f"{p}: the flight is empty (no control ticks recorded)")
     return FlightLog(path=p, frame=frame, metadata=meta)
+
+
+def _checked_metadata(p: Path, schema: pa.Schema) -> dict[str, Any]:
+    meta = _parse_metadata(p, schema)
+    missing = [c for c in REQUIRED_COLUMNS if c not in schema.names]
+    if missing:
+        shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+        raise LogError(f"{p}: missing columns {shown}")
+    for name in (*NUMERIC_COLUMNS, *TRUE_COLUMNS):
+        if name in schema.names:
+            kind = schema.field(name).type
+            if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
+                raise LogError(f"{p}: column {name} holds {kind}, not numbers")
+    return meta
+
+
+def read_log_decimated(path: str | Path, max_rows: int, skip: Sequence[str] = ()) -> FlightLog:
+    """``read_log`` of at most ``max_rows`` ticks: every k-th tick from the first, and the last one, read a
+    row group at a time, so that a log of any length is read in bounded memory (the report's copy of a long
+    flight); the columns ``skip`` are not read. A log of at most ``max_rows`` ticks is read whole."""
+    p = resolve_log_path(path)
+    try:
+        file = pq.ParquetFile(p)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise LogError(
+            f"{p}: not a readable Parquet file ({type(exc).__name__}: {_first_line(exc)})"
+        ) from None
+    n = file.metadata.num_rows
+    wanted = [c for c in file.schema_arrow.names if c not in skip]
+    if n <= max_rows:
+        return read_log(p, wanted)
+    meta = _checked_metadata(p, file.schema_arrow)
+    stride = -(-n // max(1, max_rows - 1))
+    parts: list[pa.Table] = []
+    offset = 0
+    try:
+        for g in range(file.num_row_groups):  # a row group at a time (iter_batches reads ahead unbounded)
+            group = file.read_row_group(g, columns=wanted)
+            rows = group.num_rows
+            picks = list(range((-offset) % stride, rows, stride))
+            if offset + rows == n and (n - 1) % stride:  # the last tick, where the flight ended
+                picks.append(rows - 1)
+            parts.append(group.take(pa.array(picks, type=pa.int64())))
+            offset += rows
+            del group
+        frame = pa.concat_tables(parts).to_pandas()
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise LogError(
+            f"{p}: not a readable Parquet file ({type(exc).__name__}: {_first_line(exc)})"
+        ) from None
+    finally:
+        pa.default_memory_pool().release_unused()  # the decoded row groups' memory back to the system
+    return FlightLog(path=p, frame=frame, metadata=meta, stride=stride)
 
 
 def require_settling_window(log: FlightLog, t0: float | None = None) -> float:

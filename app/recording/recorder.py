@@ -26,30 +26,23 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from app.recording.journal import (
-    FLUSH_INTERVAL,
-    JournalWriter,
-    WrittenLog,
-    iter_batches,
-    log_schema,
-    remove_journal,
-    write_parquet,
-)
+from app.recording.journal import FLUSH_INTERVAL, JournalWriter, iter_batches, log_schema, remove_journal
+from app.recording.log_writer import WrittenLog, write_parquet
 from core.controllers.base import ControlOutput, Measurement
 from core.log_schema import GAIN_COLUMNS, LEG_COLUMN, METADATA_KEY, NUMERIC_COLUMNS
 from core.params import GAIN_NAMES, Gains, as_dict
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
     """``value`` with NaN and infinities replaced by None and tuples by lists, so it is strict JSON."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.generic):
-        return _jsonable(value.item())
+        return jsonable(value.item())
     if value is None or isinstance(value, bool | int | str):
         return value
     return str(value)
@@ -77,7 +70,7 @@ class FlightRecorder:
         self.events: list[dict[str, Any]] = []
         self.folder = journal
         self._journal = (
-            JournalWriter(journal, log_schema(with_truth, _jsonable(self.metadata)))
+            JournalWriter(journal, log_schema(with_truth, jsonable(self.metadata)))
             if journal is not None
             else None
         )
@@ -165,7 +158,7 @@ class FlightRecorder:
 
     def event(self, t: float, kind: str, details: Mapping[str, Any] | None = None) -> None:
         """Record an event (disturbance, gain change, mode change, operator action) at ``t`` s."""
-        record = {"t": float(t), "kind": str(kind), "details": _jsonable(dict(details or {}))}
+        record = {"t": float(t), "kind": str(kind), "details": jsonable(dict(details or {}))}
         self.events.append(record)
         if self._journal is not None and not self._closed:
             self._journal.event(record)
@@ -233,7 +226,7 @@ class FlightRecorder:
         ``events``, ``recovered: false``, ``rows`` and ``t_end`` added.
         """
         self.flush()
-        meta = _jsonable(dict(self.metadata if metadata is None else metadata))
+        meta = jsonable(dict(self.metadata if metadata is None else metadata))
         if self._journal is not None and not self._closed:
             self._journal.close()
             source = self._journal.folder
@@ -261,6 +254,15 @@ def save_columns(
     ``true_*`` column; ``mode`` the mode of every tick, or one per tick) as ``flight.parquet`` at ``path``: the same schema,
     metadata (``events``, ``recovered: false``, ``rows``, ``t_end``) and row groups as ``FlightRecorder.save``,
     without a journal (for flights computed in one go, e.g. by the compiled engine)."""
+    batch = columns_batch(columns, mode, with_truth)
+    meta = jsonable(dict(metadata))
+    return write_parquet(path, lambda: [batch], batch.schema, meta, jsonable(events), recovered=False)
+
+
+def columns_batch(
+    columns: Mapping[str, np.ndarray], mode: str | Sequence[str], with_truth: bool = True
+) -> pa.RecordBatch:
+    """The ticks given as arrays (as ``save_columns`` takes them) as one record batch of the log's schema."""
     schema = log_schema(with_truth)
     n = len(columns["t"])
     arrays: list[pa.Array] = []
@@ -274,15 +276,13 @@ def save_columns(
             arrays.append(pa.array(np.asarray(columns[name], dtype=bool)))
         else:
             arrays.append(pa.array(np.ascontiguousarray(columns[name], dtype=np.float64)))
-    batch = pa.RecordBatch.from_arrays(arrays, schema=schema)
-    meta = _jsonable(dict(metadata))
-    return write_parquet(path, lambda: [batch], schema, meta, _jsonable(events), recovered=False)
+    return pa.RecordBatch.from_arrays(arrays, schema=schema)
 
 
 def write_log(path: Path, df: pd.DataFrame, metadata: dict[str, Any], events: list[dict[str, Any]]) -> None:
     """Write a DataFrame ``df`` as Parquet with the ``swingfree`` metadata object (events embedded in it)."""
-    meta = _jsonable(dict(metadata))
-    meta["events"] = _jsonable(events)
+    meta = jsonable(dict(metadata))
+    meta["events"] = jsonable(events)
     table = pa.Table.from_pandas(df, preserve_index=False)
     existing = table.schema.metadata or {}
     table = table.replace_schema_metadata({**existing, METADATA_KEY.encode(): json.dumps(meta).encode()})
@@ -292,4 +292,4 @@ def write_log(path: Path, df: pd.DataFrame, metadata: dict[str, Any], events: li
     tmp.replace(path)
 
 
-__all__ = ["GAIN_COLUMNS", "FlightRecorder", "save_columns", "write_log"]
+__all__ = ["GAIN_COLUMNS", "FlightRecorder", "columns_batch", "jsonable", "save_columns", "write_log"]

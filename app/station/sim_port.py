@@ -20,20 +20,24 @@ import collections
 import dataclasses
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from app.recording.flight_result import FlightResult, flight_metadata
 from app.recording.recorder import FlightRecorder
 from app.sim.headless import EngineFlight, fly_engine
+from app.sim.long_flight import CHUNK_TICKS, WrittenFlight, write_compiled_flight
 from app.station.feed import Feed, MocapFeed, TruthFeed
 from app.station.mailbox import Mailbox
 from app.station.settings import LiveSettings
 from app.station.station import NoMocapError, Station, StationTick
 from app.station.ticks import COUNTERS, counter_snapshot
 from core.cable import CablePlant, cable_reading, mocap_seed, payload_point
+from core.compiled_flight import CompiledFlight
 from core.controllers.base import Measurement
 from core.estimation import MocapSample
 from core.faults import parse_amount, parse_window
+from core.flight_arrays import FlightArrays
 from core.kernels.supervision import mocap_gauss
 from core.model import payload_position
 from core.params import ParameterError, PlantParams
@@ -334,16 +338,76 @@ def fly_supervised_compiled(
     log the station writes: the same ticks, modes and true state, its ``start`` and ``failsafe`` events and
     its counters under ``live``. None where only the station can write that log: a flight with mocap faults
     (the gate's and the estimator's counters), or one in which the supervision acted (a failsafe or a
-    replaced force, whose events carry the station's reasons); ``swingfree fly`` then flies the station."""
-    if sc.faults.any or sc.limits != "vehicle" or sc.mission is not None:
-        return None  # a mission's phases and legs are the Python station's alone (so far)
+    replaced force, whose events carry the station's reasons); ``swingfree fly`` then flies the station.
+    ``write_supervised_compiled`` writes the same log as it flies, in bounded memory."""
+    if not _compiled_flies(sc):
+        return None
     flight = fly_engine(sc, controller_name, started_at, seed, settings.supervision(), station=True)
     a = flight.arrays
-    if a.modes is None or any(m != "track" for m in a.modes) or a.sanitized_ticks:
+    if not _untouched(a) or a.sanitized_ticks:
         return None
-    # The station's own events of its first tick: the record starts, the mode goes from idle to track.
-    first = [
-        {"t": 0.0, "kind": "start", "details": {"q0": [float(v) for v in a.q[0]], "target": list(sc.target)}},
+    meta = dict(flight.metadata)
+    events = list(flight.events)
+    _station_log(sc, settings, meta, events, int(a.t.size), tuple(float(v) for v in a.q[0]))
+    return dataclasses.replace(flight, metadata=meta, events=events)
+
+
+def write_supervised_compiled(
+    folder: Path,
+    sc: Scenario,
+    controller_name: str,
+    settings: LiveSettings,
+    started_at: str | None = None,
+    seed: int = 0,
+    report: bool = True,
+    chunk_ticks: int = CHUNK_TICKS,
+) -> WrittenFlight | None:
+    """``fly_supervised_compiled``'s log written into ``folder`` as the flight flies, chunk by chunk
+    (``app.sim.long_flight``), with ``metrics.json`` and (``report``) ``report.html``: a flight of any length
+    in bounded memory. None, and nothing written, where only the station can write the log (the
+    supervision acted: found in the chunk where it did)."""
+    if not _compiled_flies(sc):
+        return None
+
+    def accept(a: FlightArrays, flight: CompiledFlight) -> bool:
+        return _untouched(a) and not flight.sanitized_ticks
+
+    def finish(meta: dict[str, Any], events: list[dict[str, Any]], rows: int, q0: tuple[float, ...]) -> None:
+        _station_log(sc, settings, meta, events, rows, q0)
+
+    return write_compiled_flight(
+        folder, sc, controller_name, started_at=started_at, seed=seed, supervision=settings.supervision(),
+        station=True, report=report, accept=accept, finish=finish, chunk_ticks=chunk_ticks,
+    )  # fmt: skip
+
+
+def _compiled_flies(sc: Scenario) -> bool:
+    """The compiled station can write ``sc``'s log: no mocap faults, the vehicle limits, no mission (a
+    mission's phases and legs are the Python station's alone, so far)."""
+    return not sc.faults.any and sc.limits == "vehicle" and sc.mission is None
+
+
+def _untouched(a: FlightArrays) -> bool:
+    """The supervision did not act on the ticks ``a``: tracking throughout."""
+    return a.modes is not None and all(m == "track" for m in a.modes)
+
+
+def _station_log(
+    sc: Scenario,
+    settings: LiveSettings,
+    meta: dict[str, Any],
+    events: list[dict[str, Any]],
+    rows: int,
+    q0: tuple[float, ...],
+) -> None:
+    """Complete the compiled log of ``rows`` ticks (``q0``: its first ``q``, m and rad) as the station writes
+    it: its own events of the first tick (the record starts, the mode goes from idle to track), its counters."""
+    events[:0] = [
+        {
+            "t": 0.0,
+            "kind": "start",
+            "details": {"q0": list(q0), "target": list(sc.target)},
+        },
         {
             "t": 0.0,
             "kind": "failsafe",
@@ -351,8 +415,6 @@ def fly_supervised_compiled(
         },
     ]
     counts: dict[str, int] = dict.fromkeys(COUNTERS, 0)
-    counts["cmd_sent"] = int(a.t.size)  # one command per tick, each tick recorded
+    counts["cmd_sent"] = rows  # one command per tick, each tick recorded
     counters = counter_snapshot(counts, {}, 0)
-    meta = dict(flight.metadata)
     meta["live"] = {"settings": settings.describe(), "faults": sc.faults.describe(), "counters": counters}
-    return dataclasses.replace(flight, metadata=meta, events=first + flight.events)

@@ -14,6 +14,7 @@ import datetime as dt
 import html
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -72,9 +73,9 @@ figure{margin:10px 0 20px}figure img{max-width:100%}figcaption{font-size:12px;co
 """
 
 
-def render_report(logs: Sequence[FlightLog]) -> str:
-    """The report of ``logs`` as one self-contained HTML document."""
-    flights = prepare(logs)
+def render_report(logs: Sequence[FlightLog], metrics: Sequence[dict[str, Any] | None] | None = None) -> str:
+    """The report of ``logs`` as one self-contained HTML document (``metrics``: as ``prepare`` takes them)."""
+    flights = prepare(logs, metrics)
     multi = len(flights) > 1
     title = (
         "swingfree comparison: " + " vs ".join(f.label for f in flights)
@@ -94,6 +95,12 @@ def render_report(logs: Sequence[FlightLog]) -> str:
                 f"<p class='banner'><b>{html.escape(f.label)}: recovered flight.</b> The flight was interrupted "
                 f"(the program stopped before it finished); this log was recovered from its journal and ends at "
                 f"t = {f.col('t')[-1]:.3f} s.</p>"
+            )
+    for f in flights:
+        if f.log.stride > 1:
+            parts.append(
+                f"<p class='banner'>{html.escape(f.label)}: a long flight ({f.log.rows} ticks): the figures draw "
+                f"every {f.log.stride}th tick; the metrics count every tick.</p>"
             )
     for f in flights:
         unsettled = [AXIS_LABELS[a] for a in AXES if f.metrics["axes"][a]["T_a"] is None]
@@ -158,10 +165,15 @@ def render_report(logs: Sequence[FlightLog]) -> str:
     return "\n".join(parts)
 
 
-def write_report(logs: Sequence[FlightLog | str | Path], out: Path) -> Path:
-    """Render the report of ``logs`` (logs or paths) into ``out`` (written atomically)."""
+def write_report(
+    logs: Sequence[FlightLog | str | Path],
+    out: Path,
+    metrics: Sequence[dict[str, Any] | None] | None = None,
+) -> Path:
+    """Render the report of ``logs`` (logs or paths) into ``out`` (written atomically). ``metrics``: each
+    log's metrics when known (``metrics.json``), as a decimated log needs; else computed from the log."""
     loaded = [log if isinstance(log, FlightLog) else read_log(log) for log in logs]
-    page = render_report(loaded)
+    page = render_report(loaded, metrics)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(page, encoding="utf-8")

@@ -64,8 +64,12 @@ class Flight:
         return [e for e in ev if isinstance(e, dict) and isinstance(e.get("t"), int | float)]
 
 
-def prepare(logs: Sequence[FlightLog]) -> list[Flight]:
-    """Metrics, labels and colours for ``logs``; ``LogError`` for a flight too short to settle."""
+def prepare(
+    logs: Sequence[FlightLog], metrics: Sequence[dict[str, Any] | None] | None = None
+) -> list[Flight]:
+    """Metrics, labels and colours for ``logs``; ``LogError`` for a flight too short to settle. ``metrics``:
+    a log's metrics already known (``metrics.json``; those of a decimated log must be), else None: computed
+    from the log."""
     if not logs:
         raise LogError("no flight log given")
     labels = [f"{log.metadata.get('controller', '?')} / {log.metadata.get('scenario', '?')}" for log in logs]
@@ -75,10 +79,14 @@ def prepare(logs: Sequence[FlightLog]) -> list[Flight]:
     flights = []
     for i, log in enumerate(logs):
         t0 = require_settling_window(log)
-        thresholds = log.metadata.get("thresholds")
-        m = compute_metrics(
-            log.measured, t0=t0, thresholds=thresholds if isinstance(thresholds, dict) else None
-        )
+        known = metrics[i] if metrics is not None and i < len(metrics) else None
+        if known is not None:
+            m = dict(known)
+        else:
+            thresholds = log.metadata.get("thresholds")
+            m = compute_metrics(
+                log.measured, t0=t0, thresholds=thresholds if isinstance(thresholds, dict) else None
+            )
         if "true_m_p" in log.frame:
             m["true_m_p"] = float(log.frame["true_m_p"].iloc[-1])
         flights.append(Flight(log, labels[i], COLORS[i % len(COLORS)], m, t0))

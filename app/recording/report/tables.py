@@ -154,7 +154,7 @@ SCENARIO_KEYS = (
 
 def scenario_value(f: Flight, key: str) -> Any:
     if key == "rows":
-        return len(f.log.frame)
+        return f.log.rows
     if key == "t_end":
         return float(f.col("t")[-1])
     v = f.meta.get(key)
@@ -283,7 +283,8 @@ def legs_section(flights: Sequence[Flight]) -> str:
     (``core.metrics.leg_metrics``), with its target and the gains it flew where they differ from the start's."""
     parts: list[str] = []
     for f in flights:
-        legs = leg_metrics(f.log.frame, f.metrics.get("thresholds"))
+        known = f.metrics.get("legs")  # metrics.json's, of every tick (the log may be decimated)
+        legs = known if isinstance(known, list) else leg_metrics(f.log.frame, f.metrics.get("thresholds"))
         if not legs:
             continue
         start = as_dict(_gains_in_force(f))
