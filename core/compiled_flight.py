@@ -2,8 +2,8 @@
 
 ``CompiledFlight(spec, chunk_ticks)`` flies what ``core.engine.run_flight(spec)`` flies, but hands its
 recorded ticks out a chunk at a time (at most ``chunk_ticks`` rows, the ``C_*`` columns of
-``core.kernels.layout``): the kernel (``core.kernels.flight.fly_chunk`` or
-``core.kernels.station_flight.fly_supervised_chunk``) runs until its record buffer is full, returns, and
+``core.kernels.layout``): the kernel (``core.kernels.flight.fly`` or
+``core.kernels.station_flight.fly_supervised``) runs until its record buffer is full, returns, and
 resumes from its state record (``core.kernels.flight_state``) at the next call. The ticks, the summary and
 the metrics are therefore those of the flight flown in one go, bit for bit; the caller writes each chunk
 away (``app.sim.long_flight``) before asking for the next. Nothing here does I/O.
@@ -25,10 +25,10 @@ from core.flight_arrays import FlightArrays
 from core.kernels import flight_state as fs
 from core.kernels import layout as lay
 from core.kernels import supervision as sv
-from core.kernels.flight import flight_ticks, fly_chunk
+from core.kernels.flight import flight_ticks
 from core.kernels.metrics import N_ACCUMULATORS, finish
 from core.kernels.mission_tick import mission_out_width
-from core.kernels.station_flight import fly_supervised_chunk
+from core.kernels.station_batch import fly_flight, start_state
 from core.metrics import AXES, MetricsError
 from core.params import ParameterError
 
@@ -56,10 +56,7 @@ class CompiledFlight:
         self._summary = np.zeros(lay.N_SUMMARY)
         self._mission_out = np.zeros(mission_out_width(rec.n_legs) if sc.mission is not None else 0)
         self._series = fs.flight_wind(rec.setup[0])  # drawn once, read by every chunk
-        if self.supervised:
-            self.state = fs.new_station_state(rec.setup[0], rec.gains[0], rec.supervision[0], rec.mission[0])
-        else:
-            self.state = fs.new_flight_state(rec.setup[0], fs.N_FLIGHT_STATE)
+        self.state = start_state(rec.setup[0], rec.gains[0], rec.supervision[0], rec.mission[0])
 
     @property
     def done(self) -> bool:
@@ -76,17 +73,11 @@ class CompiledFlight:
         view of the buffer, overwritten by the next call; no rows once the flight is done)."""
         if self.done:
             return self._buffer[:0]
-        r, s = self._rec, self.state
-        if self.supervised:
-            n = fly_supervised_chunk(
-                r.setup[0], r.plant[0], r.gains[0], r.lqr_gain[0], r.supervision[0], self._bands, self._series,
-                s, self._summary, self._buffer, r.mission[0], self._mission_out,
-            )  # fmt: skip
-        else:
-            n = fly_chunk(
-                r.setup[0], r.plant[0], r.gains[0], r.lqr_gain[0], self._bands, self._series, s, self._summary,
-                self._buffer,
-            )  # fmt: skip
+        r = self._rec
+        n = fly_flight(
+            r.setup[0], r.plant[0], r.gains[0], r.lqr_gain[0], r.supervision[0], self._bands, self._series,
+            self.state, self._summary, self._buffer, r.mission[0], self._mission_out,
+        )  # fmt: skip
         return self._buffer[:n]
 
     def chunks(self) -> Iterator[Array]:

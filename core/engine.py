@@ -30,11 +30,11 @@ from core.estimation import EstimatorConfig, GateConfig, estimation_record
 from core.flight_arrays import BatchSummary, FlightArrays
 from core.kernels import layout as lay
 from core.kernels import supervision as sv
-from core.kernels.flight import flight_ticks, fly, fly_batch
+from core.kernels.flight import flight_ticks, fly_batch
+from core.kernels.flight_state import flight_wind
 from core.kernels.jit import thread_count
-from core.kernels.mission_tick import MO_ROWS, mission_out_width
-from core.kernels.station_batch import fly_batch_supervised
-from core.kernels.station_flight import fly_supervised
+from core.kernels.mission_tick import mission_out_width
+from core.kernels.station_batch import fly_batch_supervised, fly_flight, start_state
 from core.kernels.wind import N_WIND
 from core.loop import LoopConfig
 from core.metrics import AXES, THRESHOLDS
@@ -417,23 +417,15 @@ def run_flight(spec: FlightSpec) -> FlightArrays:
     bounded memory, chunk by chunk: ``core.compiled_flight.CompiledFlight``."""
     rec = flight_records([spec])
     sc = spec.scenario
-    n = flight_ticks(sc.duration, sc.control_rate) + 1
-    ticks = np.zeros((n, lay.N_RECORD))
+    ticks = np.zeros((flight_ticks(sc.duration, sc.control_rate) + 1, lay.N_RECORD))  # room for every tick
     summary = np.zeros((1, lay.N_SUMMARY))
-    on = rec.supervision[0, sv.V_ON] != 0.0
-    flies = sc.mission is not None
-    mission_out = np.zeros(mission_out_width(rec.n_legs) if flies else 0)
-    if on:
-        sup = rec.supervision[0]
-        fly_supervised(
-            rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], sup, metric_bands(), summary[0], ticks,
-            rec.mission[0], mission_out,
-        )  # fmt: skip
-        if flies:  # the mission ended early: the ticks flown
-            ticks = ticks[: int(mission_out[MO_ROWS])]
-    else:
-        fly(rec.setup[0], rec.plant[0], rec.gains[0], rec.lqr_gain[0], metric_bands(), summary[0], ticks)
-    return flight_arrays(ticks, spec, on, summary, mission_out, rec.n_legs)
+    mission_out = np.zeros(mission_out_width(rec.n_legs) if sc.mission is not None else 0)
+    s, g, sup, m = rec.setup[0], rec.gains[0], rec.supervision[0], rec.mission[0]
+    rows = fly_flight(
+        s, rec.plant[0], g, rec.lqr_gain[0], sup, metric_bands(), flight_wind(s), start_state(s, g, sup, m),
+        summary[0], ticks, m, mission_out,
+    )  # fmt: skip
+    return flight_arrays(ticks[:rows], spec, bool(sup[sv.V_ON] != 0.0), summary, mission_out, rec.n_legs)
 
 
 def flight_arrays(

@@ -135,7 +135,7 @@ def plant_values(plant: np.ndarray) -> tuple[float, ...]:
 
 
 @kernel
-def fly_chunk(
+def fly(
     setup: np.ndarray,
     plant: np.ndarray,
     gains: np.ndarray,
@@ -315,22 +315,6 @@ def fly_chunk(
     return r
 
 
-@kernel
-def fly(
-    setup: np.ndarray,
-    plant: np.ndarray,
-    gains: np.ndarray,
-    lqr_gain: np.ndarray,
-    bands: np.ndarray,
-    summary: np.ndarray,
-    record: np.ndarray,
-) -> None:
-    """``fly_chunk`` over the whole flight in one call: its summary into ``summary`` and, if ``record`` has
-    rows (one per tick, ``n_ticks + 1``), every tick; an array with no rows keeps nothing."""
-    state = new_flight_state(setup, N_FLIGHT_STATE)
-    fly_chunk(setup, plant, gains, lqr_gain, bands, flight_wind(setup), state, summary, record)
-
-
 @inline_kernel
 def diverged(summary: np.ndarray, diverged_at: float) -> None:
     """Record when the flight diverged (``R_DIVERGED_AT``, s; NaN: never) and, if it did, blank its metrics:
@@ -354,4 +338,15 @@ def fly_batch(
     of a flight does not depend on the batch it is in or on the thread count."""
     nothing = np.empty((0, N_RECORD))
     for j in prange(setup.shape[0]):
-        fly(setup[j], plant[j], gains[j], lqr_gain[j], bands, summary[j], nothing)
+        state = new_flight_state(setup[j], N_FLIGHT_STATE)
+        fly(
+            setup[j],
+            plant[j],
+            gains[j],
+            lqr_gain[j],
+            bands,
+            flight_wind(setup[j]),
+            state,
+            summary[j],
+            nothing,
+        )

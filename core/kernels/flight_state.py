@@ -1,6 +1,6 @@
 """The loop state of the compiled flights, in one flat float64 record: what makes them resumable.
 
-``core.kernels.flight.fly_chunk`` and ``core.kernels.station_flight.fly_supervised_chunk`` read every value
+``core.kernels.flight.fly`` and ``core.kernels.station_flight.fly_supervised`` read every value
 their tick loop carries from one tick to the next out of a state record at their start (the plant, its
 clock and disturbance, the mocap queue, the gate, the estimator, the failsafes, the law's estimates, the
 mission's phases, the metric accumulators and counters, the tick index) and write it back when they

@@ -1,6 +1,6 @@
 """One recorded tick, written: the per-tick record writer of both compiled flight loops.
 
-``core.kernels.flight.fly_chunk`` and ``core.kernels.station_flight.fly_supervised_chunk`` write their
+``core.kernels.flight.fly`` and ``core.kernels.station_flight.fly_supervised`` write their
 record rows (``core.kernels.layout.C_*``) through ``write_row``, so a row holds the same columns in the same
 units whichever loop flew it. Every column is written, so a record buffer can be reused from chunk to chunk.
 """

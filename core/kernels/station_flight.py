@@ -137,7 +137,7 @@ def _payload_at(
 
 
 @kernel
-def fly_supervised_chunk(
+def fly_supervised(
     setup: np.ndarray,
     plant: np.ndarray,
     gains: np.ndarray,
@@ -469,25 +469,3 @@ def fly_supervised_chunk(
     summary[R_OK] = 1.0 if ok and started and max_swing < SWING_LIMIT_DEG else 0.0
     summary[R_SANITIZED] = sanitized
     return r
-
-
-@kernel
-def fly_supervised(
-    setup: np.ndarray,
-    plant: np.ndarray,
-    gains: np.ndarray,
-    lqr_gain: np.ndarray,
-    sup: np.ndarray,
-    bands: np.ndarray,
-    summary: np.ndarray,
-    record: np.ndarray,
-    mission: np.ndarray,
-    mission_out: np.ndarray,
-) -> None:
-    """``fly_supervised_chunk`` over the whole flight in one call: its summary into ``summary`` and, if
-    ``record`` has rows (``n_ticks + 1``: enough for any), every recorded tick; no rows: nothing kept."""
-    state = fs.new_station_state(setup, gains, sup, mission)
-    fly_supervised_chunk(
-        setup, plant, gains, lqr_gain, sup, bands, fs.flight_wind(setup), state, summary, record, mission,
-        mission_out,
-    )  # fmt: skip
