@@ -37,16 +37,19 @@ def schema_of(source: Source) -> pa.Schema:
     return pq.read_schema(source) if isinstance(source, Path) else source.schema
 
 
+def _record_batches(source: Source, columns: Sequence[str]) -> Iterator[pa.RecordBatch]:
+    if not isinstance(source, Path):
+        yield from source.select(list(columns)).to_batches(READ_ROWS)
+        return
+    file = pq.ParquetFile(source)
+    for k in range(file.num_row_groups):  # one row group at a time: iter_batches held 40 MB for 1e6 rows
+        yield from file.read_row_group(k, columns=list(columns)).to_batches(READ_ROWS)
+
+
 def batches(source: Source, columns: Sequence[str]) -> Iterator[Columns]:
     """``columns`` of ``source`` (a file, or a table in memory) as numpy arrays, ``READ_ROWS`` rows at a
     time (nulls as NaN; booleans as bool)."""
-    if isinstance(source, Path):
-        parts: Iterator[pa.RecordBatch] = pq.ParquetFile(source).iter_batches(
-            batch_size=READ_ROWS, columns=list(columns)
-        )
-    else:
-        parts = iter(source.select(list(columns)).to_batches(READ_ROWS))
-    for batch in parts:
+    for batch in _record_batches(source, columns):
         out: Columns = {}
         for name in columns:
             col = batch.column(name)
@@ -118,10 +121,17 @@ class Histogram:
         spread = self.hi - self.lo > 1e-9 * max(1.0, abs(self.hi))
         return min(30, max(5, self.finite // 4)) if spread else 1
 
+    @property
+    def range(self) -> tuple[float, float]:
+        if self.bins > 1:
+            return self.lo, self.hi
+        pad = 0.01 * max(1.0, abs(self.hi))  # one bar wide enough to see, not one as wide as the rounding
+        return self.lo - pad, self.hi + pad
+
     def count(self, v: NDArray[np.float64]) -> None:
         if not self.finite:
             return
-        counts, edges = np.histogram(v[np.isfinite(v)], bins=self.bins, range=(self.lo, self.hi))
+        counts, edges = np.histogram(v[np.isfinite(v)], bins=self.bins, range=self.range)
         self.counts = counts.astype(float) if self.counts is None else self.counts + counts
         self.edges = edges
 
