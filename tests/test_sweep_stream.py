@@ -16,7 +16,15 @@ import pytest
 
 from app.batch import sweep_summary
 from app.batch.engines import LocalEngine, dealt
-from app.batch.spec import SweepSpec, parse_random, parse_vary, random_draws, value_chunks
+from app.batch.spec import (
+    SweepSpec,
+    parse_random,
+    parse_vary,
+    random_draws,
+    scenario_builder,
+    scenario_of,
+    value_chunks,
+)
 from app.batch.sweep import METRIC_COLUMNS, TABLE, read_sweep, row_flight, run_sweep
 from app.batch.sweep_report import render_sweep_report
 from core.engine import run_batch
@@ -156,3 +164,22 @@ def test_a_flight_the_engine_refuses_keeps_the_rows_before_it_or_leaves_nothing(
     with pytest.raises(ParameterError, match="must exceed") as refused:
         run_sweep(first, LocalEngine(chunk=4), tmp_path / "first", report=False)
     assert "kept" not in str(refused.value) and not (tmp_path / "first").exists()
+
+
+def test_the_fast_scenario_of_a_flight_is_the_scenario_of_its_values() -> None:
+    base = {
+        "scenario.duration": 7.0,
+        "scenario.limits": "vehicle",
+        "gains.k_px": "3.5",
+        "scenario.wind": "0.5,0,0",
+    }
+    for spec in (
+        small_spec(base=base),  # gains and plant names: the fast path
+        small_spec(base=base, random=()),  # gains only, shared by a grid point's flights
+        small_spec(vary=(parse_vary("scenario.gamma_x0=0,5"),)),  # a scenario name: scenario_of itself
+    ):
+        build = scenario_builder(spec)
+        for _, values in value_chunks(spec, 7):
+            for k in range(len(next(iter(values.values())))):
+                one = {name: column[k] for name, column in values.items()}
+                assert build(one) == scenario_of(spec, one)

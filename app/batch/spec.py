@@ -11,16 +11,17 @@ table.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from app.config import with_mission
 from core.mission import Mission, describe_mission, mission_from_table
-from core.params import ParameterError
+from core.params import Gains, ParameterError
 from core.scenarios import Scenario, apply_overrides, case
 
 Value = float | str
@@ -30,6 +31,8 @@ _DIST = re.compile(rf"^\s*(U|LogU|N)\s*\(\s*({_NUMBER})\s*,\s*({_NUMBER})\s*\)\s
 DIST_KINDS = ("U", "LogU", "N")
 #: Draws made in one call when the draws are streamed (bounded memory whatever the number of flights).
 DRAW_BLOCK = 65536
+#: Gains objects ``scenario_builder`` keeps for the flights that share them.
+GAINS_SHARED = 1024
 
 
 @dataclass(frozen=True, slots=True)
@@ -198,6 +201,39 @@ def scenario_of(spec: SweepSpec, values: dict[str, Value]) -> Scenario:
         return sc
     duration = spec.base.get("scenario.duration", values.get("scenario.duration"))
     return with_mission(sc, spec.mission, None if duration is None else float(duration))  # type: ignore[arg-type]
+
+
+def scenario_builder(spec: SweepSpec) -> Callable[[dict[str, Value]], Scenario]:
+    """``values -> scenario_of(spec, values)`` for the flights of a sweep whose ``check_spec`` passed, faster.
+
+    When every varied and random name is a gain or a plant parameter and no mission file is flown, the case
+    with its base overrides is built once, and a flight only replaces its own values: ``apply_overrides``
+    sets gains and plant before anything else, and nothing else depends on them, so the scenario is the
+    same. Nor are the values checked again: ``check_spec`` checked every grid value and each draw's extremes,
+    and a safe range is an interval. The gains of a grid point's flights are built once. (53 us of 75 us
+    per flight went to ``scenario_of``.)"""
+    sections = {name.partition(".")[0] for name in spec.names}
+    if spec.mission is not None or not sections <= {"gains", "plant"}:
+        return lambda values: scenario_of(spec, values)
+    base = scenario_of(spec, {})
+    gain_names = [(name, name.partition(".")[2]) for name in spec.names if name.startswith("gains.")]
+    plant_names = [(name, name.partition(".")[2]) for name in spec.names if name.startswith("plant.")]
+    shared: dict[tuple[Value, ...], Gains] = {}
+
+    def build(values: dict[str, Value]) -> Scenario:
+        key = tuple(values[n] for n, _ in gain_names)
+        gains = shared.get(key)
+        if gains is None:
+            if len(shared) > GAINS_SHARED:  # a grid point's flights are consecutive: old ones are done
+                shared.clear()
+            gains = dataclasses.replace(base.gains, **{short: float(values[n]) for n, short in gain_names})
+            shared[key] = gains
+        if not plant_names:
+            return dataclasses.replace(base, gains=gains)
+        plant = dataclasses.replace(base.plant, **{short: float(values[n]) for n, short in plant_names})
+        return dataclasses.replace(base, gains=gains, plant=plant)
+
+    return build
 
 
 def mission_json(mission: Mission | None) -> dict[str, object] | None:

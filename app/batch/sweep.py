@@ -37,6 +37,7 @@ from app.batch.spec import (
     flight_seed,
     mission_from_json,
     mission_json,
+    scenario_builder,
     scenario_of,
     value_chunks,
 )
@@ -92,15 +93,16 @@ class FlightChunk:
 def flight_chunks(spec: SweepSpec, size: int) -> Iterator[FlightChunk]:
     """The flights of ``spec`` in chunks of ``size``, built as they are asked for (one chunk in memory).
 
-    ``ParameterError`` when a value is outside its parameter's safe range: ``check_spec`` first (before
-    any flight), then each flight as it is built (two names outside their safe range only together).
+    ``check_spec(spec)`` must have passed (``run_sweep`` calls it); ``ParameterError`` when a flight cannot
+    be built all the same (its mission, or two names admissible alone and not together).
     """
     settings = LiveSettings.from_table(spec.live)
     sup = settings.supervision()
+    build = scenario_builder(spec)
     for flights, values in value_chunks(spec, size):
         specs: list[FlightSpec] = []
         for k, i in enumerate(flights):
-            sc = scenario_of(spec, {name: column[k] for name, column in values.items()})
+            sc = build({name: column[k] for name, column in values.items()})
             if sc.mission is not None:
                 check_mission(sc, settings)
             specs.append(
