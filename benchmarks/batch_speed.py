@@ -492,8 +492,9 @@ def main() -> None:
     print(
         f"batch of   1000 flights, as the station (sweeps):   {rate:9.0f} simulated s per wall s   target >= 15,000: {verdict}"
     )
-    rounds, costs = sweep_speed.measure(500 if args.quick else 2000, 10.0, 3)
-    print("\n".join(sweep_speed.report(rounds, costs, 500 if args.quick else 2000, 10.0)))
+    n_sweep, n_rounds = (500, 3) if args.quick else (1000, 5)  # short pairs: each meets one load
+    rounds, costs = sweep_speed.measure(n_sweep, 10.0, n_rounds)
+    print("\n".join(sweep_speed.report(rounds, costs, n_sweep, 10.0)))
     one_thread = best_of(1, lambda: run_batch(batch_specs(200), threads=1))
     print(
         f"batch of    200 flights on one thread:              {6_000.0 / one_thread:9.0f} simulated s per wall s"

@@ -15,7 +15,7 @@ machine than two threads that other processes preempt:
   each flight's own time on one thread: in blocks as the flights come, and dealt in turn (``engines.dealt``);
 - where the sweep's own time goes (CPU per flight: building the specs; the engine's records, which the
   bare batch builds too; the rows).
-Usage: .venv/bin/python benchmarks/sweep_speed.py [--flights 2000] [--duration 10] [--rounds 3]
+Usage: .venv/bin/python benchmarks/sweep_speed.py [--flights 1000] [--duration 10] [--rounds 5]
 """
 
 from __future__ import annotations
@@ -180,9 +180,9 @@ def report(rounds: list[Round], costs: dict[str, float], n: int, duration: float
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--flights", type=int, default=2000)
+    ap.add_argument("--flights", type=int, default=1000)
     ap.add_argument("--duration", type=float, default=10.0, help="s per flight (default 10)")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=5, help="pairs, each short enough to meet one load")
     args = ap.parse_args()
     rounds, costs = measure(args.flights, args.duration, args.rounds)
     print("\n".join(report(rounds, costs, args.flights, args.duration)))
