@@ -132,7 +132,7 @@ def measure(n: int, duration: float, rounds: int) -> tuple[list[Round], dict[str
         swept = time.perf_counter() - t0
         rate = float(json.loads((folder / "sweep.json").read_text())["simulated_s_per_wall_s"])
         out.append(Round(f"{before}-{load()}", simulated / bare, simulated / swept, rate))
-    small = SweepSpec(**{**{f: getattr(spec, f) for f in spec.__slots__}, "samples": max(1, n // 400)})
+    small = SweepSpec(**{**{f: getattr(spec, f) for f in spec.__slots__}, "samples": max(1, n // 200)})
     small_specs = [s for c in flight_chunks(small, small.n_flights) for s in c.specs]
     pairs = [one_thread(small, small_specs, tmp / f"one{k}") for k in range(rounds)]
     costs["one_thread_ratio"] = min(b for b, _ in pairs) / min(w for _, w in pairs)
@@ -169,7 +169,7 @@ def report(rounds: list[Round], costs: dict[str, float], n: int, duration: float
         f"  the sweep's own CPU per flight: specs {costs['specs']:.0f} us, rows {costs['rows']:.1f} us; the engine's "
         f"records (bare batch too) {costs['records']:.0f} us; a flight of {duration:g} s at the bare batch's best "
         f"rate takes {duration / best_bare * 1e6:.0f} us of wall time",
-        f"  on one thread, {max(1, n // 400) * 100} flights (best of {len(rounds)} each): sweep/batch "
+        f"  on one thread, {max(1, n // 200) * 100} flights (best of {len(rounds)} each): sweep/batch "
         f"{costs['one_thread_ratio']:.3f}   load {costs['one_thread_load']:.2f}",
         f"  two threads' time lost to contiguous blocks (from each flight's single-thread time): chunks of 256 as "
         f"they come {costs['lost_dealt_False']:.1%}, dealt in turn {costs['lost_dealt_True']:.1%}; the bare "

@@ -12,6 +12,8 @@ groups of at least ``ROW_GROUP_ROWS``), and the report reads the file back a bat
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import itertools
 import json
 import math
@@ -226,6 +228,24 @@ class RowGroups:
         self.writer.close()
 
 
+@contextlib.contextmanager
+def long_lived_frozen() -> Iterator[None]:
+    """Leave the objects alive now out of the garbage collector's full passes until the block ends.
+
+    Why: a sweep's process holds some 160,000 long-lived objects (numba's, pyarrow's), none of them garbage
+    the sweep makes, and the full pass that building the specs sets off scanned them all: 0.1 s, 7 % of a
+    sweep of 1000 flights of 10 s. (Not when someone else froze objects: ``gc.unfreeze`` would free theirs.)
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 @dataclass(frozen=True)
 class SweepResult:
     folder: Path
@@ -263,12 +283,13 @@ def run_sweep(
     stopped: BaseException | None = None
     stream = engine.stream((c, c.specs) for c in itertools.chain([first], chunks))
     try:
-        for chunk, summary in stream:
-            rows.add(chunk.flights, chunk_table(chunk, summary, schema))
-            done += len(chunk.flights)
-            simulated += sum(s.scenario.duration for s in chunk.specs)
-            if on_progress is not None:
-                on_progress(int(done))
+        with long_lived_frozen():
+            for chunk, summary in stream:
+                rows.add(chunk.flights, chunk_table(chunk, summary, schema))
+                done += len(chunk.flights)
+                simulated += sum(s.scenario.duration for s in chunk.specs)
+                if on_progress is not None:
+                    on_progress(int(done))
     except (KeyboardInterrupt, ParameterError) as exc:
         stopped = exc
     finally:
