@@ -12,6 +12,8 @@ groups of at least ``ROW_GROUP_ROWS``), and the report reads the file back a bat
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import itertools
 import json
 import math
@@ -37,6 +39,7 @@ from app.batch.spec import (
     flight_seed,
     mission_from_json,
     mission_json,
+    scenario_builder,
     scenario_of,
     value_chunks,
 )
@@ -92,15 +95,16 @@ class FlightChunk:
 def flight_chunks(spec: SweepSpec, size: int) -> Iterator[FlightChunk]:
     """The flights of ``spec`` in chunks of ``size``, built as they are asked for (one chunk in memory).
 
-    ``ParameterError`` when a value is outside its parameter's safe range: ``check_spec`` first (before
-    any flight), then each flight as it is built (two names outside their safe range only together).
+    ``check_spec(spec)`` must have passed (``run_sweep`` calls it); ``ParameterError`` when a flight cannot
+    be built all the same (its mission, or two names admissible alone and not together).
     """
     settings = LiveSettings.from_table(spec.live)
     sup = settings.supervision
+    build = scenario_builder(spec)
     for flights, values in value_chunks(spec, size):
         specs: list[FlightSpec] = []
         for k, i in enumerate(flights):
-            sc = scenario_of(spec, {name: column[k] for name, column in values.items()})
+            sc = build({name: column[k] for name, column in values.items()})
             if sc.mission is not None:
                 check_mission(sc, settings)
             specs.append(
@@ -224,6 +228,24 @@ class RowGroups:
         self.writer.close()
 
 
+@contextlib.contextmanager
+def long_lived_frozen() -> Iterator[None]:
+    """Leave the objects alive now out of the garbage collector's full passes until the block ends.
+
+    Why: a sweep's process holds some 160,000 long-lived objects (numba's, pyarrow's), none of them garbage
+    the sweep makes, and the full pass that building the specs sets off scanned them all: 0.1 s, 7 % of a
+    sweep of 1000 flights of 10 s. (Not when someone else froze objects: ``gc.unfreeze`` would free theirs.)
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 @dataclass(frozen=True)
 class SweepResult:
     folder: Path
@@ -261,12 +283,13 @@ def run_sweep(
     stopped: BaseException | None = None
     stream = engine.stream((c, c.specs) for c in itertools.chain([first], chunks))
     try:
-        for chunk, summary in stream:
-            rows.add(chunk.flights, chunk_table(chunk, summary, schema))
-            done += len(chunk.flights)
-            simulated += sum(s.scenario.duration for s in chunk.specs)
-            if on_progress is not None:
-                on_progress(int(done))
+        with long_lived_frozen():
+            for chunk, summary in stream:
+                rows.add(chunk.flights, chunk_table(chunk, summary, schema))
+                done += len(chunk.flights)
+                simulated += sum(s.scenario.duration for s in chunk.specs)
+                if on_progress is not None:
+                    on_progress(int(done))
     except (KeyboardInterrupt, ParameterError) as exc:
         stopped = exc
     finally:
