@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from core.kernels.jit import kernel
+from core.kernels.jit import inline_kernel, kernel
 from core.kernels.quat import level_attitude, quat_from_matrix
 
 Vec3 = tuple[float, float, float]
@@ -23,9 +23,21 @@ def limit_force(
     """The force (N, world) nearest to ``f`` that the limits allow, vertical component first, and whether it
     changed. ``f_z`` is clipped to ``[thrust_min, thrust_max]``; the horizontal part keeps its direction and
     is shortened to the smaller of ``f_z tan(tilt_max)`` and ``sqrt(thrust_max^2 - f_z^2)``."""
+    return limit_force_tan(fx, fy, fz, math.tan(tilt_max), thrust_min, thrust_max)
+
+
+@inline_kernel
+def limit_force_tan(
+    fx: float, fy: float, fz: float, tan_tilt_max: float, thrust_min: float, thrust_max: float
+) -> tuple[float, float, float, bool]:
+    """``limit_force`` given ``tan(tilt_max)``: for loops that limit every tick against the same tilt."""
     fz_c = min(thrust_max, max(thrust_min, fz))
+    h_max = min(fz_c * tan_tilt_max, math.sqrt(max(0.0, thrust_max * thrust_max - fz_c * fz_c)))
+    h2 = fx * fx + fy * fy
+    if h_max > 0.0 and h2 < h_max * h_max * (1.0 - 1e-9):
+        # Well inside: |f_h| (hypot's, to an ulp) < h_max too, so the same answer without its cost.
+        return fx, fy, fz_c, fz_c != fz
     h = math.hypot(fx, fy)
-    h_max = min(fz_c * math.tan(tilt_max), math.sqrt(max(0.0, thrust_max * thrust_max - fz_c * fz_c)))
     if h > h_max:
         k = h_max / h
         fx, fy = fx * k, fy * k

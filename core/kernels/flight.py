@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from core.kernels.attitude import limit_force
+from core.kernels.attitude import limit_force_tan
 from core.kernels.flight_state import (
     FS_ACC,
     FS_AT_LIMIT_TICKS,
@@ -61,6 +61,7 @@ from core.kernels.layout import (
     R_SLACK_FRACTION,
     R_T_A,
     R_TAIL_MEAN,
+    S_ATTITUDE_TAU,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
     S_CONTROLLER,
@@ -75,6 +76,7 @@ from core.kernels.layout import (
     S_LQR_WEIGHT,
     S_PHYSICS_RATE,
     S_PLANT_MODEL,
+    S_PLANT_THRUST_MAX,
     S_RICH,
     S_T0,
     S_TARGET,
@@ -83,7 +85,7 @@ from core.kernels.layout import (
     S_VEHICLE_LIMITS,
 )
 from core.kernels.metrics import N_ACCUMULATORS, add_tick, finish
-from core.kernels.plant_tick import plant_advance, plant_inputs
+from core.kernels.plant_tick import plant_inputs, rich_advance, rigid_advance
 from core.kernels.record import write_row
 from core.kernels.slack import (
     N_HYBRID,
@@ -104,7 +106,7 @@ def flight_ticks(duration: float, control_rate: float) -> int:
 
 
 @inline_kernel
-def _tilt_cos(fx: float, fy: float, fz: float) -> float:
+def tilt_cosine(fx: float, fy: float, fz: float) -> float:
     """Cosine of the angle of the force from world up, clamped to [-1, 1]; 1 for a zero force. The angle is
     ``acos`` of it: the flight keeps the cosine and takes ``acos`` only where an angle is written, since
     ``acos`` is decreasing (the largest tilt is the ``acos`` of the smallest cosine)."""
@@ -172,12 +174,14 @@ def fly(
     nan = math.nan
     # tilt > tilt_max (1 + 1e-12), in cosines (tilt_max in [0, pi]).
     tilt_cos_limit = math.cos(min(math.pi, tilt_max * (1.0 + 1e-12)))
+    tan_tilt_max = math.tan(tilt_max)
     rich, hybrid = setup[S_RICH] != 0.0, setup[S_HYBRID] != 0.0
     wind_dt = 1.0 / WIND_RATE
     n_sub = substeps(dt, physics_dt)
     # The plant's constants as values, not loads from an array that the loop's stores might alias: the
     # compiler can then keep them (and their reciprocals in the model) out of the tick.
     pl = plant_values(plant)
+    tau, lag_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_THRUST_MAX]
     # The loop state (``core.kernels.flight_state``), into locals and fresh arrays for the loop.
     i = int(state[FS_I])
     x, attitude, est = get10(state, FS_X), get4(state, FS_ATTITUDE), get4(state, FS_EST)
@@ -220,12 +224,14 @@ def fly(
             force = lqr_force(q, dq, target, lqr_gain, weight)
             shown = (nan, nan, nan, nan)
         at_limit = False
-        tilt_cos = _tilt_cos(force[0], force[1], force[2])
+        tilt_cos = tilt_cosine(force[0], force[1], force[2])
         if vehicle:  # the live command path's limit (what attitude_from_force realises), vertical first
             if math.isfinite(force[0]) and math.isfinite(force[1]) and math.isfinite(force[2]):
-                lx, ly, lz, at_limit = limit_force(force[0], force[1], force[2], tilt_max, 0.0, thrust_max)
+                lx, ly, lz, at_limit = limit_force_tan(
+                    force[0], force[1], force[2], tan_tilt_max, 0.0, thrust_max
+                )
                 force = (lx, ly, lz)
-                tilt_cos = _tilt_cos(lx, ly, lz)
+                tilt_cos = tilt_cosine(lx, ly, lz)
                 f_norm = math.sqrt(lx * lx + ly * ly + lz * lz)
                 if tilt_cos < tilt_cos_limit or f_norm > thrust_max * (1.0 + 1e-12):
                     ok = False
@@ -269,27 +275,14 @@ def fly(
             )
             r += 1
         if i < n_ticks:
-            x, xh, attitude = plant_advance(
-                x,
-                xh,
-                attitude,
-                applied,
-                q_sp,
-                thrust,
-                trig,
-                a1,
-                t,
-                setup,
-                pl,
-                series,
-                wind_dt,
-                rich,
-                hybrid,
-                lag,
-                dt,
-                physics_dt,
-                n_sub,
-            )
+            if rich:
+                x, attitude = rich_advance(
+                    xh, attitude, applied, q_sp, thrust, t, setup, pl, series, wind_dt, hybrid, lag, dt, n_sub
+                )
+            else:
+                x, attitude = rigid_advance(
+                    x, attitude, applied, q_sp, thrust, trig, a1, tau, lag_thrust, pl, lag, dt, physics_dt
+                )
         i += 1
     state[FS_I] = i
     put(state, FS_X, x)

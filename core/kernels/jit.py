@@ -58,6 +58,16 @@ def inline_kernel(fn: F) -> F:
     )
 
 
+def tick_kernel(fn: F) -> F:
+    """Like ``kernel``, compiled without numba's reference counting (``_nrt=False``): for the functions of
+    the per-tick path that take arrays but neither allocate nor return one. numba counts a reference to each
+    array argument on entry and drops it on every return, two atomic operations per argument and call that
+    its pruning cannot remove across the callee's branches: 38 a tick, a third of a station tick's time,
+    before these (``perf``). A function compiled so that tried to allocate would not compile; the compiler
+    inlines these calls as it sees fit."""
+    return cast(F, numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", _nrt=False)(fn))
+
+
 def parallel_kernel(fn: F) -> F:
     """Like ``kernel``, with ``prange`` loops run on numba's thread pool (only the batch loop uses it)."""
     return cast(F, numba.njit(cache=True, fastmath=False, nogil=True, parallel=True, error_model="numpy")(fn))

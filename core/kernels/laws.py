@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from core.kernels.jit import inline_kernel, kernel
+from core.kernels.jit import inline_kernel, kernel, tick_kernel
 from core.kernels.layout import (
     E_CX_HAT,
     E_CY_HAT,
@@ -77,7 +77,7 @@ def literal_barrier(pos: float, target: float, eps: float) -> float:
     return r * r
 
 
-@inline_kernel
+@tick_kernel
 def adaptive_step(
     est: Est4,
     q: Vec5,
@@ -128,7 +128,7 @@ def adaptive_step(
     return (f_x, f_y, f_z), new_est
 
 
-@kernel
+@tick_kernel
 def lqr_force(q: Vec5, dq: Vec5, target: Vec3, gain: Record, weight: float) -> Vec3:
     """``f = -K x + [0, 0, weight]`` (N, world) with ``x = [e, dp, gamma, dgamma]`` (m, m/s, rad, rad/s),
     ``gain`` the 3x10 ``K`` flattened row-major, ``weight`` the feed-forward ``(m_q + m_p_nominal) g`` in N."""

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from core.kernels.jit import inline_kernel, kernel
+from core.kernels.jit import inline_kernel, kernel, tick_kernel
 from core.kernels.layout import (
     N_AXES,
     R_M_R,
@@ -47,7 +47,7 @@ def new_accumulators() -> np.ndarray:
     return np.zeros((N_AXES, N_ACCUMULATORS))
 
 
-@inline_kernel
+@tick_kernel
 def add_tick(
     acc: np.ndarray, axis: int, t: float, signal: float, dev: float, band: float, in_tail: bool
 ) -> None:

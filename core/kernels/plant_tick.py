@@ -3,7 +3,8 @@
 ``plant_inputs`` turns the force the station or the law commands (N, world, z up) into what the plant does
 with it at plant time ``t`` (s): the force applied now (none during a thrust cut), the attitude setpoint and
 thrust of the attitude-lag plant, the cable tension (N) and whether the cable is (hybrid) or would be (rigid)
-slack. ``plant_advance`` then flies the plant over one control period (RK4 substeps at the physics rate).
+slack. ``rigid_advance`` or ``rich_advance`` then flies the plant over one control period (RK4 substeps at
+the physics rate).
 The plain flight (``core.kernels.flight``) and the supervised one (``core.kernels.station_flight``) call
 both in the same order, so a plant flies the same whichever loop commands it.
 """
@@ -25,7 +26,7 @@ from core.kernels.integrate import (
     state_accelerations,
     swing_trig,
 )
-from core.kernels.jit import inline_kernel
+from core.kernels.jit import inline_kernel, kernel, tick_kernel
 from core.kernels.layout import (
     P_C_P,
     P_CABLE_E,
@@ -47,7 +48,7 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-@inline_kernel
+@tick_kernel
 def plant_inputs(
     force: Vec3,
     t: float,
@@ -67,7 +68,7 @@ def plant_inputs(
     Returns ``(applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack)``: the force applied at the
     start of the tick (N); the attitude setpoint and thrust (N) of the attitude plant (its own limits;
     ``saturated`` when they acted, ``tilt`` rad, NaN without the lag); the rigid plant's swing sines and first
-    RK4 stage (reused by ``plant_advance``); the cable tension (N) and slack flag.
+    RK4 stage (reused by ``rigid_advance``); the cable tension (N) and slack flag.
     """
     yaw = setup[S_YAW]
     tau, plant_tilt, plant_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_TILT_MAX], setup[S_PLANT_THRUST_MAX]
@@ -105,32 +106,55 @@ def plant_inputs(
 
 
 @inline_kernel
-def plant_advance(
+def rigid_advance(
     x: State10,
-    xh: np.ndarray,
     attitude: Quat,
     applied: Vec3,
     q_sp: Quat,
     thrust: float,
     trig: Trig4,
     a1: Acc5,
+    tau: float,
+    plant_thrust: float,
+    plant: Record,
+    lag: bool,
+    dt: float,
+    physics_dt: float,
+) -> tuple[State10, Quat]:
+    """The rigid-cable plant ``dt`` s on under the inputs of ``plant_inputs``: the 5-DOF coordinates ``x``
+    and the attitude (``[w, x, y, z]``, body to world; the lag's time constant ``tau`` s, its thrust limit
+    ``plant_thrust`` N). No arrays, so no counted references a tick (``core.kernels.jit.tick_kernel``)."""
+    if lag:
+        x, attitude, _t_applied = attitude_lag_advance(
+            x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
+        )
+        return x, attitude
+    return payload_advance_from(x, trig, a1, applied, plant, dt, physics_dt), attitude
+
+
+@kernel
+def rich_advance(
+    xh: np.ndarray,
+    attitude: Quat,
+    applied: Vec3,
+    q_sp: Quat,
+    thrust: float,
     t: float,
     setup: np.ndarray,
     plant: Record,
     series: np.ndarray,
     wind_dt: float,
-    rich: bool,
     hybrid: bool,
     lag: bool,
     dt: float,
-    physics_dt: float,
     n_sub: int,
-) -> tuple[State10, np.ndarray, Quat]:
-    """The plant ``dt`` s on from plant time ``t`` (s) under the inputs of ``plant_inputs``: the 5-DOF
-    coordinates ``x``, the richer plant's state ``xh`` and the attitude (``[w, x, y, z]``, body to world)."""
+) -> tuple[State10, Quat]:
+    """The richer plant ``dt`` s on from plant time ``t`` (s) under the inputs of ``plant_inputs``, in
+    ``n_sub`` steps: its state ``xh`` moves on in place; returns its 5-DOF coordinates and the attitude.
+    Its steps allocate, so this one counts references (once a tick, for the richer plant only)."""
     tau, plant_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_THRUST_MAX]
-    if rich and lag:
-        xh, attitude, _t_applied, _impulse, _loss, _jerks = hybrid_lag_advance(
+    if lag:
+        y, attitude, _t_applied, _impulse, _loss, _jerks = hybrid_lag_advance(
             xh,
             attitude,
             q_sp,
@@ -147,16 +171,9 @@ def plant_advance(
             dt / n_sub,
             n_sub,
         )
-        x = hybrid_coordinates(xh)
-    elif rich:
-        xh, _impulse, _loss, _jerks = hybrid_advance(
+    else:
+        y, _impulse, _loss, _jerks = hybrid_advance(
             xh, applied, series, wind_dt, t, plant, plant[P_C_P], plant[P_CABLE_E], hybrid, dt / n_sub, n_sub
         )
-        x = hybrid_coordinates(xh)
-    elif lag:
-        x, attitude, _t_applied = attitude_lag_advance(
-            x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
-        )
-    else:
-        x = payload_advance_from(x, trig, a1, applied, plant, dt, physics_dt)
-    return x, xh, attitude
+    xh[:] = y
+    return hybrid_coordinates(xh), attitude

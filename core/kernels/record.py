@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.kernels.jit import inline_kernel
+from core.kernels.jit import tick_kernel
 from core.kernels.layout import (
     C_AT_LIMIT,
     C_DQ,
@@ -31,7 +31,7 @@ Vec4 = tuple[float, float, float, float]
 Vec5 = tuple[float, float, float, float, float]
 
 
-@inline_kernel
+@tick_kernel
 def write_row(
     record: np.ndarray,
     r: int,

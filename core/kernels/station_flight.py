@@ -27,7 +27,15 @@ import math
 import numpy as np
 
 from core.kernels import flight_state as fs
-from core.kernels.flight import DEG, SWING_LIMIT_DEG, WIND_RATE, diverged, flight_ticks, plant_values
+from core.kernels.flight import (
+    DEG,
+    SWING_LIMIT_DEG,
+    WIND_RATE,
+    diverged,
+    flight_ticks,
+    plant_values,
+    tilt_cosine,
+)
 from core.kernels.flight_state import F_ARRIVAL, F_PAYLOAD, F_PAYLOAD_VALID, F_QUAD, F_SEQ, F_T
 from core.kernels.integrate import substeps
 from core.kernels.jit import inline_kernel, kernel
@@ -46,6 +54,7 @@ from core.kernels.layout import (
     R_OK,
     R_SANITIZED,
     R_SLACK_FRACTION,
+    S_ATTITUDE_TAU,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
     S_CONTROLLER,
@@ -60,6 +69,7 @@ from core.kernels.layout import (
     S_LQR_WEIGHT,
     S_PHYSICS_RATE,
     S_PLANT_MODEL,
+    S_PLANT_THRUST_MAX,
     S_RICH,
     S_T0,
 )
@@ -78,7 +88,7 @@ from core.kernels.mission_tick import (
     mission_out_start,
     mission_tick,
 )
-from core.kernels.plant_tick import plant_advance, plant_inputs
+from core.kernels.plant_tick import plant_inputs, rich_advance, rigid_advance
 from core.kernels.record import write_row
 from core.kernels.slack import N_HYBRID, TAUT, X_MODE, hybrid_coordinates, hybrid_kick
 from core.kernels.supervision import (
@@ -177,6 +187,7 @@ def fly_supervised(
     m_q, g, weight_lqr = setup[S_LAW_M_Q], setup[S_LAW_G], setup[S_LQR_WEIGHT]
     lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
     length = plant[P_L]
+    tau, lag_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_THRUST_MAX]
     pl = plant_values(plant)  # values the compiler can keep out of the tick (``core.kernels.flight.fly``)
     nan = math.nan
     flies_mission = mission.shape[0] > M_LEGS and mission[M_N_LEGS] > 0.0
@@ -186,6 +197,9 @@ def fly_supervised(
     truth = sup[V_TRUTH] != 0.0
     latency, sigma, seed = sup[V_LATENCY], sup[V_NOISE], int(sup[V_NOISE_SEED])
     capacity = fs.queue_capacity(setup, sup)
+    # cmd_tilt > V_CMD_TILT_MAX (1 + 1e-12), in cosines (``core.kernels.flight.fly``): no acos a tick.
+    tilt_cos_limit = math.cos(min(math.pi, sup[V_CMD_TILT_MAX] * (1.0 + 1e-12)))
+    tan_tilt_max = math.tan(sup[V_CMD_TILT_MAX])
     # The loop state (``core.kernels.flight_state``), into locals and fresh arrays for the loop: the plant
     # (on its stand until the first command that is not idle), the mocap (frames in flight, the gate, the
     # estimator, the ages' receiver times), the station (the law's estimates, the failsafes, the tick clock),
@@ -224,7 +238,7 @@ def fly_supervised(
     last_tick, flight_t0, t_end = state[fs.ST_LAST_TICK], state[fs.ST_FLIGHT_T0], state[fs.ST_T_END]
     tail_start, t_last, out_mode = state[fs.ST_TAIL_START], state[fs.ST_T_LAST], state[fs.ST_OUT_MODE]
     max_swing, diverged_at, max_tilt = state[fs.FS_MAX_SWING], state[fs.FS_DIVERGED_AT], state[fs.FS_MAX_TILT]
-    mp_final = state[fs.FS_MP_FINAL]
+    min_tilt_cos, mp_final = state[fs.FS_MIN_TILT_COS], state[fs.FS_MP_FINAL]
     r = 0
     ended = False
     while True:
@@ -330,7 +344,7 @@ def fly_supervised(
             raw = hold_or_land_force(sf, sup, mode, q, dq, known, weight, tick_dt)
         else:
             sf[SF_HOLD_ON], sf[SF_LANDED] = 0.0, 0.0
-        force, limited = command_limit(sup, raw[0], raw[1], raw[2])
+        force, limited = command_limit(sup, raw[0], raw[1], raw[2], tan_tilt_max)
         if flies_mission:
             ps[PS_FORCE_Z] = force[2]
         # What the plant makes of it (the record's tension; the advance below, if the plant flies).
@@ -350,10 +364,8 @@ def fly_supervised(
             at_limit = limited or saturated
             fz = force[2]
             f_norm = math.sqrt(force[0] * force[0] + force[1] * force[1] + fz * fz)
-            cmd_tilt = math.acos(max(-1.0, min(1.0, fz / f_norm))) if f_norm >= 1e-9 else 0.0
-            if f_norm > sup[V_CMD_FORCE_MAX] * (1.0 + 1e-12) or cmd_tilt > sup[V_CMD_TILT_MAX] * (
-                1.0 + 1e-12
-            ):
+            tilt_cos = tilt_cosine(force[0], force[1], fz)
+            if f_norm > sup[V_CMD_FORCE_MAX] * (1.0 + 1e-12) or tilt_cos < tilt_cos_limit:
                 ok = False
             if slack:
                 slack_ticks += 1
@@ -370,7 +382,10 @@ def fly_supervised(
                 finite = finite and math.isfinite(v)
             if math.isnan(diverged_at) and (not finite or (not exempt and swing >= SWING_LIMIT_DEG)):
                 diverged_at = t  # the state left the model
-            max_tilt = max(max_tilt, tilt if lag else cmd_tilt)
+            if lag:
+                max_tilt = max(max_tilt, tilt)
+            else:
+                min_tilt_cos = min(min_tilt_cos, tilt_cos)
             if math.isfinite(shown[0]):
                 mp_final = shown[0]
             if t >= t0:
@@ -381,7 +396,7 @@ def fly_supervised(
                     deg = q[axis] * DEG
                     add_tick(acc, axis, t, deg, deg, bands[axis], in_tail)
             if keep:
-                tilt_row = tilt if lag else cmd_tilt
+                tilt_row = tilt if lag else math.acos(tilt_cos)
                 write_row(
                     record, r, t, q, dq, target, force, shown, tilt_row, at_limit, tension, slack, out_mode, leg, x
                 )  # fmt: skip
@@ -405,10 +420,15 @@ def fly_supervised(
         if out_mode != MODE_IDLE:
             active = True
         if active:
-            x, xh, attitude = plant_advance(
-                x, xh, attitude, applied, q_sp, thrust, trig, a1, t_plant, setup, pl, series, wind_dt, rich,
-                hybrid, lag, dt, physics_dt, n_sub,
-            )  # fmt: skip
+            if rich:
+                x, attitude = rich_advance(
+                    xh, attitude, applied, q_sp, thrust, t_plant, setup, pl, series, wind_dt, hybrid, lag, dt,
+                    n_sub,
+                )  # fmt: skip
+            else:
+                x, attitude = rigid_advance(
+                    x, attitude, applied, q_sp, thrust, trig, a1, tau, lag_thrust, pl, lag, dt, physics_dt
+                )
             steps += 1
             t_plant = steps * dt  # counted, not summed: the disturbance falls on its tick exactly
             if not kicked and t_plant >= setup[S_DIST_T] - 1e-12:
@@ -446,7 +466,7 @@ def fly_supervised(
     state[fs.ST_LAST_TICK], state[fs.ST_FLIGHT_T0], state[fs.ST_T_END] = last_tick, flight_t0, t_end
     state[fs.ST_TAIL_START], state[fs.ST_T_LAST], state[fs.ST_OUT_MODE] = tail_start, t_last, out_mode
     state[fs.FS_MAX_SWING], state[fs.FS_DIVERGED_AT], state[fs.FS_MAX_TILT] = max_swing, diverged_at, max_tilt
-    state[fs.FS_MP_FINAL] = mp_final
+    state[fs.FS_MIN_TILT_COS], state[fs.FS_MP_FINAL] = min_tilt_cos, mp_final
     if not ended:
         return r
     state[fs.FS_DONE] = 1.0
@@ -463,7 +483,7 @@ def fly_supervised(
         diverged(summary, diverged_at)
         summary[R_MP_HAT_FINAL] = mp_final
         summary[R_MAX_SWING_DEG] = max_swing
-        summary[R_MAX_TILT_DEG] = max_tilt * DEG
+        summary[R_MAX_TILT_DEG] = (max_tilt if lag else max(max_tilt, math.acos(min_tilt_cos))) * DEG
         summary[R_LIMIT_FRACTION] = at_limit_ticks / rows
         summary[R_SLACK_FRACTION] = slack_ticks / rows
     summary[R_OK] = 1.0 if ok and started and max_swing < SWING_LIMIT_DEG else 0.0

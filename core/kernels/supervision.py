@@ -23,8 +23,8 @@ import math
 
 import numpy as np
 
-from core.kernels.attitude import limit_force
-from core.kernels.jit import inline_kernel, kernel
+from core.kernels.attitude import limit_force_tan
+from core.kernels.jit import inline_kernel, kernel, tick_kernel
 
 Vec3 = tuple[float, float, float]
 Vec5 = tuple[float, float, float, float, float]
@@ -389,7 +389,7 @@ def _outside(q: Vec5, v: np.ndarray) -> bool:
     return False
 
 
-@kernel
+@tick_kernel
 def safety_step(
     sf: np.ndarray, v: np.ndarray, t: float, mocap_age: float, payload_age: float, q: Vec5, ok: bool,
     exempt: bool,
@@ -440,7 +440,7 @@ def safety_step(
 # ------------------------------------------------------------------------------- the force of the mode
 
 
-@inline_kernel
+@tick_kernel
 def hover_weight(v: np.ndarray, m_p_hat: float) -> float:
     """``core.loop.hover_weight``: ``(m_q + m_p_hat) g`` N, the estimate clipped to ``[0, m_p_max]``."""
     m_p = m_p_hat if math.isfinite(m_p_hat) else v[V_M_P_NOMINAL]
@@ -448,7 +448,7 @@ def hover_weight(v: np.ndarray, m_p_hat: float) -> float:
     return (v[V_M_Q] + m_p) * v[V_G]
 
 
-@kernel
+@tick_kernel
 def hold_or_land_force(
     sf: np.ndarray, v: np.ndarray, mode: float, q: Vec5, dq: Vec5, known: bool, weight: float, dt: float
 ) -> Vec3:
@@ -485,11 +485,12 @@ def hold_or_land_force(
     return fx, fy, fz
 
 
-@kernel
-def command_limit(v: np.ndarray, fx: float, fy: float, fz: float) -> tuple[Vec3, bool]:
+@tick_kernel
+def command_limit(v: np.ndarray, fx: float, fy: float, fz: float, tan_tilt_max: float) -> tuple[Vec3, bool]:
     """``core.command.limit_force``: the force (N, world) the vehicle can produce, vertical first, and whether
-    a limit acted; a non-finite force gives the hover force of the command limits."""
+    a limit acted; a non-finite force gives the hover force of the command limits. ``tan_tilt_max``:
+    ``tan(v[V_CMD_TILT_MAX])``, taken once a flight."""
     if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
         return (0.0, 0.0, v[V_TOTAL_MASS] * v[V_G]), True
-    lx, ly, lz, changed = limit_force(fx, fy, fz, v[V_CMD_TILT_MAX], 0.0, v[V_CMD_FORCE_MAX])
+    lx, ly, lz, changed = limit_force_tan(fx, fy, fz, tan_tilt_max, 0.0, v[V_CMD_FORCE_MAX])
     return (lx, ly, lz), changed
