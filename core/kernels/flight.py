@@ -46,7 +46,7 @@ from core.kernels.integrate import (
     substeps,
 )
 from core.kernels.jit import inline_kernel, kernel, parallel_kernel, prange
-from core.kernels.laws import adaptive_step, lqr_force
+from core.kernels.laws import adaptive_step, gain_values, lqr_force
 from core.kernels.layout import (
     CONTROLLER_ADAPTIVE,
     N_AXES,
@@ -84,8 +84,14 @@ from core.kernels.layout import (
     S_TILT_MAX,
     S_VEHICLE_LIMITS,
 )
-from core.kernels.metrics import N_ACCUMULATORS, add_tick, finish
-from core.kernels.plant_tick import plant_inputs, rich_advance, rigid_advance
+from core.kernels.metrics import N_ACCUMULATORS, add_axes, finish
+from core.kernels.plant_tick import (
+    plant_input_values,
+    plant_inputs,
+    rich_advance,
+    rich_tension,
+    rigid_advance,
+)
 from core.kernels.record import write_row
 from core.kernels.slack import (
     N_HYBRID,
@@ -181,6 +187,8 @@ def fly(
     # The plant's constants as values, not loads from an array that the loop's stores might alias: the
     # compiler can then keep them (and their reciprocals in the model) out of the tick.
     pl = plant_values(plant)
+    inputs = plant_input_values(setup)
+    gk = gain_values(gains)
     tau, lag_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_THRUST_MAX]
     # The loop state (``core.kernels.flight_state``), into locals and fresh arrays for the loop.
     i = int(state[FS_I])
@@ -217,7 +225,7 @@ def fly(
         q = (x[0], x[1], x[2], x[3], x[4])
         dq = (x[5], x[6], x[7], x[8], x[9])
         if adaptive:
-            force, new_est = adaptive_step(est, q, dq, target, gains, m_q, g, literal, in_z, dt)
+            force, new_est = adaptive_step(est, q, dq, target, gk, m_q, g, literal, in_z, dt)
             shown = est
             est = new_est
         else:
@@ -238,8 +246,10 @@ def fly(
             else:
                 ok = False
         applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack = plant_inputs(
-            force, t, setup, pl, x, xh, attitude, series, wind_dt, rich, hybrid, lag
+            force, t, inputs, pl, x, attitude, rich, lag
         )
+        if rich:
+            tension, slack = rich_tension(xh, applied, series, wind_dt, t, pl, hybrid)
         at_limit = at_limit or saturated
         if slack:
             slack_ticks += 1
@@ -263,11 +273,7 @@ def fly(
             mp_final = shown[0]
         if t >= t0:
             in_tail = t >= tail_start
-            for axis in range(3):
-                add_tick(acc, axis, t, x[axis], x[axis] - target[axis], bands[axis], in_tail)
-            for axis in range(3, 5):
-                deg = x[axis] * DEG
-                add_tick(acc, axis, t, deg, deg, bands[axis], in_tail)
+            add_axes(acc, t, q, target, bands, in_tail, DEG)
         if keep:
             tilt_row = tilt if lag else math.acos(tilt_cos)
             write_row(

@@ -65,7 +65,8 @@ def tick_kernel(fn: F) -> F:
     its pruning cannot remove across the callee's branches: 38 a tick, a third of a station tick's time,
     before these (``perf``). A function compiled so that tried to allocate would not compile; the compiler
     inlines these calls as it sees fit."""
-    return cast(F, numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", _nrt=False)(fn))
+    options: dict[str, Any] = {"_nrt": False}  # numba's own option, not in its stubs
+    return cast(F, numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", **options)(fn))
 
 
 def parallel_kernel(fn: F) -> F:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from core.kernels.jit import inline_kernel, kernel, tick_kernel
 from core.kernels.layout import (
     E_CX_HAT,
@@ -77,7 +79,17 @@ def literal_barrier(pos: float, target: float, eps: float) -> float:
     return r * r
 
 
-@tick_kernel
+@inline_kernel
+def gain_values(k: np.ndarray) -> tuple[float, ...]:
+    """The gain record (``G_*``) as a tuple of its values: a flight loop passes these to ``adaptive_step``,
+    whose inlined calls would count references to an array (``core.kernels.jit.tick_kernel``)."""
+    return (
+        k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12], k[13], k[14], k[15],
+        k[16], k[17], k[18],
+    )  # fmt: skip
+
+
+@inline_kernel
 def adaptive_step(
     est: Est4,
     q: Vec5,

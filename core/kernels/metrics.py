@@ -47,7 +47,7 @@ def new_accumulators() -> np.ndarray:
     return np.zeros((N_AXES, N_ACCUMULATORS))
 
 
-@tick_kernel
+@inline_kernel
 def add_tick(
     acc: np.ndarray, axis: int, t: float, signal: float, dev: float, band: float, in_tail: bool
 ) -> None:
@@ -66,6 +66,26 @@ def add_tick(
         _welford(acc, axis, A_N, A_MEAN, A_M2, A_MAX, signal, mag)
     if in_tail:
         _welford(acc, axis, A_TAIL_N, A_TAIL_MEAN, A_TAIL_M2, A_TAIL_MAX, signal, mag)
+
+
+@tick_kernel
+def add_axes(
+    acc: np.ndarray,
+    t: float,
+    q: tuple[float, float, float, float, float],
+    target: tuple[float, float, float],
+    bands: np.ndarray,
+    in_tail: bool,
+    deg: float,
+) -> None:
+    """Add one tick (``t`` s, ``t >= t0``) of the five axes: the position ``q[:3]`` (m) against ``target`` (m),
+    the swing angles ``q[3:]`` (rad) as degrees (``deg``: degrees per rad). One call a tick, and no counted
+    references (``core.kernels.jit.tick_kernel``)."""
+    for axis in range(3):
+        add_tick(acc, axis, t, q[axis], q[axis] - target[axis], bands[axis], in_tail)
+    for axis in range(3, 5):
+        d = q[axis] * deg
+        add_tick(acc, axis, t, d, d, bands[axis], in_tail)
 
 
 @inline_kernel

@@ -26,7 +26,7 @@ from core.kernels.integrate import (
     state_accelerations,
     swing_trig,
 )
-from core.kernels.jit import inline_kernel, kernel, tick_kernel
+from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import (
     P_C_P,
     P_CABLE_E,
@@ -36,6 +36,7 @@ from core.kernels.layout import (
     S_CUT_T,
     S_PLANT_THRUST_MAX,
     S_PLANT_TILT_MAX,
+    S_RICH,
     S_YAW,
     Record,
 )
@@ -48,34 +49,52 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
-@tick_kernel
+#: What ``plant_inputs`` reads of the setup record, as values (``plant_input_values``): the yaw (rad), the
+#: attitude lag's time constant (s), tilt (rad) and thrust (N) limits, whether the thrust is cut, when and
+#: for how long (s).
+PlantInputValues = tuple[float, float, float, float, bool, float, float]
+
+
+@inline_kernel
+def plant_input_values(setup: np.ndarray) -> PlantInputValues:
+    """The setup values ``plant_inputs`` reads, taken once a flight: values, not an array, so its calls
+    count no references (``core.kernels.jit.tick_kernel``)."""
+    return (
+        setup[S_YAW],
+        setup[S_ATTITUDE_TAU],
+        setup[S_PLANT_TILT_MAX],
+        setup[S_PLANT_THRUST_MAX],
+        setup[S_RICH] != 0.0 and setup[S_CUT_ON] != 0.0,
+        setup[S_CUT_T],
+        setup[S_CUT_D],
+    )
+
+
+@inline_kernel
 def plant_inputs(
     force: Vec3,
     t: float,
-    setup: np.ndarray,
+    values: PlantInputValues,
     plant: Record,
     x: State10,
-    xh: np.ndarray,
     attitude: Quat,
-    series: np.ndarray,
-    wind_dt: float,
     rich: bool,
-    hybrid: bool,
     lag: bool,
 ) -> tuple[Vec3, Quat, float, float, bool, Trig4, Acc5, float, bool]:
-    """What the plant does with ``force`` (N, world) at plant time ``t`` (s).
+    """What the plant does with ``force`` (N, world) at plant time ``t`` (s); ``values`` from
+    ``plant_input_values``.
 
     Returns ``(applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack)``: the force applied at the
     start of the tick (N); the attitude setpoint and thrust (N) of the attitude plant (its own limits;
     ``saturated`` when they acted, ``tilt`` rad, NaN without the lag); the rigid plant's swing sines and first
-    RK4 stage (reused by ``rigid_advance``); the cable tension (N) and slack flag.
+    RK4 stage (reused by ``rigid_advance``); the rigid cable's tension (N) and whether it would be slack. The
+    richer plant's tension and slack are ``rich_tension``'s (here 0 and False).
     """
-    yaw = setup[S_YAW]
-    tau, plant_tilt, plant_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_TILT_MAX], setup[S_PLANT_THRUST_MAX]
+    yaw, tau, plant_tilt, plant_thrust, cut_on, cut_t, cut_d = values
     saturated = False
     tilt = math.nan
     applied = force
-    cut = rich and setup[S_CUT_ON] != 0.0 and in_thrust_cut(t, setup[S_CUT_T], setup[S_CUT_D])
+    cut = cut_on and in_thrust_cut(t, cut_t, cut_d)
     if cut:
         applied = (0.0, 0.0, 0.0)  # the plant loses its thrust; the log keeps the command
     q_sp, thrust = attitude, 0.0
@@ -92,17 +111,25 @@ def plant_inputs(
             applied = lag_force(0.0, t_cmd, angle, axis, rot, tau)
     a1 = (0.0, 0.0, 0.0, 0.0, 0.0)
     trig = (0.0, 1.0, 0.0, 1.0)
-    if rich:
-        tension = cable_tension(xh, applied, wind_at(series, wind_dt, t), plant, plant[P_C_P])
-        if hybrid and tension <= 0.0:  # the cable goes slack in this tick's first step
-            tension = 0.0
-        slack = xh[X_MODE] != 0.0 or tension == 0.0 if hybrid else tension < 0.0
-    else:  # the rigid cable: the accelerations are also the first RK4 stage of the point plant's step
+    tension, slack = 0.0, False
+    if not rich:  # the rigid cable: the accelerations are also the first RK4 stage of the point plant's step
         trig = swing_trig(x)
         a1 = state_accelerations(x, trig, applied, plant)
         tension = rigid_tension(trig[0], trig[1], trig[2], trig[3], x[8], x[9], a1[0], a1[1], a1[2], plant)
         slack = tension < 0.0
     return applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack
+
+
+@kernel
+def rich_tension(
+    xh: np.ndarray, applied: Vec3, series: np.ndarray, wind_dt: float, t: float, plant: Record, hybrid: bool
+) -> tuple[float, bool]:
+    """The richer plant's cable tension (N) under ``applied`` (N, world) in the wind of plant time ``t``
+    (s), and whether the cable is (hybrid) or would be (rigid) slack."""
+    tension = cable_tension(xh, applied, wind_at(series, wind_dt, t), plant, plant[P_C_P])
+    if hybrid and tension <= 0.0:  # the cable goes slack in this tick's first step
+        tension = 0.0
+    return tension, xh[X_MODE] != 0.0 or tension == 0.0 if hybrid else tension < 0.0
 
 
 @inline_kernel

@@ -39,7 +39,7 @@ from core.kernels.flight import (
 from core.kernels.flight_state import F_ARRIVAL, F_PAYLOAD, F_PAYLOAD_VALID, F_QUAD, F_SEQ, F_T
 from core.kernels.integrate import substeps
 from core.kernels.jit import inline_kernel, kernel
-from core.kernels.laws import adaptive_step, lqr_force
+from core.kernels.laws import adaptive_step, gain_values, lqr_force
 from core.kernels.layout import (
     CONTROLLER_ADAPTIVE,
     N_AXES,
@@ -73,7 +73,7 @@ from core.kernels.layout import (
     S_RICH,
     S_T0,
 )
-from core.kernels.metrics import N_ACCUMULATORS, add_tick, finish
+from core.kernels.metrics import N_ACCUMULATORS, add_axes, finish
 from core.kernels.mission import M_LEGS, M_N_LEGS, N_PHASE_STATE, PS_DONE, PS_FORCE_Z, PS_PHASE
 from core.kernels.mission_tick import (
     MO_DONE,
@@ -88,7 +88,13 @@ from core.kernels.mission_tick import (
     mission_out_start,
     mission_tick,
 )
-from core.kernels.plant_tick import plant_inputs, rich_advance, rigid_advance
+from core.kernels.plant_tick import (
+    plant_input_values,
+    plant_inputs,
+    rich_advance,
+    rich_tension,
+    rigid_advance,
+)
 from core.kernels.record import write_row
 from core.kernels.slack import N_HYBRID, TAUT, X_MODE, hybrid_coordinates, hybrid_kick
 from core.kernels.supervision import (
@@ -106,10 +112,14 @@ from core.kernels.supervision import (
     SF_MODE,
     V_CMD_FORCE_MAX,
     V_CMD_TILT_MAX,
+    V_G,
     V_LATENCY,
     V_LOSS_D,
     V_LOSS_ON,
     V_LOSS_T,
+    V_M_P_MAX,
+    V_M_P_NOMINAL,
+    V_M_Q,
     V_MAX_AHEAD,
     V_NOISE,
     V_NOISE_SEED,
@@ -117,6 +127,7 @@ from core.kernels.supervision import (
     V_PLOSS_ON,
     V_PLOSS_T,
     V_STALE_HOLD,
+    V_TOTAL_MASS,
     V_TRUTH,
     V_WAIT_FOR_MOCAP,
     command_limit,
@@ -124,7 +135,7 @@ from core.kernels.supervision import (
     estimator_update,
     gate_sample,
     hold_or_land_force,
-    hover_weight,
+    hover_weight_of,
     in_window,
     measurement,
     mocap_gauss,
@@ -188,6 +199,7 @@ def fly_supervised(
     lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
     length = plant[P_L]
     tau, lag_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_THRUST_MAX]
+    inputs = plant_input_values(setup)
     pl = plant_values(plant)  # values the compiler can keep out of the tick (``core.kernels.flight.fly``)
     nan = math.nan
     flies_mission = mission.shape[0] > M_LEGS and mission[M_N_LEGS] > 0.0
@@ -200,6 +212,8 @@ def fly_supervised(
     # cmd_tilt > V_CMD_TILT_MAX (1 + 1e-12), in cosines (``core.kernels.flight.fly``): no acos a tick.
     tilt_cos_limit = math.cos(min(math.pi, sup[V_CMD_TILT_MAX] * (1.0 + 1e-12)))
     tan_tilt_max = math.tan(sup[V_CMD_TILT_MAX])
+    hover_force = sup[V_TOTAL_MASS] * sup[V_G]
+    m_q_v, g_v, m_p_nominal, m_p_max = sup[V_M_Q], sup[V_G], sup[V_M_P_NOMINAL], sup[V_M_P_MAX]
     # The loop state (``core.kernels.flight_state``), into locals and fresh arrays for the loop: the plant
     # (on its stand until the first command that is not idle), the mocap (frames in flight, the gate, the
     # estimator, the ages' receiver times), the station (the law's estimates, the failsafes, the tick clock),
@@ -216,6 +230,7 @@ def fly_supervised(
     est_state = state[fs.ST_ESTIMATOR : fs.ST_ESTIMATOR + N_ESTIMATOR].copy()
     sf = state[fs.ST_SAFETY : fs.ST_SAFETY + N_SAFETY].copy()
     law_gains = state[fs.ST_LAW_GAINS : fs.ST_LAW_GAINS + N_GAINS].copy()
+    gk = gain_values(law_gains)
     ps = state[fs.ST_PHASE : fs.ST_PHASE + N_PHASE_STATE].copy()
     run = state[fs.ST_RUN : fs.ST_RUN + N_RUN].copy()
     leg_acc = state[fs.ST_LEG_ACC : fs.ST_LEG_ACC + fs.N_ACC].copy().reshape((N_AXES, N_ACCUMULATORS))
@@ -312,7 +327,7 @@ def fly_supervised(
         safety_before = sf[SF_MODE]
         mode = safety_step(sf, sup, now - 0.0, mocap_age, payload_age, seen_q, estimate_ok, exempt)
         shown = est if adaptive else (nan, nan, nan, nan)
-        weight = hover_weight(sup, shown[0])
+        weight = hover_weight_of(m_q_v, g_v, m_p_nominal, m_p_max, shown[0])
         raw = (0.0, 0.0, 0.0)
         law = mode in (MODE_TRACK, MODE_DEGRADED)
         before, out_mode, leg = out_mode, mode, 0
@@ -323,15 +338,14 @@ def fly_supervised(
             )
             if moved:
                 target = new_target
+            gk = gain_values(law_gains)  # a leg may have set its gains
         if law:
             law_q, law_dq = q, dq
             if mode == MODE_DEGRADED:
                 law_q, law_dq = (q[0], q[1], q[2], 0.0, 0.0), (dq[0], dq[1], dq[2], 0.0, 0.0)
             step_dt = tick_dt if math.isfinite(tick_dt) and tick_dt > 0.0 else 0.0
             if adaptive:
-                raw, new_est = adaptive_step(
-                    est, law_q, law_dq, target, law_gains, m_q, g, literal, in_z, step_dt
-                )
+                raw, new_est = adaptive_step(est, law_q, law_dq, target, gk, m_q, g, literal, in_z, step_dt)
             else:
                 raw, new_est = lqr_force(law_q, law_dq, target, lqr_gain, weight_lqr), est
             if math.isfinite(raw[0]) and math.isfinite(raw[1]) and math.isfinite(raw[2]):
@@ -344,13 +358,17 @@ def fly_supervised(
             raw = hold_or_land_force(sf, sup, mode, q, dq, known, weight, tick_dt)
         else:
             sf[SF_HOLD_ON], sf[SF_LANDED] = 0.0, 0.0
-        force, limited = command_limit(sup, raw[0], raw[1], raw[2], tan_tilt_max)
+        force, limited = command_limit(
+            raw[0], raw[1], raw[2], tan_tilt_max, sup[V_CMD_FORCE_MAX], hover_force
+        )
         if flies_mission:
             ps[PS_FORCE_Z] = force[2]
         # What the plant makes of it (the record's tension; the advance below, if the plant flies).
         applied, q_sp, thrust, tilt, saturated, trig, a1, tension, slack = plant_inputs(
-            force, t_plant, setup, pl, x, xh, attitude, series, wind_dt, rich, hybrid, lag
+            force, t_plant, inputs, pl, x, attitude, rich, lag
         )
+        if rich:
+            tension, slack = rich_tension(xh, applied, series, wind_dt, t_plant, pl, hybrid)
         # The record, from the tick of the first accepted frame on.
         if started:
             if start < 0:
@@ -390,11 +408,7 @@ def fly_supervised(
                 mp_final = shown[0]
             if t >= t0:
                 in_tail = t >= tail_start
-                for axis in range(3):
-                    add_tick(acc, axis, t, q[axis], q[axis] - target[axis], bands[axis], in_tail)
-                for axis in range(3, 5):
-                    deg = q[axis] * DEG
-                    add_tick(acc, axis, t, deg, deg, bands[axis], in_tail)
+                add_axes(acc, t, q, target, bands, in_tail, DEG)
             if keep:
                 tilt_row = tilt if lag else math.acos(tilt_cos)
                 write_row(

@@ -443,9 +443,15 @@ def safety_step(
 @tick_kernel
 def hover_weight(v: np.ndarray, m_p_hat: float) -> float:
     """``core.loop.hover_weight``: ``(m_q + m_p_hat) g`` N, the estimate clipped to ``[0, m_p_max]``."""
-    m_p = m_p_hat if math.isfinite(m_p_hat) else v[V_M_P_NOMINAL]
-    m_p = min(max(m_p, 0.0), v[V_M_P_MAX])
-    return (v[V_M_Q] + m_p) * v[V_G]
+    return hover_weight_of(v[V_M_Q], v[V_G], v[V_M_P_NOMINAL], v[V_M_P_MAX], m_p_hat)
+
+
+@inline_kernel
+def hover_weight_of(m_q: float, g: float, m_p_nominal: float, m_p_max: float, m_p_hat: float) -> float:
+    """``hover_weight`` from the values of the supervision record (kg, m/s^2), taken once a flight."""
+    m_p = m_p_hat if math.isfinite(m_p_hat) else m_p_nominal
+    m_p = min(max(m_p, 0.0), m_p_max)
+    return (m_q + m_p) * g
 
 
 @tick_kernel
@@ -485,12 +491,14 @@ def hold_or_land_force(
     return fx, fy, fz
 
 
-@tick_kernel
-def command_limit(v: np.ndarray, fx: float, fy: float, fz: float, tan_tilt_max: float) -> tuple[Vec3, bool]:
+@inline_kernel
+def command_limit(
+    fx: float, fy: float, fz: float, tan_tilt_max: float, force_max: float, hover_force: float
+) -> tuple[Vec3, bool]:
     """``core.command.limit_force``: the force (N, world) the vehicle can produce, vertical first, and whether
-    a limit acted; a non-finite force gives the hover force of the command limits. ``tan_tilt_max``:
-    ``tan(v[V_CMD_TILT_MAX])``, taken once a flight."""
+    a limit acted; a non-finite force gives the hover force of the command limits. From the supervision
+    record, taken once a flight: ``tan(V_CMD_TILT_MAX)``, ``V_CMD_FORCE_MAX`` and ``V_TOTAL_MASS V_G`` (N)."""
     if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
-        return (0.0, 0.0, v[V_TOTAL_MASS] * v[V_G]), True
-    lx, ly, lz, changed = limit_force_tan(fx, fy, fz, tan_tilt_max, 0.0, v[V_CMD_FORCE_MAX])
+        return (0.0, 0.0, hover_force), True
+    lx, ly, lz, changed = limit_force_tan(fx, fy, fz, tan_tilt_max, 0.0, force_max)
     return (lx, ly, lz), changed
