@@ -389,15 +389,14 @@ def fly_supervised(
                 slack_ticks += 1
             if at_limit:
                 at_limit_ticks += 1
-            for v in x:
-                if not math.isfinite(v):
-                    ok = False
-            swing = max(abs(x[3]), abs(x[4])) * DEG
-            if not exempt:  # a payload resting on the floor does not swing
-                max_swing = max(max_swing, swing)
             finite = True
             for v in x:
                 finite = finite and math.isfinite(v)
+            if not finite:
+                ok = False
+            swing = max(abs(x[3]), abs(x[4])) * DEG
+            if not exempt:  # a payload resting on the floor does not swing
+                max_swing = max(max_swing, swing)
             if math.isnan(diverged_at) and (not finite or (not exempt and swing >= SWING_LIMIT_DEG)):
                 diverged_at = t  # the state left the model
             if lag:
