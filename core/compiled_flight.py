@@ -14,7 +14,6 @@ The metrics of ``metrics.json`` come from the kernel's one-pass accumulators (``
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -26,10 +25,11 @@ from core.kernels import flight_state as fs
 from core.kernels import layout as lay
 from core.kernels import supervision as sv
 from core.kernels.flight import flight_ticks
-from core.kernels.metrics import N_ACCUMULATORS, finish
+from core.kernels.metrics import N_ACCUMULATORS
 from core.kernels.mission_tick import mission_out_width
 from core.kernels.station_batch import fly_flight, start_state
-from core.metrics import AXES, MetricsError
+from core.log_metrics import accumulated_metrics
+from core.metrics import MetricsError
 from core.params import ParameterError
 
 Array = np.ndarray
@@ -101,30 +101,8 @@ class CompiledFlight:
         tick follows ``t0`` (s)."""
         if not self.done:
             raise MetricsError("the flight has not ended")
-        t0 = float(self.spec.scenario.t0)
-        acc = self.state[fs.FS_ACC : fs.FS_ACC + fs.N_ACC].reshape(lay.N_AXES, N_ACCUMULATORS).copy()
-        t_end = float(self.state[fs.FS_T_END])
-        if not t_end >= t0:
-            raise MetricsError(f"no samples at or after t0={t0:g} s (flight ends at {t_end:g} s)")
-        out = np.full(lay.N_SUMMARY, math.nan)
-        finish(acc, t0, t_end, out)
-        axes: dict[str, Any] = {}
-        for k, axis in enumerate(AXES):
-            settled = not math.isnan(out[lay.R_T_A + k])
-            entry: dict[str, Any] = {"T_a": float(out[lay.R_T_A + k]) if settled else None}
-            for key, o in (("sigma_d", lay.R_SIGMA_D), ("M_r", lay.R_M_R), ("mean", lay.R_MEAN)):
-                entry[key] = float(out[o + k]) if settled else None  # NaN signals stay NaN, as in numpy
-            entry["tail"] = {
-                "sigma_d": float(out[lay.R_TAIL_SIGMA_D + k]),
-                "M_r": float(out[lay.R_TAIL_M_R + k]),
-                "mean": float(out[lay.R_TAIL_MEAN + k]),
-            }
-            axes[axis] = entry
+        acc = self.state[fs.FS_ACC : fs.FS_ACC + fs.N_ACC].reshape(lay.N_AXES, N_ACCUMULATORS)
         mp = float(self.state[fs.FS_MP_FINAL])
-        return {
-            "t0": t0,
-            "window": "steady",
-            "thresholds": dict(thresholds),
-            "axes": axes,
-            "mp_hat_final": mp if math.isfinite(mp) else None,
-        }
+        return accumulated_metrics(
+            acc, float(self.spec.scenario.t0), float(self.state[fs.FS_T_END]), thresholds, mp
+        )

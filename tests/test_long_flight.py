@@ -267,3 +267,41 @@ def test_the_log_writer_writes_the_footer_a_writer_that_knew_the_metadata_writes
     assert a.schema_arrow.equals(b.schema_arrow, check_metadata=True)
     assert pq.read_table(tmp_path / "a.parquet").equals(pq.read_table(tmp_path / "b.parquet"))
     assert not (tmp_path / "a.parquet.tmp").exists()
+
+
+@pytest.mark.parametrize("name", ["station", "floor-mission", "landed-at-the-end"])
+def test_a_long_log_without_the_flights_metrics_is_measured_a_row_group_at_a_time(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str
+) -> None:
+    # A paced or live flight's long log (no kernel accumulators to hand): "long" made short as above, the
+    # metrics from one pass over its row groups equal the whole log's (compute_metrics, leg_metrics).
+    monkeypatch.setattr(library, "REPORT_ROWS", 2000)
+    monkeypatch.setattr(log_writer, "ROW_GROUP_ROWS", 1000)
+    floor = name == "floor-mission"
+    sc = apply_overrides(case("floor" if floor else 1), {"scenario.duration": 25.0 if floor else 12.0})
+    folder = tmp_path / "f"
+    args = ["fly", "--case", "floor" if floor else "1", "--duration", str(sc.duration), "--no-report"]
+    assert main([*args, "--out", str(folder)]) == 0
+    table = pq.read_table(folder / "flight.parquet")
+    meta = json.loads(table.schema.metadata[b"swingfree"])
+    if name == "landed-at-the-end":  # a live flight that ended with the station's own landing
+        meta["metrics_until"] = 9.25
+    table = table.replace_schema_metadata({b"swingfree": json.dumps(meta).encode()})
+    pq.write_table(table, folder / "flight.parquet", row_group_size=1000)
+    (folder / "metrics.json").unlink()
+    flown = {"controller": "adaptive", "scenario": sc.name}
+
+    def whole(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("the long log was read whole")
+
+    monkeypatch.setattr(library, "read_log", whole)
+    got = library.finish_flight(folder, flown, report=False)
+    ref = library._log_metrics(read_log(folder), flown)
+    assert pq.ParquetFile(folder / "flight.parquet").metadata.num_row_groups > 10
+    assert _close(got, ref), (got, ref)
+    assert _close(json.loads((folder / "metrics.json").read_text()), ref)
+    assert ("legs" in got) == floor and (not floor or len(got["legs"]) >= 1)
+    if name == "landed-at-the-end":  # the tail is the last 10 s before the landing, not of the log
+        assert (
+            got["axes"]["x"]["tail"] != compute_metrics(read_log(folder).frame, t0=sc.t0)["axes"]["x"]["tail"]
+        )

@@ -26,6 +26,7 @@ from app.config import load_config
 from app.errors import USER_ERRORS, ConfigError
 from app.recording.journal import JOURNAL_FILE, LOG_FILE, JournalState, journal_state, read_header, recover
 from app.recording.logfile import FlightLog, read_log, read_log_decimated, read_metadata
+from app.recording.streamed_metrics import streamed_log_metrics
 from core.log_schema import GAIN_COLUMNS, STATE_COLUMNS, TARGET_COLUMNS
 from core.metrics import AXES, MetricsError, compute_metrics, leg_metrics
 
@@ -69,17 +70,26 @@ def finish_flight(
     The log is already safely written when this runs. ``MetricsError`` when no sample follows ``t0`` (a case-4
     flight interrupted before its disturbance): then neither file is written. A report that cannot be made
     (a flight too short to settle) is skipped with a note on stderr. A log of more than ``REPORT_ROWS`` ticks
-    is not read whole: its report is drawn from a decimated copy and, when they are given, its ``metrics``
-    are those of every tick already known (``core.compiled_flight.CompiledFlight.metrics``, with
-    ``true_m_p``; equal to the log's to rounding). A shorter log's metrics are computed from it, exactly.
+    is not read whole: its report is drawn from a decimated copy, and its metrics are those given
+    (``metrics``: of every tick already known, ``core.compiled_flight.CompiledFlight.metrics``, with
+    ``true_m_p``) or else one pass over its row groups (``app.recording.streamed_metrics``), both equal to
+    the log's to rounding. A shorter log's metrics are computed from it, exactly.
     """
     path = folder / "flight.parquet"
     rows = read_metadata(path).get("rows")
     long = isinstance(rows, int) and rows > REPORT_ROWS
     log: FlightLog | None = None
-    if metrics is None or not long:
+    if long and metrics is not None:  # the flight's own: every tick already known
+        found = {k: v for k, v in metrics.items() if k != "true_m_p"}
+        found["controller"] = metadata.get("controller")
+        found["scenario"] = metadata.get("scenario")
+        if "true_m_p" in metrics:
+            found["true_m_p"] = metrics["true_m_p"]
+    elif long:  # a paced or live flight of hours: its log a row group at a time
+        found = streamed_log_metrics(path, metadata)
+    else:
         # Without a report only the columns the metrics read (half the time of reading the whole log).
-        whole = report and not long
+        whole = report
         wanted = (
             None
             if whole
@@ -89,12 +99,6 @@ def finish_flight(
         found = _log_metrics(log, metadata)
         if not whole:
             log = None
-    else:
-        found = {k: v for k, v in metrics.items() if k != "true_m_p"}
-        found["controller"] = metadata.get("controller")
-        found["scenario"] = metadata.get("scenario")
-        if "true_m_p" in metrics:
-            found["true_m_p"] = metrics["true_m_p"]
     tmp = folder / "metrics.json.tmp"
     tmp.write_text(json.dumps(found, indent=2) + "\n")
     tmp.replace(folder / "metrics.json")

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -125,6 +126,25 @@ def _checked_metadata(p: Path, schema: pa.Schema) -> dict[str, Any]:
             if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
                 raise LogError(f"{p}: column {name} holds {kind}, not numbers")
     return meta
+
+
+def iter_row_groups(path: str | Path, columns: Sequence[str]) -> Iterator[dict[str, np.ndarray]]:
+    """The ``columns`` of a log that it has, a row group at a time (arrays; bounded memory for a log of any
+    length); ``LogError`` if it is unreadable."""
+    p = resolve_log_path(path)
+    try:
+        file = pq.ParquetFile(p)
+        wanted = [c for c in dict.fromkeys(columns) if c in file.schema_arrow.names]
+        for g in range(file.num_row_groups):
+            group = file.read_row_group(g, columns=wanted)
+            yield {name: group.column(name).to_numpy() for name in wanted}
+            del group
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise LogError(
+            f"{p}: not a readable Parquet file ({type(exc).__name__}: {_first_line(exc)})"
+        ) from None
+    finally:
+        pa.default_memory_pool().release_unused()
 
 
 def read_log_decimated(path: str | Path, max_rows: int, skip: Sequence[str] = ()) -> FlightLog:

@@ -88,6 +88,27 @@ def add_axes(
         add_tick(acc, axis, t, d, d, bands[axis], in_tail)
 
 
+@tick_kernel
+def add_rows(
+    acc: np.ndarray,
+    t: np.ndarray,
+    columns: np.ndarray,
+    bands: np.ndarray,
+    t0: float,
+    tail_start: float,
+    deg: float,
+) -> None:
+    """Add the rows of a log's chunk with ``t >= t0`` (s): ``columns`` one row per axis signal and target,
+    ``x, y, z`` (m), ``gamma_x, gamma_y`` (rad), ``x_d, y_d, z_d`` (m), one column per tick at ``t``; the
+    tail from ``tail_start`` (s)."""
+    for i in range(t.shape[0]):
+        ti = t[i]
+        if ti >= t0:
+            q = (columns[0, i], columns[1, i], columns[2, i], columns[3, i], columns[4, i])
+            target = (columns[5, i], columns[6, i], columns[7, i])
+            add_axes(acc, ti, q, target, bands, ti >= tail_start, deg)
+
+
 @inline_kernel
 def _welford(
     acc: np.ndarray,
