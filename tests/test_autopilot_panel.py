@@ -20,7 +20,17 @@ def test_hold_to_confirm_fires_once_after_the_hold_time() -> None:
         assert 0.0 <= progress <= 1.0
     assert fired.count(True) == 1 and fired.index(True) == 30
     assert not hold_released(st, 10.0 + 0.05 * 39 + 0.1)
-    assert hold_released(st, 10.0 + 0.05 * 39 + 0.5)
+    assert hold_released(st, 10.0 + 0.05 * 39 + 1.2)
+
+
+def test_a_hold_whose_events_a_busy_browser_delays_still_fires() -> None:
+    # Events in bursts, up to 0.8 s apart (a software-rendered page beside a flight flown as fast as possible).
+    st = HoldState()
+    fired = 0
+    for now in (0.0, 0.05, 0.85, 0.9, 0.95, 1.7, 1.75):
+        st, _, fire = hold_step(st, now, hold_s=1.5)
+        fired += fire
+    assert fired == 1
 
 
 def test_a_short_or_interrupted_hold_does_not_fire() -> None:
@@ -100,7 +110,7 @@ def test_panel_on_a_viser_server() -> None:
             now[0] = 0.05 * i
             panel._kill_held(None)
         assert calls == ["kill"] and panel.kill_progress.value == pytest.approx(100.0)
-        now[0] += 1.0
+        now[0] += 1.5
         panel.update(None)  # released: the progress bar resets
         assert panel.kill_progress.value == 0.0 and not panel.kill_progress.visible
     finally:

@@ -36,7 +36,11 @@ from web.operator_gate import OperatorGate
 
 #: Seconds the KILL button must be held; a gap longer than ``HOLD_GAP_S`` between hold events ends a hold.
 HOLD_SECONDS = 1.5
-HOLD_GAP_S = 0.3
+#: Hold events further apart than this (s) start a new hold. A browser rendering the scene in software on a
+#: busy machine delays its 20 Hz hold events by several hundred ms: with 0.3 s here, holding *Set down and
+#: land* through a flight flown as fast as possible took 44 s of holding to find 1.5 s without such a gap.
+#: A KILL must confirm on a loaded machine too; a release still shows within a second.
+HOLD_GAP_S = 1.0
 HOLD_HZ = 20.0
 
 
