@@ -41,7 +41,14 @@ from core.kernels.layout import (
     Record,
 )
 from core.kernels.model import Acc5, rigid_tension
-from core.kernels.slack import X_MODE, cable_tension, hybrid_advance, hybrid_coordinates, hybrid_lag_advance
+from core.kernels.slack import (
+    TAUT,
+    X_MODE,
+    cable_tension,
+    hybrid_advance,
+    hybrid_coordinates,
+    hybrid_lag_advance,
+)
 from core.kernels.slack import thrust_cut as in_thrust_cut
 from core.kernels.wind import wind_at
 
@@ -204,3 +211,16 @@ def rich_advance(
         )
     xh[:] = y
     return hybrid_coordinates(xh), attitude
+
+
+@inline_kernel
+def payload_at(
+    x: tuple[float, ...], xh: np.ndarray, length: float, floor: bool
+) -> tuple[float, float, float]:
+    """The payload's true position (m, world): at ``length`` along the cable; over a floor with the cable
+    slack where the free payload is (``app.station.sim_port.SimPlantPort.payload_truth``)."""
+    if floor and xh[X_MODE] != TAUT:
+        return xh[6], xh[7], xh[8]
+    sx, cx = math.sin(x[3]), math.cos(x[3])
+    sy, cy = math.sin(x[4]), math.cos(x[4])
+    return x[0] + length * sx * cy, x[1] + length * sy, x[2] - length * cx * cy

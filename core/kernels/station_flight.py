@@ -38,7 +38,7 @@ from core.kernels.flight import (
 )
 from core.kernels.flight_state import F_ARRIVAL, F_PAYLOAD, F_PAYLOAD_VALID, F_QUAD, F_SEQ, F_T
 from core.kernels.integrate import substeps
-from core.kernels.jit import inline_kernel, kernel
+from core.kernels.jit import kernel
 from core.kernels.laws import adaptive_step, gain_values, lqr_force
 from core.kernels.layout import (
     CONTROLLER_ADAPTIVE,
@@ -89,6 +89,7 @@ from core.kernels.mission_tick import (
     mission_tick,
 )
 from core.kernels.plant_tick import (
+    payload_at,
     plant_input_values,
     plant_inputs,
     rich_advance,
@@ -96,7 +97,7 @@ from core.kernels.plant_tick import (
     rigid_advance,
 )
 from core.kernels.record import write_row
-from core.kernels.slack import N_HYBRID, TAUT, X_MODE, hybrid_coordinates, hybrid_kick
+from core.kernels.slack import N_HYBRID, hybrid_coordinates, hybrid_kick
 from core.kernels.supervision import (
     GATE_ACCEPTED,
     MODE_DEGRADED,
@@ -135,26 +136,13 @@ from core.kernels.supervision import (
     estimator_update,
     gate_sample,
     hold_or_land_force,
-    hover_weight_of,
+    hover_weight,
     in_window,
     measurement,
     mocap_gauss,
     safety_step,
 )
 from core.metrics import TAIL_SECONDS
-
-
-@inline_kernel
-def _payload_at(
-    x: tuple[float, ...], xh: np.ndarray, length: float, floor: bool
-) -> tuple[float, float, float]:
-    """The payload's true position (m, world): at ``length`` along the cable; over a floor with the cable
-    slack where the free payload is (``app.station.sim_port.SimPlantPort.payload_truth``)."""
-    if floor and xh[X_MODE] != TAUT:
-        return xh[6], xh[7], xh[8]
-    sx, cx = math.sin(x[3]), math.cos(x[3])
-    sy, cy = math.sin(x[4]), math.cos(x[4])
-    return x[0] + length * sx * cy, x[1] + length * sy, x[2] - length * cx * cy
 
 
 @kernel
@@ -269,7 +257,7 @@ def fly_supervised(
         elif not (active and in_window(sup[V_LOSS_ON], sup[V_LOSS_T], sup[V_LOSS_D], t_plant)):
             seq += 1
             lost = active and in_window(sup[V_PLOSS_ON], sup[V_PLOSS_T], sup[V_PLOSS_D], t_plant)
-            p = _payload_at(x, xh, length, floor)
+            p = payload_at(x, xh, length, floor)
             slot = (head + queued) % capacity
             queue[slot, F_ARRIVAL], queue[slot, F_T], queue[slot, F_SEQ] = now + latency, now, seq
             for k in range(3):
@@ -310,7 +298,7 @@ def fly_supervised(
         if truth:
             q, dq = (x[0], x[1], x[2], x[3], x[4]), (x[5], x[6], x[7], x[8], x[9])
             if flies_mission:
-                p_meas = _payload_at(x, xh, length, floor)
+                p_meas = payload_at(x, xh, length, floor)
         else:
             _seen, q, dq = measurement(
                 est_state, now - last_quad if last_quad > -math.inf else 0.0, sup[V_MAX_AHEAD]
@@ -327,7 +315,7 @@ def fly_supervised(
         safety_before = sf[SF_MODE]
         mode = safety_step(sf, sup, now - 0.0, mocap_age, payload_age, seen_q, estimate_ok, exempt)
         shown = est if adaptive else (nan, nan, nan, nan)
-        weight = hover_weight_of(m_q_v, g_v, m_p_nominal, m_p_max, shown[0])
+        weight = hover_weight(m_q_v, g_v, m_p_nominal, m_p_max, shown[0])
         raw = (0.0, 0.0, 0.0)
         law = mode in (MODE_TRACK, MODE_DEGRADED)
         before, out_mode, leg = out_mode, mode, 0

@@ -440,15 +440,10 @@ def safety_step(
 # ------------------------------------------------------------------------------- the force of the mode
 
 
-@tick_kernel
-def hover_weight(v: np.ndarray, m_p_hat: float) -> float:
-    """``core.loop.hover_weight``: ``(m_q + m_p_hat) g`` N, the estimate clipped to ``[0, m_p_max]``."""
-    return hover_weight_of(v[V_M_Q], v[V_G], v[V_M_P_NOMINAL], v[V_M_P_MAX], m_p_hat)
-
-
 @inline_kernel
-def hover_weight_of(m_q: float, g: float, m_p_nominal: float, m_p_max: float, m_p_hat: float) -> float:
-    """``hover_weight`` from the values of the supervision record (kg, m/s^2), taken once a flight."""
+def hover_weight(m_q: float, g: float, m_p_nominal: float, m_p_max: float, m_p_hat: float) -> float:
+    """``core.loop.hover_weight``: ``(m_q + m_p_hat) g`` N, the estimate clipped to ``[0, m_p_max]``; from
+    the supervision record's values (kg, m/s^2), which a flight takes once."""
     m_p = m_p_hat if math.isfinite(m_p_hat) else m_p_nominal
     m_p = min(max(m_p, 0.0), m_p_max)
     return (m_q + m_p) * g
@@ -462,7 +457,8 @@ def hold_or_land_force(
     position is ``known``, else open loop), updating the hold point and touch-down in ``sf``."""
     landing = mode == MODE_LAND
     # The heavier of the estimate and the configured payload: an early, low estimate must not sink it.
-    held = max(weight, hover_weight(v, v[V_M_P_NOMINAL]))
+    nominal = v[V_M_P_NOMINAL]
+    held = max(weight, hover_weight(v[V_M_Q], v[V_G], nominal, v[V_M_P_MAX], nominal))
     if not known:
         if sf[SF_LANDED] != 0.0:
             return 0.0, 0.0, 0.0
