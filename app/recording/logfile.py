@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,10 +40,17 @@ class FlightLog:
     def measured(self) -> pd.DataFrame:
         """The ticks the whole-flight metrics count: before the metadata's ``metrics_until`` (s) where a live
         flight ended with the station's own landing (``[live] on_end = land``), else every tick."""
-        until = self.metadata.get("metrics_until")
-        if isinstance(until, int | float) and not isinstance(until, bool) and until == until:
-            return self.frame.loc[self.frame["t"] < until]
-        return self.frame
+        until = metrics_until(self.metadata)
+        return self.frame if until is None else self.frame.loc[self.frame["t"] < until]
+
+
+def metrics_until(metadata: Mapping[str, Any]) -> float | None:
+    """The log metadata's ``metrics_until`` (s): the whole-flight metrics count the ticks before it (a live
+    flight that ended with the station's own landing); None when it is absent or not a number."""
+    until = metadata.get("metrics_until")
+    if isinstance(until, int | float) and not isinstance(until, bool) and until == until:
+        return float(until)
+    return None
 
 
 def resolve_log_path(path: str | Path) -> Path:

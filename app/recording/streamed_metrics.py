@@ -16,18 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from app.recording.logfile import iter_row_groups, read_log, read_metadata
+from app.recording.logfile import iter_row_groups, metrics_until, read_log, read_metadata
 from core.log_metrics import PASS_COLUMNS, LogPass, PassState, add_log_chunk, new_accumulators, pass_metrics
 from core.log_schema import GAIN_COLUMNS, TARGET_COLUMNS
 from core.metrics import leg_metrics
-
-
-def _until(meta: Mapping[str, Any]) -> float:
-    """The end of the counted ticks (s): ``metrics_until`` (a live flight's own landing is not counted)."""
-    until = meta.get("metrics_until")
-    if isinstance(until, int | float) and not isinstance(until, bool) and until == until:
-        return float(until)
-    return math.inf
 
 
 def streamed_log_metrics(path: Path, metadata: Mapping[str, Any]) -> dict[str, Any]:
@@ -37,7 +29,8 @@ def streamed_log_metrics(path: Path, metadata: Mapping[str, Any]) -> dict[str, A
     meta = read_metadata(path)
     raw = meta.get("thresholds")
     thresholds = {k: float(v) for k, v in raw.items()} if isinstance(raw, dict) else None
-    until = _until(meta)
+    found = metrics_until(meta)
+    until = math.inf if found is None else found
     t_end = -math.inf
     legs = False
     true_m_p: float | None = None

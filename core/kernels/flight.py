@@ -61,7 +61,6 @@ from core.kernels.layout import (
     R_SLACK_FRACTION,
     R_T_A,
     R_TAIL_MEAN,
-    S_ATTITUDE_TAU,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
     S_CONTROLLER,
@@ -76,7 +75,6 @@ from core.kernels.layout import (
     S_LQR_WEIGHT,
     S_PHYSICS_RATE,
     S_PLANT_MODEL,
-    S_PLANT_THRUST_MAX,
     S_RICH,
     S_T0,
     S_TARGET,
@@ -189,7 +187,6 @@ def fly(
     pl = plant_values(plant)
     inputs = plant_input_values(setup)
     gk = gain_values(gains)
-    tau, lag_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_THRUST_MAX]
     # The loop state (``core.kernels.flight_state``), into locals and fresh arrays for the loop.
     i = int(state[FS_I])
     x, attitude, est = get10(state, FS_X), get4(state, FS_ATTITUDE), get4(state, FS_EST)
@@ -287,7 +284,7 @@ def fly(
                 )
             else:
                 x, attitude = rigid_advance(
-                    x, attitude, applied, q_sp, thrust, trig, a1, tau, lag_thrust, pl, lag, dt, physics_dt
+                    x, attitude, applied, q_sp, thrust, trig, a1, inputs, pl, lag, dt, physics_dt
                 )
         i += 1
     state[FS_I] = i

@@ -148,17 +148,17 @@ def rigid_advance(
     thrust: float,
     trig: Trig4,
     a1: Acc5,
-    tau: float,
-    plant_thrust: float,
+    values: PlantInputValues,
     plant: Record,
     lag: bool,
     dt: float,
     physics_dt: float,
 ) -> tuple[State10, Quat]:
-    """The rigid-cable plant ``dt`` s on under the inputs of ``plant_inputs``: the 5-DOF coordinates ``x``
-    and the attitude (``[w, x, y, z]``, body to world; the lag's time constant ``tau`` s, its thrust limit
-    ``plant_thrust`` N). No arrays, so no counted references a tick (``core.kernels.jit.tick_kernel``)."""
+    """The rigid-cable plant ``dt`` s on under the inputs of ``plant_inputs`` (and its ``values``): the
+    5-DOF coordinates ``x`` and the attitude (``[w, x, y, z]``, body to world). No arrays, so no counted
+    references a tick (``core.kernels.jit.tick_kernel``)."""
     if lag:
+        _yaw, tau, _tilt, plant_thrust, _cut_on, _cut_t, _cut_d = values
         x, attitude, _t_applied = attitude_lag_advance(
             x, attitude, q_sp, thrust, tau, plant_thrust, plant, dt, physics_dt
         )

@@ -54,7 +54,6 @@ from core.kernels.layout import (
     R_OK,
     R_SANITIZED,
     R_SLACK_FRACTION,
-    S_ATTITUDE_TAU,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
     S_CONTROLLER,
@@ -69,7 +68,6 @@ from core.kernels.layout import (
     S_LQR_WEIGHT,
     S_PHYSICS_RATE,
     S_PLANT_MODEL,
-    S_PLANT_THRUST_MAX,
     S_RICH,
     S_T0,
 )
@@ -186,7 +184,6 @@ def fly_supervised(
     m_q, g, weight_lqr = setup[S_LAW_M_Q], setup[S_LAW_G], setup[S_LQR_WEIGHT]
     lag = setup[S_PLANT_MODEL] == PLANT_ATTITUDE
     length = plant[P_L]
-    tau, lag_thrust = setup[S_ATTITUDE_TAU], setup[S_PLANT_THRUST_MAX]
     inputs = plant_input_values(setup)
     pl = plant_values(plant)  # values the compiler can keep out of the tick (``core.kernels.flight.fly``)
     nan = math.nan
@@ -428,7 +425,7 @@ def fly_supervised(
                 )  # fmt: skip
             else:
                 x, attitude = rigid_advance(
-                    x, attitude, applied, q_sp, thrust, trig, a1, tau, lag_thrust, pl, lag, dt, physics_dt
+                    x, attitude, applied, q_sp, thrust, trig, a1, inputs, pl, lag, dt, physics_dt
                 )
             steps += 1
             t_plant = steps * dt  # counted, not summed: the disturbance falls on its tick exactly
