@@ -9,9 +9,11 @@ Prints, in ns per simulated step of one flight, all in one process (the ratios a
 - ``L`` flights a tick in one loop over lanes (8, 16, 64), the trig branch-free (the Taylor step only, no
   maths-library fallback): what the compiler's loop vectoriser makes of it without fastmath.
 
-Measured on the 2-core AMD EPYC (AVX-512), load 0.3-0.7 (issue 27, stop 32): 69-78 ns; two in one loop
-0.97-1.02x the steps per second; lanes 0.96-1.04x. The step is bound by throughput, and the vectoriser
-leaves the lane loop alone: neither way in reaches the station batch's target.
+All three compile as the kernels do, with ``error_model="numpy"``. Issue 27, stop 32, measured them with
+numba's default (``python``) error model instead: two in one loop gave 0.97-1.02x, and so did the lanes. That
+model checks every division for zero, and the vectoriser gives up on the branch. Stop 33, same machine (the
+2-core AMD EPYC with AVX-512), load 1.0-3.1, with ``numpy``: one flight 69-77 ns; eight lanes 9.4 ns a
+flight-step, about 8x. ``core.kernels.lockstep`` flies the station batch that way.
 Usage: .venv/bin/python benchmarks/rk4_throughput.py   (the machine is shared: the load is printed)
 """
 
@@ -90,7 +92,7 @@ def _lane_step(x: State10, f: tuple[float, float, float], p: tuple[float, ...], 
     )
 
 
-@numba.njit
+@numba.njit(error_model="numpy")
 def one(x: State10, p: tuple[float, ...], n: int, dt: float) -> State10:
     for _ in range(n):
         f = _force(x)
@@ -99,7 +101,7 @@ def one(x: State10, p: tuple[float, ...], n: int, dt: float) -> State10:
     return x
 
 
-@numba.njit
+@numba.njit(error_model="numpy")
 def two(x: State10, y: State10, p: tuple[float, ...], n: int, dt: float) -> tuple[State10, State10]:
     for _ in range(n):
         f, g = _force(x), _force(y)
@@ -110,7 +112,7 @@ def two(x: State10, y: State10, p: tuple[float, ...], n: int, dt: float) -> tupl
     return x, y
 
 
-@numba.njit
+@numba.njit(error_model="numpy")
 def lanes(a: np.ndarray, b: np.ndarray, p: tuple[float, ...], n: int, dt: float) -> np.ndarray:
     """``n`` steps of the ``a.shape[1]`` flights in ``a`` (one column each, into ``b`` and back)."""
     for _ in range(n):

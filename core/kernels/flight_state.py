@@ -146,6 +146,30 @@ def put(a: np.ndarray, o: int, values: tuple[float, ...]) -> None:
         a[o + k] = values[k]
 
 
+@inline_kernel
+def get_checks(s: np.ndarray) -> tuple[bool, int, int, float, float, float, float, float]:
+    """The verdict and extremes the record keeps (``core.kernels.station_tick.Checks``) from ``s``."""
+    return (
+        s[FS_OK] != 0.0,
+        int(s[FS_SLACK_TICKS]),
+        int(s[FS_AT_LIMIT_TICKS]),
+        s[FS_MAX_SWING],
+        s[FS_DIVERGED_AT],
+        s[FS_MAX_TILT],
+        s[FS_MIN_TILT_COS],
+        s[FS_MP_FINAL],
+    )
+
+
+@inline_kernel
+def put_checks(s: np.ndarray, checks: tuple[bool, int, int, float, float, float, float, float]) -> None:
+    """``get_checks`` back into ``s``."""
+    ok, slack_ticks, at_limit_ticks, max_swing, diverged_at, max_tilt, min_tilt_cos, mp_final = checks
+    s[FS_OK], s[FS_SLACK_TICKS], s[FS_AT_LIMIT_TICKS] = 1.0 if ok else 0.0, slack_ticks, at_limit_ticks
+    s[FS_MAX_SWING], s[FS_DIVERGED_AT], s[FS_MAX_TILT] = max_swing, diverged_at, max_tilt
+    s[FS_MIN_TILT_COS], s[FS_MP_FINAL] = min_tilt_cos, mp_final
+
+
 @kernel
 def flight_wind(setup: np.ndarray) -> np.ndarray:
     """The wind of a flight of ``setup`` (``S_*``): the richer plant's series at ``WIND_RATE`` over its whole

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from core.kernels.attitude import attitude_from_force
 from core.kernels.jit import inline_kernel, kernel
 from core.kernels.layout import Record
-from core.kernels.model import Acc5, accelerations_trig, shifted
+from core.kernels.model import SHIFT_SERIES_MAX, Acc5, accelerations_trig, shifted, shifted_series
 from core.kernels.quat import (
     level_attitude,
     matrix_from_quat,
@@ -48,7 +48,17 @@ def rk4_step_from(
     x: State10, trig: Trig4, a1: Acc5, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float
 ) -> State10:
     """``rk4_step`` given ``trig = swing_trig(x)`` and its first stage ``a1 = accelerations(x, fa)`` (the
-    caller may need them anyway).
+    caller may need them anyway)."""
+    return rk4_stages(x, trig, a1, fa, fb, fc, p, dt, False)[0]
+
+
+@inline_kernel
+def rk4_stages(
+    x: State10, trig: Trig4, a1: Acc5, fa: Vec3, fb: Vec3, fc: Vec3, p: Record, dt: float, series_only: bool
+) -> tuple[State10, bool]:
+    """``rk4_step_from``, and whether every swing-angle step of its stages was within the series of
+    ``shifted`` (``SHIFT_SERIES_MAX``). ``series_only`` (a constant of the caller) takes the series for every
+    step, with no branch and no call: where the flag is True, the very numbers of ``rk4_step_from``.
 
     The swing angles of stages 2-4 are the start angles plus a small step: their sines and cosines come from
     the start's by ``shifted`` instead of the maths library."""
@@ -60,29 +70,35 @@ def rk4_step_from(
     # dependent operations that sets the speed of RK4.
     hh, dh = h2 * h2, dt * h2
     b0, b1, b2, b3, b4 = v0 + h2 * a1[0], v1 + h2 * a1[1], v2 + h2 * a1[2], v3 + h2 * a1[3], v4 + h2 * a1[4]
-    sx, cx = shifted(s3, c3, x3, h2 * v3)
-    sy, cy = shifted(s4, c4, x4, h2 * v4)
+    d3, d4 = h2 * v3, h2 * v4
+    sx, cx = shifted_series(s3, c3, d3) if series_only else shifted(s3, c3, x3, d3)
+    sy, cy = shifted_series(s4, c4, d4) if series_only else shifted(s4, c4, x4, d4)
+    step = max(abs(d3), abs(d4))
     a2 = accelerations_trig(sx, cx, sy, cy, b0, b1, b2, b3, b4, fb[0], fb[1], fb[2], p)
     c0, c1, c2, c3_, c4_ = v0 + h2 * a2[0], v1 + h2 * a2[1], v2 + h2 * a2[2], v3 + h2 * a2[3], v4 + h2 * a2[4]
-    sx, cx = shifted(s3, c3, x3, h2 * v3 + hh * a1[3])
-    sy, cy = shifted(s4, c4, x4, h2 * v4 + hh * a1[4])
+    d3, d4 = h2 * v3 + hh * a1[3], h2 * v4 + hh * a1[4]
+    sx, cx = shifted_series(s3, c3, d3) if series_only else shifted(s3, c3, x3, d3)
+    sy, cy = shifted_series(s4, c4, d4) if series_only else shifted(s4, c4, x4, d4)
+    step = max(step, max(abs(d3), abs(d4)))
     a3 = accelerations_trig(sx, cx, sy, cy, c0, c1, c2, c3_, c4_, fb[0], fb[1], fb[2], p)
-    d0, d1, d2, d3, d4 = v0 + dt * a3[0], v1 + dt * a3[1], v2 + dt * a3[2], v3 + dt * a3[3], v4 + dt * a3[4]
-    sx, cx = shifted(s3, c3, x3, dt * v3 + dh * a2[3])
-    sy, cy = shifted(s4, c4, x4, dt * v4 + dh * a2[4])
-    a4 = accelerations_trig(sx, cx, sy, cy, d0, d1, d2, d3, d4, fc[0], fc[1], fc[2], p)
+    e0, e1, e2, e3, e4 = v0 + dt * a3[0], v1 + dt * a3[1], v2 + dt * a3[2], v3 + dt * a3[3], v4 + dt * a3[4]
+    d3, d4 = dt * v3 + dh * a2[3], dt * v4 + dh * a2[4]
+    sx, cx = shifted_series(s3, c3, d3) if series_only else shifted(s3, c3, x3, d3)
+    sy, cy = shifted_series(s4, c4, d4) if series_only else shifted(s4, c4, x4, d4)
+    step = max(step, max(abs(d3), abs(d4)))
+    a4 = accelerations_trig(sx, cx, sy, cy, e0, e1, e2, e3, e4, fc[0], fc[1], fc[2], p)
     return (
-        x0 + h6 * (v0 + 2.0 * (b0 + c0) + d0),
-        x1 + h6 * (v1 + 2.0 * (b1 + c1) + d1),
-        x2 + h6 * (v2 + 2.0 * (b2 + c2) + d2),
-        x3 + h6 * (v3 + 2.0 * (b3 + c3_) + d3),
-        x4 + h6 * (v4 + 2.0 * (b4 + c4_) + d4),
+        x0 + h6 * (v0 + 2.0 * (b0 + c0) + e0),
+        x1 + h6 * (v1 + 2.0 * (b1 + c1) + e1),
+        x2 + h6 * (v2 + 2.0 * (b2 + c2) + e2),
+        x3 + h6 * (v3 + 2.0 * (b3 + c3_) + e3),
+        x4 + h6 * (v4 + 2.0 * (b4 + c4_) + e4),
         v0 + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0]),
         v1 + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1]),
         v2 + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]),
         v3 + h6 * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3]),
         v4 + h6 * (a1[4] + 2.0 * (a2[4] + a3[4]) + a4[4]),
-    )
+    ), step <= SHIFT_SERIES_MAX
 
 
 @inline_kernel

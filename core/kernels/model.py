@@ -33,6 +33,13 @@ def shifted(s: float, c: float, a: float, d: float) -> tuple[float, float]:
     """
     if abs(d) > SHIFT_SERIES_MAX:
         return fast_sincos(a + d)
+    return shifted_series(s, c, d)
+
+
+@inline_kernel
+def shifted_series(s: float, c: float, d: float) -> tuple[float, float]:
+    """``shifted`` for a step ``|d| <= SHIFT_SERIES_MAX`` (rad): the angle-addition formula alone, no branch
+    and no call (``core.kernels.lockstep`` flies it on several flights at once)."""
     z = d * d
     sd = d + d * z * (_SIN3 + z * _SIN5)
     cd = 1.0 + z * (_COS2 + z * _COS4)
@@ -82,7 +89,7 @@ def accelerations_trig(
     p: Record,
 ) -> Acc5:
     """``accelerations`` given the sines and cosines of the swing angles (``sx = sin(gamma_x)``...)."""
-    return accelerations_loaded_trig(sx, cx, sy, cy, xd, yd, zd, gxd, gyd, fx, fy, fz, 0.0, 0.0, 0.0, p)
+    return _accelerations(sx, cx, sy, cy, xd, yd, zd, gxd, gyd, fx, fy, fz, 0.0, 0.0, 0.0, p, False)
 
 
 @kernel
@@ -147,7 +154,33 @@ def accelerations_loaded_trig(
 ) -> Acc5:
     """The one implementation of the model's accelerations: ``accelerations_loaded`` given the sines and
     cosines of the swing angles. With ``fp = 0`` every term it adds is an exact zero, so the unloaded model
-    gets the same bits as if the terms were not there."""
+    gets the same bits as if the terms were not there (``accelerations_trig`` leaves them out)."""
+    return _accelerations(sx, cx, sy, cy, xd, yd, zd, gxd, gyd, fx, fy, fz, fpx, fpy, fpz, p, True)
+
+
+@inline_kernel
+def _accelerations(
+    sx: float,
+    cx: float,
+    sy: float,
+    cy: float,
+    xd: float,
+    yd: float,
+    zd: float,
+    gxd: float,
+    gyd: float,
+    fx: float,
+    fy: float,
+    fz: float,
+    fpx: float,
+    fpy: float,
+    fpz: float,
+    p: Record,
+    loaded: bool,
+) -> Acc5:
+    """``accelerations_loaded_trig``; ``loaded`` False (a constant of the caller) leaves the payload force's
+    terms out. With ``fp = 0`` each is an exact zero, so both give the same numbers (up to the sign of a
+    zero); without them an RK4 step has some fifty operations fewer."""
     m_p, l, g = p[P_M_P], p[P_L], p[P_G]
     mt = p[P_M_Q] + m_p
     inv_mt = 1.0 / mt
@@ -161,9 +194,12 @@ def accelerations_loaded_trig(
     j1x, j1y, j1z = -sx * sy, cy, cx * sy
     # Forces on the translational rows without the weight and without the payload's centripetal reaction;
     # the commanded force added last, since it arrives last (the control law runs just before).
-    fqx = (fpx - p[P_C_X] * xd) + fx
-    fqy = (fpy - p[P_C_Y] * yd) + fy
-    fqz = (fpz - p[P_C_Z] * zd) + fz
+    if loaded:
+        fqx = (fpx - p[P_C_X] * xd) + fx
+        fqy = (fpy - p[P_C_Y] * yd) + fy
+        fqz = (fpz - p[P_C_Z] * zd) + fz
+    else:  # (0 - a) + b is b - a to the bit
+        fqx, fqy, fqz = fx - p[P_C_X] * xd, fy - p[P_C_Y] * yd, fz - p[P_C_Z] * zd
     # w = dJ/dt gamma_dot, the centripetal part of the payload acceleration per unit cable length, and its
     # projections on J0, J1, which reduce (sx^2 + cx^2 = 1) to J0.w = -2 sy cy gxd gyd, J1.w = sy cy gxd^2.
     gxd2, gyd2, gxy2 = gxd * gxd, gyd * gyd, 2.0 * gxd * gyd
@@ -175,8 +211,12 @@ def accelerations_loaded_trig(
     # The swing rows after eliminating the quadrotor's acceleration: the weight cancels (the quadrotor and
     # the payload fall together). The terms known early are summed first, the commanded force's last: the
     # sum sits on the chain of dependent operations that sets the speed of RK4.
-    own_x = sycy * gxy2 + (l * (j0x * fpx + j0z * fpz) - p[P_C_GX] * gxd) * inv_red
-    own_y = (l * (j1x * fpx + j1y * fpy + j1z * fpz) - p[P_C_GY] * gyd) * inv_red - sycy * gxd2
+    if loaded:
+        own_x = sycy * gxy2 + (l * (j0x * fpx + j0z * fpz) - p[P_C_GX] * gxd) * inv_red
+        own_y = (l * (j1x * fpx + j1y * fpy + j1z * fpz) - p[P_C_GY] * gyd) * inv_red - sycy * gxd2
+    else:  # +-0 - a is -a
+        own_x = sycy * gxy2 + (-(p[P_C_GX] * gxd)) * inv_red
+        own_y = (-(p[P_C_GY] * gyd)) * inv_red - sycy * gxd2
     ggx = (own_x - k_red * (j0x * fqx + j0z * fqz)) * (1.0 / (cy * cy))
     ggy = own_y - k_red * (j1x * fqx + j1y * fqy + j1z * fqz)
     # The quadrotor: the forces less the payload's reaction m_p l (J ddgamma + w).

@@ -9,6 +9,7 @@ from core.kernels.flight import fly
 from core.kernels.flight_state import N_FLIGHT_STATE, flight_wind, new_flight_state, new_station_state
 from core.kernels.jit import kernel, parallel_kernel, prange
 from core.kernels.layout import N_RECORD
+from core.kernels.lockstep import fly_lanes, lockstep_jobs
 from core.kernels.station_flight import fly_supervised
 from core.kernels.supervision import V_ON
 
@@ -58,12 +59,19 @@ def fly_batch_supervised(
     mission: np.ndarray,
     mission_out: np.ndarray,
 ) -> None:
-    """Every row over the cores (``prange``), each flown whole by ``fly_flight``; ``mission`` and
-    ``mission_out`` a row per flight (zero columns: no missions). Rows are independent (the noise is
-    counter-based, the wind seeded per flight), so a flight's result does not depend on its batch or the
-    thread count."""
+    """Every row over the cores (``prange``), flown whole: the flights sweeps fly in groups side by side
+    (``core.kernels.lockstep``), the others one by one by ``fly_flight``; ``mission`` and ``mission_out`` a
+    row per flight (zero columns: no missions). Rows are independent (the noise is counter-based, the wind
+    seeded per flight) and a group flies each of its flights as ``fly_flight`` does, so a flight's result
+    does not depend on its batch or the thread count."""
     nothing = np.empty((0, N_RECORD))
-    for j in prange(setup.shape[0]):
+    groups, alone = lockstep_jobs(setup, sup, mission)
+    n_groups = groups.shape[0]
+    for job in prange(n_groups + alone.shape[0]):
+        if job < n_groups:
+            fly_lanes(setup, plant, gains, lqr_gain, sup, bands, summary, groups[job])
+            continue
+        j = alone[job - n_groups]
         state = start_state(setup[j], gains[j], sup[j], mission[j])
         fly_flight(
             setup[j], plant[j], gains[j], lqr_gain[j], sup[j], bands, flight_wind(setup[j]), state, summary[j],

@@ -29,17 +29,14 @@ import numpy as np
 from core.kernels import flight_state as fs
 from core.kernels.flight import (
     DEG,
-    SWING_LIMIT_DEG,
     WIND_RATE,
-    diverged,
     flight_ticks,
     plant_values,
-    tilt_cosine,
 )
 from core.kernels.flight_state import F_ARRIVAL, F_PAYLOAD, F_PAYLOAD_VALID, F_QUAD, F_SEQ, F_T
 from core.kernels.integrate import substeps
 from core.kernels.jit import kernel
-from core.kernels.laws import adaptive_step, gain_values, lqr_force
+from core.kernels.laws import gain_values
 from core.kernels.layout import (
     CONTROLLER_ADAPTIVE,
     N_AXES,
@@ -47,13 +44,6 @@ from core.kernels.layout import (
     P_FLOOR,
     P_L,
     PLANT_ATTITUDE,
-    R_LIMIT_FRACTION,
-    R_MAX_SWING_DEG,
-    R_MAX_TILT_DEG,
-    R_MP_HAT_FINAL,
-    R_OK,
-    R_SANITIZED,
-    R_SLACK_FRACTION,
     S_BARRIER_IN_Z,
     S_CONTROL_RATE,
     S_CONTROLLER,
@@ -71,7 +61,7 @@ from core.kernels.layout import (
     S_RICH,
     S_T0,
 )
-from core.kernels.metrics import N_ACCUMULATORS, add_axes, finish
+from core.kernels.metrics import N_ACCUMULATORS, add_axes
 from core.kernels.mission import M_LEGS, M_N_LEGS, N_PHASE_STATE, PS_DONE, PS_FORCE_Z, PS_PHASE
 from core.kernels.mission_tick import (
     MO_DONE,
@@ -96,6 +86,7 @@ from core.kernels.plant_tick import (
 )
 from core.kernels.record import write_row
 from core.kernels.slack import N_HYBRID, hybrid_coordinates, hybrid_kick
+from core.kernels.station_tick import law_command, record_checks, write_summary
 from core.kernels.supervision import (
     GATE_ACCEPTED,
     MODE_DEGRADED,
@@ -224,7 +215,6 @@ def fly_supervised(
         state[fs.ST_ACTIVE] != 0.0,
         state[fs.ST_STARTED] != 0.0,
     )
-    ok = state[fs.FS_OK] != 0.0
     steps, head, queued, seq = (
         int(state[fs.ST_STEPS]),
         int(state[fs.ST_HEAD]),
@@ -232,13 +222,11 @@ def fly_supervised(
         int(state[fs.ST_SEQ]),
     )
     start, rows, done_at = int(state[fs.ST_START]), int(state[fs.ST_ROWS]), int(state[fs.ST_DONE_AT])
-    sanitized, at_limit_ticks = int(state[fs.ST_SANITIZED]), int(state[fs.FS_AT_LIMIT_TICKS])
-    slack_ticks = int(state[fs.FS_SLACK_TICKS])
+    sanitized = int(state[fs.ST_SANITIZED])
     t_plant, last_quad, last_payload = state[fs.ST_T_PLANT], state[fs.ST_LAST_QUAD], state[fs.ST_LAST_PAYLOAD]
     last_tick, flight_t0, t_end = state[fs.ST_LAST_TICK], state[fs.ST_FLIGHT_T0], state[fs.ST_T_END]
     tail_start, t_last, out_mode = state[fs.ST_TAIL_START], state[fs.ST_T_LAST], state[fs.ST_OUT_MODE]
-    max_swing, diverged_at, max_tilt = state[fs.FS_MAX_SWING], state[fs.FS_DIVERGED_AT], state[fs.FS_MAX_TILT]
-    min_tilt_cos, mp_final = state[fs.FS_MIN_TILT_COS], state[fs.FS_MP_FINAL]
+    checks = fs.get_checks(state)
     r = 0
     ended = False
     while True:
@@ -324,20 +312,11 @@ def fly_supervised(
             if moved:
                 target = new_target
             gk = gain_values(law_gains)  # a leg may have set its gains
-        if law:
-            law_q, law_dq = q, dq
-            if mode == MODE_DEGRADED:
-                law_q, law_dq = (q[0], q[1], q[2], 0.0, 0.0), (dq[0], dq[1], dq[2], 0.0, 0.0)
-            step_dt = tick_dt if math.isfinite(tick_dt) and tick_dt > 0.0 else 0.0
-            if adaptive:
-                raw, new_est = adaptive_step(est, law_q, law_dq, target, gk, m_q, g, literal, in_z, step_dt)
-            else:
-                raw, new_est = lqr_force(law_q, law_dq, target, lqr_gain, weight_lqr), est
-            if math.isfinite(raw[0]) and math.isfinite(raw[1]) and math.isfinite(raw[2]):
-                est = new_est
-            else:
-                raw = (0.0, 0.0, weight)
-                sanitized += 1
+        raw, est, not_finite = law_command(
+            law, mode, raw, q, dq, est, target, gk, lqr_gain, adaptive, m_q, g, literal, in_z, weight_lqr, weight,
+            tick_dt,
+        )  # fmt: skip
+        sanitized += not_finite
         if out_mode in (MODE_HOLD, MODE_LAND):
             known = estimate_ok and mocap_age <= sup[V_STALE_HOLD]
             raw = hold_or_land_force(sf, sup, mode, q, dq, known, weight, tick_dt)
@@ -365,31 +344,10 @@ def fly_supervised(
             if flies_mission:
                 leg_tick(run, leg_acc, mission_out, leg, t, q, target, bands, DEG)
             at_limit = limited or saturated
-            fz = force[2]
-            f_norm = math.sqrt(force[0] * force[0] + force[1] * force[1] + fz * fz)
-            tilt_cos = tilt_cosine(force[0], force[1], fz)
-            if f_norm > sup[V_CMD_FORCE_MAX] * (1.0 + 1e-12) or tilt_cos < tilt_cos_limit:
-                ok = False
-            if slack:
-                slack_ticks += 1
-            if at_limit:
-                at_limit_ticks += 1
-            finite = True
-            for v in x:
-                finite = finite and math.isfinite(v)
-            if not finite:
-                ok = False
-            swing = max(abs(x[3]), abs(x[4])) * DEG
-            if not exempt:  # a payload resting on the floor does not swing
-                max_swing = max(max_swing, swing)
-            if math.isnan(diverged_at) and (not finite or (not exempt and swing >= SWING_LIMIT_DEG)):
-                diverged_at = t  # the state left the model
-            if lag:
-                max_tilt = max(max_tilt, tilt)
-            else:
-                min_tilt_cos = min(min_tilt_cos, tilt_cos)
-            if math.isfinite(shown[0]):
-                mp_final = shown[0]
+            checks, tilt_cos = record_checks(
+                checks, force, at_limit, slack, x, exempt, t, tilt, lag, shown[0], sup[V_CMD_FORCE_MAX],
+                tilt_cos_limit,
+            )  # fmt: skip
             if t >= t0:
                 in_tail = t >= tail_start
                 add_axes(acc, t, q, target, bands, in_tail, DEG)
@@ -411,7 +369,7 @@ def fly_supervised(
                     ended = True
                     break
         elif now > sup[V_WAIT_FOR_MOCAP] + latency:
-            ok = False  # never measured anything: no flight
+            checks = (False,) + checks[1:]  # noqa: RUF005 (numba) never measured anything: no flight
             ended = True
             break
         # 3. The plant flies the command for one control period.
@@ -455,16 +413,14 @@ def fly_supervised(
     state[fs.ST_RUN : fs.ST_RUN + N_RUN] = run
     state[fs.ST_LEG_ACC : fs.ST_LEG_ACC + fs.N_ACC] = leg_acc.ravel()
     state[fs.FS_KICKED], state[fs.ST_ACTIVE] = 1.0 if kicked else 0.0, 1.0 if active else 0.0
-    state[fs.ST_STARTED], state[fs.FS_OK] = 1.0 if started else 0.0, 1.0 if ok else 0.0
+    state[fs.ST_STARTED] = 1.0 if started else 0.0
     state[fs.ST_STEPS], state[fs.ST_HEAD], state[fs.ST_QUEUED], state[fs.ST_SEQ] = steps, head, queued, seq
     state[fs.ST_START], state[fs.ST_ROWS], state[fs.ST_DONE_AT] = start, rows, done_at
-    state[fs.ST_SANITIZED], state[fs.FS_AT_LIMIT_TICKS] = sanitized, at_limit_ticks
-    state[fs.FS_SLACK_TICKS] = slack_ticks
+    state[fs.ST_SANITIZED] = sanitized
+    fs.put_checks(state, checks)
     state[fs.ST_T_PLANT], state[fs.ST_LAST_QUAD], state[fs.ST_LAST_PAYLOAD] = t_plant, last_quad, last_payload
     state[fs.ST_LAST_TICK], state[fs.ST_FLIGHT_T0], state[fs.ST_T_END] = last_tick, flight_t0, t_end
     state[fs.ST_TAIL_START], state[fs.ST_T_LAST], state[fs.ST_OUT_MODE] = tail_start, t_last, out_mode
-    state[fs.FS_MAX_SWING], state[fs.FS_DIVERGED_AT], state[fs.FS_MAX_TILT] = max_swing, diverged_at, max_tilt
-    state[fs.FS_MIN_TILT_COS], state[fs.FS_MP_FINAL] = min_tilt_cos, mp_final
     if not ended:
         return r
     state[fs.FS_DONE] = 1.0
@@ -473,17 +429,5 @@ def fly_supervised(
         mission_out[MO_ROWS], mission_out[MO_PHASE] = rows, ps[PS_PHASE]
         t_end = t_last if started else t_end  # the last tick's: the mission may end early
     state[fs.FS_T_END] = t_end
-    if not started:
-        for k in range(summary.shape[0]):
-            summary[k] = nan
-    else:
-        finish(acc, t0, t_end, summary)
-        diverged(summary, diverged_at)
-        summary[R_MP_HAT_FINAL] = mp_final
-        summary[R_MAX_SWING_DEG] = max_swing
-        summary[R_MAX_TILT_DEG] = (max_tilt if lag else max(max_tilt, math.acos(min_tilt_cos))) * DEG
-        summary[R_LIMIT_FRACTION] = at_limit_ticks / rows
-        summary[R_SLACK_FRACTION] = slack_ticks / rows
-    summary[R_OK] = 1.0 if ok and started and max_swing < SWING_LIMIT_DEG else 0.0
-    summary[R_SANITIZED] = sanitized
+    write_summary(summary, started, acc, t0, t_end, checks, lag, rows, sanitized)
     return r
