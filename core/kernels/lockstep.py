@@ -341,12 +341,13 @@ def _fly_ticks(
             x = _lane_state(b, B_X, k)
             force = (b[(B_FORCE + 0) * LANES + k], b[(B_FORCE + 1) * LANES + k], b[(B_FORCE + 2) * LANES + k])
             tension = b[B_TENSION * LANES + k]
-            if b[B_POLY * LANES + k] == 0.0:  # a swing angle beyond the polynomials: the maths library's trig
-                pl = plant_values(plant[j])
-                attitude = (attitude_l[k, 0], attitude_l[k, 1], attitude_l[k, 2], attitude_l[k, 3])
-                tension = plant_inputs(
-                    force, lane[L_T_PLANT, k], plant_input_values(setup[j]), pl, x, attitude, False, False
-                )[7]
+            scalar = b[B_SERIES * LANES + k] == 0.0
+            if scalar:  # beyond the polynomials or the series: the scalar way, with the maths library's trig
+                tension, x_next = scalar_step(
+                    x, force, lane[L_T_PLANT, k], setup[j], plant[j], attitude_l[k], dt
+                )
+            else:
+                x_next = _lane_state(b, B_NEW, k)
             # The record: every tick from the first; the plant without the lag has no tilt of its own.
             t = now - 0.0  # the flight's t = 0 is its first tick's now
             checks = (
@@ -386,10 +387,7 @@ def _fly_ticks(
                 lane[L_ACTIVE, k] = 1.0
             if lane[L_ACTIVE, k] == 0.0:
                 continue
-            if b[B_SERIES * LANES + k] != 0.0:
-                x = _lane_state(b, B_NEW, k)
-            else:  # beyond the polynomials or the series: the scalar way, with the maths library's trig
-                x = scalar_step(x, force, lane[L_T_PLANT, k], setup[j], plant[j], attitude_l, k, dt)
+            x = x_next
             lane[L_STEPS, k] += 1.0
             t_plant = int(lane[L_STEPS, k]) * dt
             lane[L_T_PLANT, k] = t_plant
@@ -402,22 +400,22 @@ def _fly_ticks(
         i += 1
 
 
-@inline_kernel
+@tick_kernel
 def scalar_step(
     x: State10,
     force: tuple[float, float, float],
     t_plant: float,
     setup: np.ndarray,
     plant: np.ndarray,
-    attitude_l: np.ndarray,
-    k: int,
+    attitude: np.ndarray,
     dt: float,
-) -> State10:
-    """Lane ``k``'s step as ``plant_inputs`` and ``rigid_advance`` take it (the rigid plant, no lag)."""
+) -> tuple[float, State10]:
+    """A lane's cable tension (N) and step as ``plant_inputs`` and ``rigid_advance`` take them on the rigid
+    plant without the lag (``attitude`` its 4 values): compiled once, out of the lanes' tick."""
     pl = plant_values(plant)
     values = plant_input_values(setup)
-    attitude = (attitude_l[k, 0], attitude_l[k, 1], attitude_l[k, 2], attitude_l[k, 3])
-    applied, _q_sp, _thrust, _tilt, _sat, trig, a1, _tension, _slack = plant_inputs(
-        force, t_plant, values, pl, x, attitude, False, False
+    q0 = (attitude[0], attitude[1], attitude[2], attitude[3])
+    applied, _q_sp, _thrust, _tilt, _sat, trig, a1, tension, _slack = plant_inputs(
+        force, t_plant, values, pl, x, q0, False, False
     )
-    return payload_advance_from(x, trig, a1, applied, pl, dt, 1.0 / setup[S_PHYSICS_RATE])
+    return tension, payload_advance_from(x, trig, a1, applied, pl, dt, 1.0 / setup[S_PHYSICS_RATE])
