@@ -55,7 +55,10 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``only`` (a command's name), that command's options alone, the others
+    listed by name: what ``main`` parses (the options of all fifteen cost a tenth of a second the first time
+    and 13 ms after, per process)."""
     parser = OneLineParser(
         prog="swingfree", description="Ground station for a quadrotor with a slung payload."
     )
@@ -63,14 +66,16 @@ def build_parser() -> argparse.ArgumentParser:
     for module_name in COMMANDS:
         module = importlib.import_module(module_name)
         p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
-        add_common_options(p)
-        module.add_arguments(p)
+        if only is None or only == module.NAME:
+            add_common_options(p)
+            module.add_arguments(p)
         p.set_defaults(run=module.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    words = sys.argv[1:] if argv is None else argv
+    args = build_parser(words[0] if words and not words[0].startswith("-") else None).parse_args(argv)
     try:
         # Interrupted flights in the library become readable logs (one directory listing when none are).
         recover_on_start(args)

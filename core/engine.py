@@ -187,8 +187,9 @@ def vehicle_limits(sc: Scenario) -> AttitudeLimits:
     return default_limits(sc.plant, math.radians(sc.max_tilt_deg))
 
 
-def setup_record(sc: Scenario, controller: str) -> Array:
-    """The set-up record (``S_*``) of a flight of ``sc`` with ``controller``."""
+def setup_record(sc: Scenario, controller: str, flight_seed: int = 0) -> Array:
+    """The set-up record (``S_*``) of a flight of ``sc`` with ``controller``; its wind seeded by
+    ``scenario.seed`` and the batch's ``flight_seed`` (``core.cable.wind_seed``)."""
     law = controller_for(sc, controller)
     s = np.zeros(lay.N_SETUP)
     s[lay.S_Q0 : lay.S_Q0 + 5] = sc.q0
@@ -232,7 +233,7 @@ def setup_record(sc: Scenario, controller: str) -> Array:
             s[lay.S_XH0 : lay.S_XH0 + lay.N_XH0] = floor_start(
                 sc.plant, sc.q0, sc.dq0, sc.ground_z, sc.payload_start
             )
-    s[lay.S_SEED] = wind_seed(sc.seed)
+    s[lay.S_SEED] = wind_seed(sc.seed, flight_seed)
     if sc.thrust_cut is not None:
         s[lay.S_CUT_ON], s[lay.S_CUT_T], s[lay.S_CUT_D] = 1.0, *sc.thrust_cut
     return s
@@ -338,8 +339,7 @@ def flight_records(specs: Sequence[FlightSpec]) -> FlightRecords:
     for i, spec in enumerate(specs):
         sc = spec.scenario
         validate(sc)
-        setup[i] = setup_record(sc, spec.controller)
-        setup[i, lay.S_SEED] = wind_seed(sc.seed, spec.seed)
+        setup[i] = setup_record(sc, spec.controller, spec.seed)
         if spec.estimates is not None:
             setup[i, lay.S_EST0 : lay.S_EST0 + 4] = spec.estimates
         plant[i] = lay.plant_record(sc.plant, sc.ground_z)
