@@ -7,13 +7,18 @@ Prints, in ns per simulated step of one flight, all in one process (the ratios a
 - two independent flights' steps in the same loop iteration (instruction-level parallelism: one flight's
   chain of dependent operations filling the other's latency);
 - ``L`` flights a tick in one loop over lanes (8, 16, 64), the trig branch-free (the Taylor step only, no
-  maths-library fallback): what the compiler's loop vectoriser makes of it without fastmath.
+  maths-library fallback), in two layouts: from one ``(10, L)`` array into another and back, and in place in
+  one flat buffer at offsets the compiler sees. What the loop vectoriser makes of each without fastmath.
 
-All three compile as the kernels do, with ``error_model="numpy"``. Issue 27, stop 32, measured them with
-numba's default (``python``) error model instead: two in one loop gave 0.97-1.02x, and so did the lanes. That
-model checks every division for zero, and the vectoriser gives up on the branch. Stop 33, same machine (the
-2-core AMD EPYC with AVX-512), load 1.0-3.1, with ``numpy``: one flight 69-77 ns; eight lanes 9.4 ns a
-flight-step, about 8x. ``core.kernels.lockstep`` flies the station batch that way.
+All compile as the kernels do, with ``error_model="numpy"``. Stop 32 measured the two-array layout with
+numba's default (``python``) error model. Two in one loop gave 0.97-1.02x, and so did the lanes, and it
+concluded that the step does not vectorise. It does; two things stopped it. The Python error model checks
+every division for zero, a branch the vectoriser gives up on. And two arrays with run-time strides need
+overlap checks beyond LLVM's limit. Stop 33, same machine (the 2-core AMD EPYC with AVX-512), load 1.3:
+- one flight: 64.5-66.7 ns; two in one loop iteration: 1.06-1.11x;
+- two 2-D arrays: 0.99-1.08x;
+- one flat buffer: 7.7-8.0 ns a flight-step, 8.3-8.7x.
+``core.kernels.lockstep`` flies the station batch with the flat buffer.
 Usage: .venv/bin/python benchmarks/rk4_throughput.py   (the machine is shared: the load is printed)
 """
 
@@ -112,17 +117,49 @@ def two(x: State10, y: State10, p: tuple[float, ...], n: int, dt: float) -> tupl
     return x, y
 
 
-@numba.njit(error_model="numpy")
-def lanes(a: np.ndarray, b: np.ndarray, p: tuple[float, ...], n: int, dt: float) -> np.ndarray:
-    """``n`` steps of the ``a.shape[1]`` flights in ``a`` (one column each, into ``b`` and back)."""
-    for _ in range(n):
-        for k in range(a.shape[1]):
-            x = (a[0, k], a[1, k], a[2, k], a[3, k], a[4, k], a[5, k], a[6, k], a[7, k], a[8, k], a[9, k])
-            y = _lane_step(x, _force(x), p, dt)
-            for j in range(10):
-                b[j, k] = y[j]
-        a, b = b, a
-    return a
+def lanes_of(width: int, flat: bool) -> Callable[..., np.ndarray]:
+    """``n`` steps of ``width`` flights a tick: ``flat``, in place in one flat buffer (row ``j`` of lane ``k``
+    at ``j * width + k``, offsets the compiler sees); else from one ``(10, width)`` array into another and
+    back, as stop 32 had it (two arrays and run-time strides: the vectoriser would need overlap checks)."""
+
+    @numba.njit(error_model="numpy")
+    def in_place(a: np.ndarray, p: tuple[float, ...], n: int, dt: float) -> np.ndarray:
+        for _ in range(n):
+            for k in range(width):
+                x = (
+                    a[0 * width + k], a[1 * width + k], a[2 * width + k], a[3 * width + k], a[4 * width + k],
+                    a[5 * width + k], a[6 * width + k], a[7 * width + k], a[8 * width + k], a[9 * width + k],
+                )  # fmt: skip
+                y = _lane_step(x, _force(x), p, dt)
+                for j in range(10):
+                    a[j * width + k] = y[j]
+        return a
+
+    @numba.njit(error_model="numpy")
+    def two_arrays(a: np.ndarray, p: tuple[float, ...], n: int, dt: float) -> np.ndarray:
+        a2 = a.reshape((10, width)).copy()
+        b2 = a2.copy()
+        for _ in range(n):
+            for k in range(a2.shape[1]):
+                x = (
+                    a2[0, k],
+                    a2[1, k],
+                    a2[2, k],
+                    a2[3, k],
+                    a2[4, k],
+                    a2[5, k],
+                    a2[6, k],
+                    a2[7, k],
+                    a2[8, k],
+                    a2[9, k],
+                )
+                y = _lane_step(x, _force(x), p, dt)
+                for j in range(10):
+                    b2[j, k] = y[j]
+            a2, b2 = b2, a2
+        return a2.ravel()
+
+    return in_place if flat else two_arrays
 
 
 def best(fn: Callable[[], object], repeat: int = 3) -> float:
@@ -141,8 +178,9 @@ def main() -> None:
     n, dt = 1_000_000, 1e-3
     one(x0, p, 10, dt), two(x0, y0, p, 10, dt)
     column = np.array(x0)[:, None]
-    same = np.array_equal(
-        lanes(column.copy(), column.copy(), p, 1000, dt)[:, 0], np.array(one(x0, p, 1000, dt))
+    same = all(
+        np.array_equal(lanes_of(1, flat)(column.ravel().copy(), p, 1000, dt), np.array(one(x0, p, 1000, dt)))
+        for flat in (True, False)
     )
     print(f"start: load {os.getloadavg()[0]:.2f}; the lanes' branch-free step equals the engine's: {same}")
     single = best(lambda: one(x0, p, n, dt)) / n
@@ -152,14 +190,15 @@ def main() -> None:
         f"two flights in one loop iteration:      {pair * 1e9:6.1f} ns a flight-step   {single / pair:.2f}x"
     )
     rng = np.random.default_rng(0)
-    for width in (8, 16, 64):
-        a = column + 1e-3 * rng.standard_normal((10, width))
-        lanes(a.copy(), a.copy(), p, 10, dt)
-        m = n // width
-        t = best(lambda a=a, m=m: lanes(a.copy(), a.copy(), p, m, dt)) / (m * width)
-        print(
-            f"{width:3d} flights in one loop over lanes:    {t * 1e9:6.1f} ns a flight-step   {single / t:.2f}x"
-        )
+    for flat in (False, True):
+        for width in (8, 16, 64):
+            a = (column + 1e-3 * rng.standard_normal((10, width))).ravel()
+            step = lanes_of(width, flat)
+            step(a.copy(), p, 10, dt)
+            m = n // width
+            t = best(lambda a=a, m=m, step=step: step(a.copy(), p, m, dt)) / (m * width)
+            how = "one flat buffer" if flat else "two 2-D arrays "
+            print(f"{width:3d} flights a loop, {how}:   {t * 1e9:6.1f} ns a flight-step   {single / t:.2f}x")
     print(f"end: load {os.getloadavg()[0]:.2f}")
 
 
