@@ -89,7 +89,9 @@ def accelerations_trig(
     p: Record,
 ) -> Acc5:
     """``accelerations`` given the sines and cosines of the swing angles (``sx = sin(gamma_x)``...)."""
-    return _accelerations(sx, cx, sy, cy, xd, yd, zd, gxd, gyd, fx, fy, fz, 0.0, 0.0, 0.0, p, False)
+    return accelerations_loaded_trig(
+        sx, cx, sy, cy, xd, yd, zd, gxd, gyd, fx, fy, fz, 0.0, 0.0, 0.0, p, False
+    )
 
 
 @kernel
@@ -151,36 +153,12 @@ def accelerations_loaded_trig(
     fpy: float,
     fpz: float,
     p: Record,
+    loaded: bool = True,
 ) -> Acc5:
     """The one implementation of the model's accelerations: ``accelerations_loaded`` given the sines and
     cosines of the swing angles. With ``fp = 0`` every term it adds is an exact zero, so the unloaded model
-    gets the same bits as if the terms were not there (``accelerations_trig`` leaves them out)."""
-    return _accelerations(sx, cx, sy, cy, xd, yd, zd, gxd, gyd, fx, fy, fz, fpx, fpy, fpz, p, True)
-
-
-@inline_kernel
-def _accelerations(
-    sx: float,
-    cx: float,
-    sy: float,
-    cy: float,
-    xd: float,
-    yd: float,
-    zd: float,
-    gxd: float,
-    gyd: float,
-    fx: float,
-    fy: float,
-    fz: float,
-    fpx: float,
-    fpy: float,
-    fpz: float,
-    p: Record,
-    loaded: bool,
-) -> Acc5:
-    """``accelerations_loaded_trig``; ``loaded`` False (a constant of the caller) leaves the payload force's
-    terms out. With ``fp = 0`` each is an exact zero, so both give the same numbers (up to the sign of a
-    zero); without them an RK4 step has some fifty operations fewer."""
+    gets the same bits as if the terms were not there (up to the sign of a zero); ``loaded`` False (a
+    constant of the caller: ``accelerations_trig``) leaves them out, some fifty operations an RK4 step."""
     m_p, l, g = p[P_M_P], p[P_L], p[P_G]
     mt = p[P_M_Q] + m_p
     inv_mt = 1.0 / mt
