@@ -4,12 +4,15 @@ A batch (``core.kernels.station_batch.fly_batch_supervised``) flies its flights 
 the attitude lag, a mission or mocap faults (the station measures the true state, ``V_TRUTH``) and with one
 RK4 step a control period (``lockstep_ok``) in groups of ``LANES``. Each tick, every flight of a group runs
 its station in turn, as ``core.kernels.station_flight.fly_supervised`` does (the same functions:
-``core.kernels.station_tick``, the supervision's, the law's), and then the group's plants take their RK4
-step together in one loop over the lanes (``advance_lanes``). That loop has no branch and no call, so the
-compiler turns it into vector instructions (8 doubles with AVX-512): the step, half of a flight's tick on
-its own, costs about an eighth. A lane whose swing-angle steps leave the series of ``shifted`` takes the
-step again the scalar way (``rigid_advance``), so every flight gets the very numbers of its own
-``fly_supervised`` (``tests/test_lockstep.py``). Times in s, forces in N (world, z up).
+``core.kernels.station_tick``, the supervision's, the law's); then the group's plants compute their inputs
+(the swing sines, the first RK4 stage, the cable's tension) and take their RK4 step together in one loop
+over the lanes (``advance_lanes``); then every flight records its tick and commits its step. That loop has
+no branch and no call, so the compiler turns it into vector instructions (8 doubles with AVX-512): the
+plant, half of a flight's tick on its own, costs about an eighth. A lane whose swing angles leave the sine
+polynomials, or whose stage steps leave the series of ``shifted``, is taken again the scalar way
+(``scalar_step``: ``plant_inputs`` and ``payload_advance_from``, with the maths library), so every flight
+gets the very numbers of its own ``fly_supervised`` (``tests/test_lockstep.py``). Times in s, forces in N
+(world, z up).
 """
 
 from __future__ import annotations
